@@ -1,0 +1,10 @@
+"""sb3-ppodice: PPO-DICE (Touati et al., UAI 2020) for Stable-Baselines3."""
+
+import os
+
+from sb3_ppodice.ppodice import PPODICE, DiceDictRolloutBuffer, DiceRolloutBuffer
+
+with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
+    __version__ = _file_handler.read().strip()
+
+__all__ = ["PPODICE", "DiceDictRolloutBuffer", "DiceRolloutBuffer", "__version__"]

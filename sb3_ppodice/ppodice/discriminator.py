@@ -1,0 +1,427 @@
+"""
+The PPO-DICE discriminator ``g_psi(s, a)`` and the code that trains it.
+
+* Box, MultiDiscrete, MultiBinary actions: an MLP on ``concat(features(s), rep(a))`` with one output, where
+  ``rep(a)`` is the raw (unclipped) action, the concatenated one-hot codes, or the binary vector.
+* Discrete actions: a Q-style head with one output per action, ``g(s, a) = Q(s)[a]``. Feeding it a
+  probability vector instead of a one-hot code gives ``E_{a ~ pi}[g(s, a)]`` exactly.
+* Image observations get a CNN trunk of their own (SB3's ``NatureCNN``), Dict observations a
+  ``CombinedExtractor``; the discriminator never shares weights with the policy.
+
+:class:`DiscriminatorTrainer` takes the discriminator steps. For MLP discriminators on a parameter-free
+features extractor (the common case: flat observations, ReLU or Tanh) it uses a hand-written forward and
+backward pass on one stacked batch, which avoids autograd's per-op overhead; ``tests/test_discriminator.py``
+checks its gradients against autograd. Every other configuration takes the autograd path.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space, preprocess_obs
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
+
+from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads
+
+_FAST_ACTIVATIONS = (nn.ReLU, nn.Tanh)
+
+
+def action_rep_dim(action_space: spaces.Space) -> int:
+    """
+    Size of the action representation the discriminator reads.
+
+    :param action_space: Box, Discrete, MultiDiscrete or MultiBinary
+    :return: Number of features
+    """
+    if isinstance(action_space, spaces.Box):
+        return int(np.prod(action_space.shape))
+    if isinstance(action_space, spaces.Discrete):
+        return int(action_space.n)
+    if isinstance(action_space, spaces.MultiDiscrete):
+        return int(np.sum(action_space.nvec))
+    if isinstance(action_space, spaces.MultiBinary):
+        return int(np.prod(action_space.shape))
+    raise ValueError(f"Unsupported action space {action_space}, expected Box, Discrete, MultiDiscrete or MultiBinary")
+
+
+def action_representation(action_space: spaces.Space, actions: th.Tensor) -> th.Tensor:
+    """
+    Encode stored actions as the discriminator reads them.
+
+    :param action_space: The action space
+    :param actions: Actions as stored in the rollout buffer, shape ``(n, action_dim)`` (or ``(n,)``)
+    :return: Float tensor of shape ``(n, action_rep_dim(action_space))``
+    """
+    n = actions.shape[0]
+    if isinstance(action_space, spaces.Box):
+        return actions.reshape(n, -1).float()
+    if isinstance(action_space, spaces.Discrete):
+        return nn.functional.one_hot(actions.reshape(n).long(), int(action_space.n)).float()
+    if isinstance(action_space, spaces.MultiDiscrete):
+        cols = actions.reshape(n, -1).long()
+        return th.cat(
+            [nn.functional.one_hot(cols[:, i], int(k)).float() for i, k in enumerate(action_space.nvec.flatten())], dim=1
+        )
+    if isinstance(action_space, spaces.MultiBinary):
+        return actions.reshape(n, -1).float()
+    raise ValueError(f"Unsupported action space {action_space}")
+
+
+def default_features_extractor(observation_space: spaces.Space) -> tuple[type[BaseFeaturesExtractor], dict]:
+    """
+    The discriminator's own features extractor, chosen like SB3's policy aliases choose theirs.
+
+    :param observation_space: Observation space
+    :return: Extractor class and its keyword arguments
+    """
+    if isinstance(observation_space, spaces.Dict):
+        return CombinedExtractor, {}
+    if is_image_space(observation_space, check_channels=False, normalized_image=False):
+        # The authors' Atari discriminator: a separate Nature-CNN-like trunk with 512 hidden units.
+        return NatureCNN, {"features_dim": 512}
+    return FlattenExtractor, {}
+
+
+class Discriminator(nn.Module):
+    """
+    ``g_psi(s, a)``.
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param net_arch: Hidden layer sizes of the MLP head
+    :param activation_fn: Activation between hidden layers
+    :param features_extractor_class: Features extractor (default: chosen from the observation space)
+    :param features_extractor_kwargs: Its keyword arguments
+    :param normalize_images: Divide image observations by 255, as SB3 policies do
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
+        features_extractor_kwargs: dict | None = None,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__()
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.normalize_images = normalize_images
+        if features_extractor_class is None:
+            features_extractor_class, default_kwargs = default_features_extractor(observation_space)
+            features_extractor_kwargs = {**default_kwargs, **(features_extractor_kwargs or {})}
+        self.features_extractor = features_extractor_class(observation_space, **(features_extractor_kwargs or {}))
+        self.q_head = isinstance(action_space, spaces.Discrete)
+        self.rep_dim = action_rep_dim(action_space)
+        in_dim = self.features_extractor.features_dim + (0 if self.q_head else self.rep_dim)
+        out_dim = self.rep_dim if self.q_head else 1
+
+        layers: list[nn.Module] = []
+        last = in_dim
+        for width in net_arch:
+            layers += [nn.Linear(last, width), activation_fn()]
+            last = width
+        layers.append(nn.Linear(last, out_dim))
+        self.net = nn.Sequential(*layers)
+        self.linears = [m for m in self.net if isinstance(m, nn.Linear)]
+        self.activation_fn = activation_fn
+        # The authors' init: orthogonal, gain sqrt(2), zero bias (output layer gain 1).
+        for i, lin in enumerate(self.linears):
+            nn.init.orthogonal_(lin.weight, gain=np.sqrt(2) if i < len(self.linears) - 1 else 1.0)
+            nn.init.zeros_(lin.bias)
+
+    @property
+    def supports_fast_path(self) -> bool:
+        """Whether the hand-written forward/backward applies (parameter-free extractor, ReLU or Tanh)."""
+        no_extractor_params = not any(True for _ in self.features_extractor.parameters())
+        return no_extractor_params and issubclass(self.activation_fn, _FAST_ACTIVATIONS)
+
+    def extract(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        Preprocess (one-hot, image scaling) and extract features.
+
+        :param obs: Observations as a tensor or a dict of tensors
+        :return: Features, shape ``(n, features_dim)``
+        """
+        preprocessed = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
+        return self.features_extractor(preprocessed)
+
+    def forward_features(self, features: th.Tensor, rep: th.Tensor) -> th.Tensor:
+        """
+        :param features: Output of :meth:`extract`
+        :param rep: Action representation (see :func:`action_representation`), or policy probabilities
+            for a Discrete action space
+        :return: ``g``, shape ``(n,)``
+        """
+        if self.q_head:
+            return (self.net(features) * rep).sum(dim=-1)
+        return self.net(th.cat([features, rep], dim=-1)).squeeze(-1)
+
+    def forward(self, obs: PyTorchObs, rep: th.Tensor) -> th.Tensor:
+        return self.forward_features(self.extract(obs), rep)
+
+    def orthogonality_penalty(self) -> th.Tensor:
+        """``sum_W ||W W^T o (1 - I)||_F^2`` over the MLP's weight matrices (the authors' regulariser)."""
+        total = th.zeros((), device=self.linears[0].weight.device)
+        for lin in self.linears:
+            gram = lin.weight @ lin.weight.T
+            total = total + (gram - th.diag_embed(th.diagonal(gram))).pow(2).sum()
+        return total
+
+
+class DiscBatch(NamedTuple):
+    """One discriminator batch: the three blocks ``(s0, a0)``, ``(s, a)``, ``(s', a')``, stacked."""
+
+    obs: PyTorchObs  # observations of the three blocks concatenated along the batch axis
+    rep: th.Tensor  # action representations of the three blocks, detached
+    n0: int
+    n: int
+
+
+class DiscEstimate(NamedTuple):
+    """The divergence estimate at the current ``psi`` and what the policy regulariser needs from it."""
+
+    estimate: th.Tensor
+    g: th.Tensor  # discriminator outputs on the stacked batch
+    d_g: th.Tensor  # dD/dg on the stacked batch
+    d_rep: th.Tensor | None  # dD/drep on the stacked batch (pathwise / exact expectation), if requested
+
+
+def _activation_grad(activation_fn: type[nn.Module], h: th.Tensor, grad: th.Tensor) -> th.Tensor:
+    """Gradient through the activation, from its output ``h`` (ReLU: ``h > 0``; Tanh: ``1 - h^2``)."""
+    if issubclass(activation_fn, nn.ReLU):
+        return th.ops.aten.threshold_backward(grad, h, 0.0)
+    return grad * (1.0 - h * h)
+
+
+def adam_step_(param: th.Tensor, grad: th.Tensor, optimizer: th.optim.Adam) -> None:
+    """
+    One Adam update of ``param`` in place, with the state and hyperparameters of ``optimizer``.
+
+    Same update as ``torch.optim.Adam`` (no weight decay, no amsgrad) and the same state layout
+    (``step``, ``exp_avg``, ``exp_avg_sq``), so the optimizer's ``state_dict()`` saves and restores it;
+    it only skips the per-call overhead of ``Optimizer.step()`` (about 60 us on one tensor).
+
+    :param param: The (flat) parameter tensor the optimizer was built on
+    :param grad: Its gradient
+    :param optimizer: An Adam optimizer holding ``param`` in its single param group
+    """
+    group = optimizer.param_groups[0]
+    beta1, beta2 = group["betas"]
+    state = optimizer.state[param]
+    if len(state) == 0:
+        state["step"] = th.zeros((), dtype=th.float32)
+        state["exp_avg"] = th.zeros_like(param, memory_format=th.preserve_format)
+        state["exp_avg_sq"] = th.zeros_like(param, memory_format=th.preserve_format)
+    state["step"] += 1
+    step = float(state["step"])
+    exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
+    exp_avg.lerp_(grad, 1.0 - beta1)
+    exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
+    bias_correction1 = 1.0 - beta1**step
+    bias_correction2_sqrt = (1.0 - beta2**step) ** 0.5
+    denom = (exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(group["eps"])
+    param.data.addcdiv_(exp_avg, denom, value=-group["lr"] / bias_correction1)
+
+
+class DiscriminatorTrainer:
+    """
+    Takes discriminator steps on ``-D_hat + ortho_coef * penalty`` and evaluates ``D_hat`` with its
+    gradients for the policy regulariser.
+
+    On the fast path the MLP's weights are re-bound as views of one flat tensor, so gradient clipping
+    and Adam are a handful of tensor ops; the optimizer is then built on that flat tensor (its
+    ``state_dict`` is a normal Adam state). Do not move the discriminator to another device afterwards.
+
+    :param discriminator: The network (already on its device)
+    :param learning_rate: Initial learning rate (the caller updates it per update)
+    :param divergence: ``"kl"`` or ``"chi2"``
+    :param gamma: Discount factor
+    :param ortho_coef: Weight of the orthogonality penalty
+    :param max_grad_norm: Gradient-norm clip for the discriminator
+    :param use_fast_path: Use the hand-written pass when the discriminator supports it
+    :param optimizer_kwargs: Extra Adam arguments (default: the authors' ``eps=1e-5``)
+    """
+
+    def __init__(
+        self,
+        discriminator: Discriminator,
+        learning_rate: float,
+        divergence: str,
+        gamma: float,
+        ortho_coef: float,
+        max_grad_norm: float,
+        use_fast_path: bool = True,
+        optimizer_kwargs: dict | None = None,
+    ) -> None:
+        self.disc = discriminator
+        self.divergence = divergence
+        self.gamma = gamma
+        self.ortho_coef = ortho_coef
+        self.max_grad_norm = max_grad_norm
+        self.fast = use_fast_path and discriminator.supports_fast_path
+        optimizer_kwargs = {"eps": 1e-5, **(optimizer_kwargs or {})}
+        if self.fast:
+            self.flat, self.flat_grad = self._flatten_parameters()
+            self._weight_grads = [self._view_of(self.flat_grad, lin.weight) for lin in discriminator.linears]
+            self._bias_grads = [self._view_of(self.flat_grad, lin.bias) for lin in discriminator.linears]
+            self.optimizer: th.optim.Adam = th.optim.Adam([self.flat], lr=learning_rate, **optimizer_kwargs)
+        else:
+            self.optimizer = th.optim.Adam(discriminator.parameters(), lr=learning_rate, **optimizer_kwargs)
+        self.params = list(discriminator.parameters())
+
+    def _flatten_parameters(self) -> tuple[nn.Parameter, th.Tensor]:
+        params = [p for lin in self.disc.linears for p in (lin.weight, lin.bias)]
+        flat = nn.Parameter(th.cat([p.detach().reshape(-1) for p in params]))
+        self._offsets: dict[int, int] = {}
+        offset = 0
+        for p in params:
+            self._offsets[id(p)] = offset
+            p.data = flat.data[offset : offset + p.numel()].view_as(p)
+            offset += p.numel()
+        return flat, th.zeros_like(flat.data)
+
+    def _view_of(self, flat: th.Tensor, p: th.Tensor) -> th.Tensor:
+        offset = self._offsets[id(p)]
+        return flat[offset : offset + p.numel()].view_as(p)
+
+    def set_learning_rate(self, learning_rate: float) -> None:
+        """:param learning_rate: The discriminator's learning rate from now on"""
+        for group in self.optimizer.param_groups:
+            group["lr"] = learning_rate
+
+    # ----- shared pieces -------------------------------------------------------------------------
+    @staticmethod
+    def _split(g: th.Tensor, n0: int, n: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        return g[:n0], g[n0 : n0 + n], g[n0 + n :]
+
+    def _output_grads(self, g: th.Tensor, n0: int, n: int) -> tuple[th.Tensor, th.Tensor]:
+        """The estimate and dD/dg on the stacked outputs."""
+        grads = divergence_with_grads(self.divergence, *self._split(g, n0, n), self.gamma)
+        return grads.estimate, th.cat([grads.d_g0, grads.d_g, grads.d_g_next])
+
+    # ----- the hand-written pass -----------------------------------------------------------------
+    def _fast_inputs(self, batch: DiscBatch) -> th.Tensor:
+        with th.no_grad():
+            features = self.disc.extract(batch.obs)
+        return features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
+
+    def _fast_forward(self, x: th.Tensor) -> list[th.Tensor]:
+        """Activations ``[x, h_1, ..., h_L, out]`` of the MLP."""
+        acts = [x]
+        last = len(self.disc.linears) - 1
+        relu = issubclass(self.disc.activation_fn, nn.ReLU)
+        for i, lin in enumerate(self.disc.linears):
+            z = th.addmm(lin.bias, acts[-1], lin.weight.T)
+            if i < last:
+                z = z.relu_() if relu else z.tanh_()
+            acts.append(z)
+        return acts
+
+    def _fast_outputs(self, acts: list[th.Tensor], rep: th.Tensor) -> th.Tensor:
+        out = acts[-1]
+        return (out * rep).sum(dim=1) if self.disc.q_head else out.squeeze(1)
+
+    def _fast_backward(self, acts: list[th.Tensor], d_out: th.Tensor, into_grads: bool) -> th.Tensor | None:
+        """
+        Back-propagate ``d_out`` (gradient w.r.t. the MLP output).
+
+        :param into_grads: Write the weight gradients into the flat gradient buffer (and return nothing);
+            otherwise return the gradient w.r.t. the input.
+        """
+        delta = d_out
+        linears = self.disc.linears
+        for i in range(len(linears) - 1, -1, -1):
+            if into_grads:
+                th.mm(delta.T, acts[i], out=self._weight_grads[i])
+                th.sum(delta, dim=0, out=self._bias_grads[i])
+                if i == 0:
+                    return None
+            d_prev = delta @ linears[i].weight
+            if i == 0:
+                return d_prev
+            delta = _activation_grad(self.disc.activation_fn, acts[i], d_prev)
+        return None
+
+    def _fast_step(self, x: th.Tensor, rep: th.Tensor, n0: int, n: int) -> th.Tensor:
+        with th.no_grad():
+            acts = self._fast_forward(x)
+            g = self._fast_outputs(acts, rep)
+            estimate, d_g = self._output_grads(g, n0, n)
+            d_loss_dg = -d_g  # we minimise -D
+            d_out = d_loss_dg[:, None] * rep if self.disc.q_head else d_loss_dg[:, None]
+            self._fast_backward(acts, d_out, into_grads=True)
+            if self.ortho_coef > 0:
+                # d/dW sum ||W W^T o (1 - I)||_F^2 = 4 (W W^T o (1 - I)) W
+                for lin, d_w in zip(self.disc.linears, self._weight_grads):
+                    if lin.out_features > 1:
+                        gram = lin.weight @ lin.weight.T
+                        gram.diagonal().zero_()
+                        d_w.addmm_(gram, lin.weight, alpha=4.0 * self.ortho_coef)
+            # clip_grad_norm_ semantics: scale by max_norm / (norm + 1e-6) when that is below 1
+            norm = th.linalg.vector_norm(self.flat_grad)
+            self.flat_grad.mul_(th.clamp(self.max_grad_norm / (norm + 1e-6), max=1.0))
+            adam_step_(self.flat, self.flat_grad, self.optimizer)
+        return -estimate
+
+    # ----- the autograd pass ---------------------------------------------------------------------
+    def _autograd_step(self, batch: DiscBatch) -> th.Tensor:
+        g = self.disc(batch.obs, batch.rep)
+        loss = -divergence_estimate(self.divergence, *self._split(g, batch.n0, batch.n), self.gamma)
+        total = loss + self.ortho_coef * self.disc.orthogonality_penalty() if self.ortho_coef > 0 else loss
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        th.nn.utils.clip_grad_norm_(self.params, self.max_grad_norm)
+        self.optimizer.step()
+        return loss.detach()
+
+    # ----- public API ----------------------------------------------------------------------------
+    def train_steps(self, batch: DiscBatch, n_steps: int) -> float:
+        """
+        Take ``n_steps`` optimiser steps on the same batch (paper Algorithm 1, inner loop).
+
+        :return: The last step's loss ``-D_hat`` (before that step's update; no orthogonality term)
+        """
+        loss = th.zeros(())
+        if self.fast:
+            x = self._fast_inputs(batch)
+            for _ in range(n_steps):
+                loss = self._fast_step(x, batch.rep, batch.n0, batch.n)
+        else:
+            for _ in range(n_steps):
+                loss = self._autograd_step(batch)
+        return float(loss)
+
+    def estimate(self, batch: DiscBatch, need_rep_grad: bool) -> DiscEstimate:
+        """
+        ``D_hat`` at the current ``psi`` with ``dD/dg`` and, if asked, ``dD/drep`` on every row.
+
+        :param batch: The batch (``rep`` detached)
+        :param need_rep_grad: Whether to compute the gradient with respect to the action representation
+        """
+        if self.fast:
+            with th.no_grad():
+                x = self._fast_inputs(batch)
+                acts = self._fast_forward(x)
+                g = self._fast_outputs(acts, batch.rep)
+                estimate, d_g = self._output_grads(g, batch.n0, batch.n)
+                d_rep = None
+                if need_rep_grad:
+                    if self.disc.q_head:
+                        d_rep = d_g[:, None] * acts[-1]
+                    else:
+                        d_in = self._fast_backward(acts, d_g[:, None], into_grads=False)
+                        assert d_in is not None
+                        d_rep = d_in[:, -self.disc.rep_dim :]
+            return DiscEstimate(estimate, g, d_g, d_rep)
+        rep = batch.rep.detach().requires_grad_(need_rep_grad)
+        with th.enable_grad() if need_rep_grad else th.no_grad():
+            g = self.disc(batch.obs, rep)
+            estimate, d_g = self._output_grads(g, batch.n0, batch.n)
+            d_rep = th.autograd.grad(g, rep, grad_outputs=d_g.detach())[0] if need_rep_grad else None
+        return DiscEstimate(estimate.detach(), g.detach(), d_g.detach(), d_rep)

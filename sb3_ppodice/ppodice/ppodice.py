@@ -1,0 +1,690 @@
+"""PPO-DICE: PPO with an off-policy divergence regulariser on state-action visitation distributions."""
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import maybe_make_env
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
+from stable_baselines3.common.utils import explained_variance, obs_as_tensor
+from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
+from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer, action_representation
+from sb3_ppodice.ppodice.divergences import DIVERGENCES, adaptive_lambda
+from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
+from sb3_ppodice.ppodice.regularizer import PolicySample, regularizer_surrogate, sample_representation, uses_score_function
+
+SelfPPODICE = TypeVar("SelfPPODICE", bound="PPODICE")
+
+SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+LAMBDA_MODES = ("adaptive",)
+DISC_LR_SCHEDULES = ("follow", "constant")
+INITIAL_STATES = ("rollout", "episode_starts")
+# Saved hyperparameters that mark a PPODICE zip (a PPO zip has none of them)
+_DICE_ATTRIBUTES = ("divergence", "dice_lambda", "n_disc_steps", "disc_lr_factor")
+
+
+@dataclass
+class _DiceLogs:
+    """Per-minibatch values of one update, averaged into ``train/*``."""
+
+    disc_losses: list[float] = field(default_factory=list)
+    minibatch_divergences: list[float] = field(default_factory=list)
+    lambdas: list[float] = field(default_factory=list)
+    regularizer_losses: list[float] = field(default_factory=list)
+
+
+def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
+    if isinstance(blocks[0], dict):
+        return {key: th.cat([b[key] for b in blocks], dim=0) for key in blocks[0]}  # type: ignore[index]
+    return th.cat(blocks, dim=0)  # type: ignore[arg-type]
+
+
+def _check_dice_params(
+    divergence: str,
+    dice_lambda: float | str,
+    lambda_quantile: float,
+    n_disc_steps: int,
+    disc_lr_factor: float,
+    disc_lr_schedule: str,
+    disc_net_arch: list[int] | None,
+    disc_ortho_coef: float,
+    disc_max_grad_norm: float,
+    initial_states: str,
+) -> None:
+    """Raise ``ValueError`` naming the parameter and the allowed values (SB3's own checks are asserts)."""
+    if divergence not in DIVERGENCES:
+        raise ValueError(f"divergence={divergence!r} is not supported: use one of {DIVERGENCES}")
+    if isinstance(dice_lambda, str):
+        if dice_lambda not in LAMBDA_MODES:
+            raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use 'adaptive' or a float >= 0")
+    elif isinstance(dice_lambda, bool) or not isinstance(dice_lambda, (int, float)) or not np.isfinite(dice_lambda):
+        raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use 'adaptive' or a finite float >= 0")
+    elif dice_lambda < 0:
+        raise ValueError(f"dice_lambda={dice_lambda!r} must be >= 0 (or 'adaptive')")
+    if isinstance(lambda_quantile, bool) or not isinstance(lambda_quantile, (int, float)) or not 0 < lambda_quantile <= 1:
+        raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
+    if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
+        raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
+    if isinstance(disc_lr_factor, bool) or not isinstance(disc_lr_factor, (int, float)) or not disc_lr_factor > 0:
+        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be a float > 0")
+    if disc_lr_schedule not in DISC_LR_SCHEDULES:
+        raise ValueError(f"disc_lr_schedule={disc_lr_schedule!r} is not supported: use one of {DISC_LR_SCHEDULES}")
+    if disc_net_arch is not None and (
+        not isinstance(disc_net_arch, (list, tuple)) or not all(isinstance(w, int) and w > 0 for w in disc_net_arch)
+    ):
+        raise ValueError(f"disc_net_arch={disc_net_arch!r} must be a list of positive integers")
+    if isinstance(disc_ortho_coef, bool) or not isinstance(disc_ortho_coef, (int, float)) or disc_ortho_coef < 0:
+        raise ValueError(f"disc_ortho_coef={disc_ortho_coef!r} must be a float >= 0")
+    if isinstance(disc_max_grad_norm, bool) or not isinstance(disc_max_grad_norm, (int, float)) or not disc_max_grad_norm > 0:
+        raise ValueError(f"disc_max_grad_norm={disc_max_grad_norm!r} must be a float > 0")
+    if initial_states not in INITIAL_STATES:
+        raise ValueError(f"initial_states={initial_states!r} is not supported: use one of {INITIAL_STATES}")
+
+
+def _check_spaces(env: GymEnv | None, rollout_buffer_class: type[RolloutBuffer] | None) -> None:
+    if env is None:
+        return
+    action_space, observation_space = env.action_space, env.observation_space
+    if not isinstance(action_space, SUPPORTED_ACTION_SPACES):
+        allowed = ", ".join(s.__name__ for s in SUPPORTED_ACTION_SPACES)
+        raise ValueError(f"PPODICE does not support the action space {action_space}: use one of {allowed}")
+    if rollout_buffer_class is not None:
+        expected = DiceDictRolloutBuffer if isinstance(observation_space, spaces.Dict) else DiceRolloutBuffer
+        if not (isinstance(rollout_buffer_class, type) and issubclass(rollout_buffer_class, expected)):
+            raise ValueError(
+                f"rollout_buffer_class={rollout_buffer_class!r} is not supported: PPODICE needs next observations, "
+                f"use {expected.__module__}.{expected.__name__} or a subclass of it (or None)"
+            )
+
+
+class PPODICE(PPO):
+    """
+    PPO-DICE: Proximal Policy Optimization with an off-policy, adversarially learned divergence between the
+    discounted state-action visitation distributions of the new and the old policy.
+
+    Paper: Touati, Zhang, Pineau, Vincent, "Stable Policy Optimization via Off-Policy Divergence
+    Regularization", UAI 2020, https://arxiv.org/abs/2003.04108
+
+    Per epoch and minibatch (paper Algorithm 1): draw ``a0 ~ pi_theta(.|s0)`` and ``a' ~ pi_theta(.|s')``, take
+    ``n_disc_steps`` discriminator steps on ``-D_hat``, then one policy step on
+    ``PPO loss + lambda * D_hat(theta)``. Defaults follow the paper; the authors' code as it ran used
+    ``n_disc_steps=1``, ``disc_lr_factor=1`` and ``disc_lr_schedule="constant"`` (see the README).
+
+    All PPO parameters are accepted unchanged (see :class:`stable_baselines3.PPO`); the new ones:
+
+    :param divergence: ``"kl"`` (Donsker-Varadhan form, the paper's choice) or ``"chi2"`` (Pearson chi-square)
+    :param dice_lambda: ``"adaptive"`` (per minibatch, the ``lambda_quantile`` of ``|A_hat|`` as it enters the
+        clipped loss) or a fixed float >= 0. ``0.0`` leaves the policy update bit-identical to PPO while the
+        discriminator still trains and logs the divergence ("PPO + divergence monitor")
+    :param lambda_quantile: Quantile in ``(0, 1]`` for the adaptive lambda (paper: 0.9)
+    :param n_disc_steps: K, discriminator steps per policy step (paper: 5)
+    :param disc_lr_factor: c, discriminator learning rate = c * the policy's learning rate (paper: 10)
+    :param disc_lr_schedule: ``"follow"`` the policy's schedule or keep c * the initial rate ``"constant"``
+        (what the authors ran)
+    :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``)
+    :param disc_activation_fn: Activation of the discriminator MLP
+    :param disc_ortho_coef: Weight of the orthogonality penalty ``sum ||W W^T o (1 - I)||_F^2`` on its weights
+    :param disc_max_grad_norm: Gradient-norm clip for the discriminator
+    :param initial_states: ``"rollout"`` (each rollout state serves as an initial state, as the authors ran)
+        or ``"episode_starts"`` (a FIFO of episode-start observations kept across rollouts)
+    :param disc_features_extractor_class: The discriminator's own features extractor (default: flatten,
+        ``NatureCNN`` for images, ``CombinedExtractor`` for Dict observations)
+    :param disc_features_extractor_kwargs: Its keyword arguments
+    :param initial_states_capacity: Size of the episode-start FIFO (``initial_states="episode_starts"``)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    rollout_buffer: DiceRolloutBuffer | DiceDictRolloutBuffer  # type: ignore[assignment]
+    discriminator: Discriminator
+    disc_optimizer: th.optim.Adam
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 3e-4,
+        n_steps: int = 2048,
+        batch_size: int = 64,
+        n_epochs: int = 10,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.95,
+        clip_range: float | Schedule = 0.2,
+        clip_range_vf: float | Schedule | None = None,
+        normalize_advantage: bool = True,
+        ent_coef: float = 0.0,
+        vf_coef: float = 0.5,
+        max_grad_norm: float = 0.5,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        rollout_buffer_class: type[RolloutBuffer] | None = None,
+        rollout_buffer_kwargs: dict[str, Any] | None = None,
+        target_kl: float | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        divergence: str = "kl",
+        dice_lambda: float | str = "adaptive",
+        lambda_quantile: float = 0.9,
+        n_disc_steps: int = 5,
+        disc_lr_factor: float = 10.0,
+        disc_lr_schedule: str = "follow",
+        disc_net_arch: list[int] | None = None,
+        disc_activation_fn: type[nn.Module] = nn.ReLU,
+        disc_ortho_coef: float = 1e-4,
+        disc_max_grad_norm: float = 0.5,
+        initial_states: str = "rollout",
+        disc_features_extractor_class: type[nn.Module] | None = None,
+        disc_features_extractor_kwargs: dict[str, Any] | None = None,
+        initial_states_capacity: int = 10_000,
+        _init_setup_model: bool = True,
+    ):
+        # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
+        _check_dice_params(
+            divergence,
+            dice_lambda,
+            lambda_quantile,
+            n_disc_steps,
+            disc_lr_factor,
+            disc_lr_schedule,
+            disc_net_arch,
+            disc_ortho_coef,
+            disc_max_grad_norm,
+            initial_states,
+        )
+        if isinstance(initial_states_capacity, bool) or not isinstance(initial_states_capacity, int) or initial_states_capacity < 1:
+            raise ValueError(f"initial_states_capacity={initial_states_capacity!r} must be an integer >= 1")
+        if isinstance(env, str):
+            # Build the env here (as SB3 would) so that its spaces are checked before any other work.
+            env = maybe_make_env(env, verbose)
+        _check_spaces(env, rollout_buffer_class)
+
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_size=batch_size,
+            n_epochs=n_epochs,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            clip_range=clip_range,
+            clip_range_vf=clip_range_vf,
+            normalize_advantage=normalize_advantage,
+            ent_coef=ent_coef,
+            vf_coef=vf_coef,
+            max_grad_norm=max_grad_norm,
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
+            target_kl=target_kl,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.divergence = divergence
+        self.dice_lambda = float(dice_lambda) if not isinstance(dice_lambda, str) else dice_lambda
+        self.lambda_quantile = float(lambda_quantile)
+        self.n_disc_steps = int(n_disc_steps)
+        self.disc_lr_factor = float(disc_lr_factor)
+        self.disc_lr_schedule = disc_lr_schedule
+        self.disc_net_arch = list(disc_net_arch) if disc_net_arch is not None else [64, 64]
+        self.disc_activation_fn = disc_activation_fn
+        self.disc_ortho_coef = float(disc_ortho_coef)
+        self.disc_max_grad_norm = float(disc_max_grad_norm)
+        self.initial_states = initial_states
+        self.disc_features_extractor_class = disc_features_extractor_class
+        self.disc_features_extractor_kwargs = disc_features_extractor_kwargs
+        self.initial_states_capacity = initial_states_capacity
+
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------------------------------------
+    # Setup, save / load
+    # ------------------------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        # PPODICE: our buffers know next states; the FIFO capacity goes through rollout_buffer_kwargs.
+        if self.rollout_buffer_class is None:
+            is_dict = isinstance(self.observation_space, spaces.Dict)
+            self.rollout_buffer_class = DiceDictRolloutBuffer if is_dict else DiceRolloutBuffer
+        self.rollout_buffer_kwargs = {"initial_states_capacity": self.initial_states_capacity, **self.rollout_buffer_kwargs}
+        super()._setup_model()
+
+        # Private random streams: the global torch stream drives PPO's sampling and the global numpy stream
+        # its minibatch permutation; neither may move because of the regulariser (lambda = 0 equals PPO).
+        seed = self.seed if self.seed is not None else int(np.random.SeedSequence().entropy % (2**63))  # type: ignore[operator]
+        self._dice_generator = th.Generator(device=self.device)
+        self._dice_generator.manual_seed(seed)
+        self._dice_np_rng = np.random.default_rng(seed)
+        fork_devices = [self.device.index or 0] if self.device.type == "cuda" else []
+        with th.random.fork_rng(devices=fork_devices):
+            th.manual_seed(seed)
+            self.discriminator = Discriminator(
+                self.observation_space,
+                self.action_space,
+                net_arch=self.disc_net_arch,
+                activation_fn=self.disc_activation_fn,
+                features_extractor_class=self.disc_features_extractor_class,  # type: ignore[arg-type]
+                features_extractor_kwargs=self.disc_features_extractor_kwargs,
+                normalize_images=self.policy.normalize_images,
+            ).to(self.device)
+        self.disc_trainer = DiscriminatorTrainer(
+            self.discriminator,
+            learning_rate=self._disc_learning_rate(),
+            divergence=self.divergence,
+            gamma=self.gamma,
+            ortho_coef=self.disc_ortho_coef,
+            max_grad_norm=self.disc_max_grad_norm,
+        )
+        self.disc_optimizer = self.disc_trainer.optimizer
+
+    def _disc_learning_rate(self) -> float:
+        progress = self._current_progress_remaining if self.disc_lr_schedule == "follow" else 1.0
+        return self.disc_lr_factor * float(self.lr_schedule(progress))
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        return [*state_dicts, "discriminator", "disc_optimizer"], tensors
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "discriminator",
+            "disc_optimizer",
+            "disc_trainer",
+            "_dice_generator",
+            "_dice_np_rng",
+        ]
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfPPODICE],
+        path: Any,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfPPODICE:
+        """
+        Load a PPODICE model (see :meth:`stable_baselines3.common.base_class.BaseAlgorithm.load`).
+
+        A zip saved by plain PPO has no discriminator: it is refused with a pointer to :meth:`from_ppo`
+        instead of being half-loaded with a fresh discriminator.
+        """
+        data, _, _ = load_from_zip_file(path, device=device, custom_objects=custom_objects)
+        missing = [name for name in _DICE_ATTRIBUTES if data is None or name not in data]
+        if missing:
+            raise ValueError(
+                f"{path!r} is not a PPODICE model (it has no {', '.join(missing)}): it was probably saved by PPO. "
+                "Use PPODICE.from_ppo(path, env, **ppodice_kwargs) to start PPODICE from its policy, "
+                "with a fresh discriminator."
+            )
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+
+    @classmethod
+    def from_ppo(cls, ppo: PPO | Any, env: GymEnv | None = None, **ppodice_kwargs: Any) -> "PPODICE":
+        """
+        Start PPODICE from a trained PPO model: same hyperparameters, policy weights and policy optimizer
+        state, a fresh discriminator.
+
+        :param ppo: A :class:`~stable_baselines3.PPO` instance or the path of a PPO zip
+        :param env: The environment (default: the PPO model's)
+        :param ppodice_kwargs: PPODICE's own parameters (and PPO overrides)
+        :return: The new model
+        """
+        if not isinstance(ppo, PPO):
+            ppo = PPO.load(ppo, env=env)
+        env = env if env is not None else ppo.get_env()
+        params: dict[str, Any] = {
+            name: getattr(ppo, name)
+            for name in (
+                "n_steps",
+                "batch_size",
+                "n_epochs",
+                "gamma",
+                "gae_lambda",
+                "clip_range",
+                "clip_range_vf",
+                "normalize_advantage",
+                "ent_coef",
+                "vf_coef",
+                "max_grad_norm",
+                "use_sde",
+                "sde_sample_freq",
+                "target_kl",
+                "policy_kwargs",
+                "verbose",
+                "seed",
+            )
+        }
+        params["learning_rate"] = ppo.learning_rate
+        params["device"] = ppo.device
+        params.update(ppodice_kwargs)
+        model = cls(type(ppo.policy), env, **params)  # type: ignore[arg-type]
+        model.policy.load_state_dict(ppo.policy.state_dict())
+        model.policy.optimizer.load_state_dict(ppo.policy.optimizer.state_dict())
+        model.num_timesteps = ppo.num_timesteps
+        return model
+
+    # ------------------------------------------------------------------------------------------------
+    # Rollouts: record true next states (the thinnest override that sees them)
+    # ------------------------------------------------------------------------------------------------
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        super()._update_info_buffer(infos, dones)
+        if dones is None:
+            return
+        # PPODICE: called by collect_rollouts just before rollout_buffer.add: a time-limit truncation's
+        # true next state is the terminal observation (already normalised by VecNormalize).
+        for idx, done in enumerate(dones):
+            info = infos[idx]
+            if done and info.get("TimeLimit.truncated", False) and info.get("terminal_observation") is not None:
+                self.rollout_buffer.add_truncation(idx, info["terminal_observation"])
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: RolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        continue_training = super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        # PPODICE: s' of the last row is the observation after the rollout.
+        rollout_buffer.set_last_observation(self._last_obs)  # type: ignore[attr-defined]
+        return continue_training
+
+    # ------------------------------------------------------------------------------------------------
+    # Training
+    # ------------------------------------------------------------------------------------------------
+    def _evaluate_with_distribution(
+        self, obs: PyTorchObs, actions: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, PolicySample | None]:
+        """
+        ``policy.evaluate_actions`` plus a sample from the same distribution, so that in
+        ``initial_states="rollout"`` mode ``a0`` costs no extra forward pass. Only for policies that keep
+        SB3's ``evaluate_actions``; the same operations in the same order, so the PPO terms are unchanged.
+        """
+        policy = self.policy
+        if type(policy).evaluate_actions is not ActorCriticPolicy.evaluate_actions or self.initial_states != "rollout":
+            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+            return values, log_prob, entropy, None
+        features = policy.extract_features(obs)
+        if policy.share_features_extractor:
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+        else:
+            pi_features, vf_features = features
+            latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+            latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+        distribution = policy._get_action_dist_from_latent(latent_pi)
+        log_prob = distribution.log_prob(actions)
+        values = policy.value_net(latent_vf)
+        entropy = distribution.entropy()
+        return values, log_prob, entropy, sample_representation(distribution, self._dice_generator)
+
+    def _sample(self, obs: PyTorchObs) -> PolicySample:
+        distribution: Distribution = self.policy.get_distribution(obs)
+        return sample_representation(distribution, self._dice_generator)
+
+    def _initial_observations(self, rollout_obs: PyTorchObs, n: int) -> PyTorchObs:
+        if self.initial_states == "rollout" or self.rollout_buffer.n_initial_states == 0:
+            return rollout_obs
+        return self.rollout_buffer.sample_initial_states(self._dice_np_rng, n)
+
+    def _rollout_divergence(self) -> float:
+        """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
+        buf = self.rollout_buffer
+        with th.no_grad():
+            obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
+            next_obs = obs_as_tensor(buf.next_observations, self.device)  # type: ignore[arg-type]
+            rep = action_representation(self.action_space, th.as_tensor(buf.actions, device=self.device))
+            if self.initial_states == "episode_starts" and buf.n_initial_states > 0:
+                obs0 = buf.all_initial_states()
+            else:
+                obs0 = obs
+            rep0 = self._sample(obs0).rep
+            rep_next = self._sample(next_obs).rep
+            n0 = rep0.shape[0]
+            batch = DiscBatch(_cat_obs([obs0, obs, next_obs]), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
+            return float(self.disc_trainer.estimate(batch, need_rep_grad=False).estimate)
+
+    def train(self) -> None:
+        """
+        Update policy using the currently gathered rollout buffer.
+
+        Copied once from :meth:`stable_baselines3.PPO.train`; every change is marked ``# PPODICE:`` (the
+        ``dice_lambda=0.0`` bit-identity test guards against drift).
+        """
+        # Switch to train mode (this affects batch norm / dropout)
+        self.policy.set_training_mode(True)
+        # Update optimizer learning rate
+        self._update_learning_rate(self.policy.optimizer)
+        # PPODICE: the discriminator's rate is c times the policy's (current or initial) rate.
+        disc_lr = self._disc_learning_rate()
+        self.disc_trainer.set_learning_rate(disc_lr)
+        score_function = uses_score_function(self.action_space)
+        fixed_lambda = None if self.dice_lambda == "adaptive" else float(self.dice_lambda)
+        # Compute current clip range
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        # Optional: clip range for the value function
+        if self.clip_range_vf is not None:
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+
+        entropy_losses = []
+        pg_losses, value_losses = [], []
+        clip_fractions = []
+        # PPODICE: our logs
+        dice_logs = _DiceLogs()
+
+        continue_training = True
+        # train for n_epochs epochs
+        for epoch in range(self.n_epochs):
+            approx_kl_divs = []
+            # Do a complete pass on the rollout buffer
+            for rollout_data in self.rollout_buffer.get(self.batch_size):
+                actions = rollout_data.actions
+                if isinstance(self.action_space, spaces.Discrete):
+                    # Convert discrete action from float to long
+                    actions = rollout_data.actions.long().flatten()
+
+                # PPODICE: evaluate_actions that also hands back a0 ~ pi_theta(.|s) in "rollout" mode
+                values, log_prob, entropy, sample_0 = self._evaluate_with_distribution(rollout_data.observations, actions)
+                values = values.flatten()
+                # Normalize advantage
+                advantages = rollout_data.advantages
+                # Normalization does not make sense if mini batchsize == 1, see GH issue #325
+                if self.normalize_advantage and len(advantages) > 1:
+                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+                # ratio between old and new policy, should be one at the first iteration
+                ratio = th.exp(log_prob - rollout_data.old_log_prob)
+
+                # clipped surrogate loss
+                policy_loss_1 = advantages * ratio
+                policy_loss_2 = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                policy_loss = -th.min(policy_loss_1, policy_loss_2).mean()
+
+                # Logging
+                pg_losses.append(policy_loss.item())
+                clip_fraction = th.mean((th.abs(ratio - 1) > clip_range).float()).item()
+                clip_fractions.append(clip_fraction)
+
+                if self.clip_range_vf is None:
+                    # No clipping
+                    values_pred = values
+                else:
+                    # Clip the difference between old and new value
+                    # NOTE: this depends on the reward scaling
+                    values_pred = rollout_data.old_values + th.clamp(
+                        values - rollout_data.old_values, -clip_range_vf, clip_range_vf
+                    )
+                # Value loss using the TD(gae_lambda) target
+                value_loss = F.mse_loss(rollout_data.returns, values_pred)
+                value_losses.append(value_loss.item())
+
+                # Entropy loss favor exploration
+                if entropy is None:
+                    # Approximate entropy when no analytical form
+                    entropy_loss = -th.mean(-log_prob)
+                else:
+                    entropy_loss = -th.mean(entropy)
+
+                entropy_losses.append(entropy_loss.item())
+
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+
+                # PPODICE: K discriminator steps on the detached samples, then lambda * D_hat(theta; psi fixed)
+                regularizer = self._regularizer_step(rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs)
+                if regularizer is not None:
+                    loss = loss + regularizer
+
+                # Calculate approximate form of reverse KL Divergence for early stopping
+                # see issue #417: https://github.com/DLR-RM/stable-baselines3/issues/417
+                # and discussion in PR #419: https://github.com/DLR-RM/stable-baselines3/pull/419
+                # and Schulman blog: http://joschu.net/blog/kl-approx.html
+                with th.no_grad():
+                    log_ratio = log_prob - rollout_data.old_log_prob
+                    approx_kl_div = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
+                    approx_kl_divs.append(approx_kl_div)
+
+                if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(f"Early stopping at step {epoch} due to reaching max kl: {approx_kl_div:.2f}")
+                    break
+
+                # Optimization step
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                # Clip grad norm
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+
+            self._n_updates += 1
+            if not continue_training:
+                break
+
+        explained_var = explained_variance(self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten())
+
+        # Logs
+        self.logger.record("train/entropy_loss", np.mean(entropy_losses))
+        self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
+        self.logger.record("train/value_loss", np.mean(value_losses))
+        self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
+        self.logger.record("train/clip_fraction", np.mean(clip_fractions))
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/explained_variance", explained_var)
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if self.clip_range_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_range_vf)
+        # PPODICE: the divergence over the whole rollout after the update, and the per-minibatch values
+        self.logger.record("train/divergence", self._rollout_divergence())
+        self.logger.record("train/divergence_minibatch", float(np.mean(dice_logs.minibatch_divergences)))
+        self.logger.record("train/dice_lambda", float(np.mean(dice_logs.lambdas)))
+        self.logger.record("train/discriminator_loss", float(np.mean(dice_logs.disc_losses)))
+        self.logger.record("train/regularizer_loss", float(np.mean(dice_logs.regularizer_losses)))
+        self.logger.record("train/disc_learning_rate", disc_lr)
+
+    def _regularizer_step(
+        self,
+        rollout_data: Any,
+        sample_0: PolicySample | None,
+        advantages: th.Tensor,
+        fixed_lambda: float | None,
+        score_function: bool,
+        logs: "_DiceLogs",
+    ) -> th.Tensor | None:
+        """
+        Train the discriminator on this minibatch and return a policy-loss term whose gradient is
+        ``lambda * dD_hat/dtheta``, flowing only through the sampled ``a0`` and ``a'`` (``None`` when lambda
+        is fixed at 0, so the PPO loss is untouched).
+        """
+        obs = rollout_data.observations
+        n = rollout_data.advantages.shape[0]
+        if sample_0 is None:
+            obs_0 = self._initial_observations(obs, n)
+            sample_0 = self._sample(obs_0)
+        else:
+            obs_0 = obs
+        sample_next = self._sample(rollout_data.next_observations)
+        rep = action_representation(self.action_space, rollout_data.actions)
+        n0 = sample_0.rep.shape[0]
+        batch = DiscBatch(
+            _cat_obs([obs_0, obs, rollout_data.next_observations]),
+            th.cat([sample_0.rep.detach(), rep, sample_next.rep.detach()]),
+            n0,
+            n,
+        )
+        logs.disc_losses.append(self.disc_trainer.train_steps(batch, self.n_disc_steps))
+
+        lam = adaptive_lambda(advantages, self.lambda_quantile) if fixed_lambda is None else fixed_lambda
+        need_grad = fixed_lambda != 0.0
+        est = self.disc_trainer.estimate(batch, need_rep_grad=need_grad and not score_function)
+        divergence = float(est.estimate)
+        logs.minibatch_divergences.append(divergence)
+        logs.lambdas.append(float(lam))
+        logs.regularizer_losses.append(float(lam) * divergence)
+        if not need_grad:
+            return None
+        d_rep = est.d_rep
+        surrogate = regularizer_surrogate(
+            sample_0,
+            d_rep[:n0] if d_rep is not None else None,
+            est.g[:n0],
+            est.d_g[:n0],
+            score_function,
+        ) + regularizer_surrogate(
+            sample_next,
+            d_rep[n0 + n :] if d_rep is not None else None,
+            est.g[n0 + n :],
+            est.d_g[n0 + n :],
+            score_function,
+        )
+        return lam * surrogate
+
+    def learn(
+        self: SelfPPODICE,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "PPODICE",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfPPODICE:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
