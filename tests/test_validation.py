@@ -1,0 +1,61 @@
+"""Invalid input raises ValueError naming the parameter and what is allowed, before any model is built."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3.common.buffers import RolloutBuffer
+
+from sb3_ppodice import PPODICE, DiceRolloutBuffer
+
+
+class _Subclass(DiceRolloutBuffer):
+    pass
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"dice_lambda": -0.1}, "dice_lambda"),
+        ({"dice_lambda": "max"}, "dice_lambda.*adaptive"),
+        ({"dice_lambda": True}, "dice_lambda"),
+        ({"dice_lambda": float("nan")}, "dice_lambda"),
+        ({"n_disc_steps": 0}, "n_disc_steps.*>= 1"),
+        ({"n_disc_steps": 2.5}, "n_disc_steps"),
+        ({"divergence": "js"}, r"divergence='js'.*\('kl', 'chi2'\)"),
+        ({"lambda_quantile": 0.0}, r"lambda_quantile.*\(0, 1\]"),
+        ({"lambda_quantile": 1.5}, "lambda_quantile"),
+        ({"disc_lr_factor": 0}, "disc_lr_factor"),
+        ({"disc_lr_schedule": "linear"}, "disc_lr_schedule.*follow"),
+        ({"initial_states": "reset"}, "initial_states.*episode_starts"),
+        ({"disc_net_arch": [64, -1]}, "disc_net_arch"),
+        ({"disc_ortho_coef": -1e-4}, "disc_ortho_coef"),
+        ({"disc_max_grad_norm": 0.0}, "disc_max_grad_norm"),
+        ({"initial_states_capacity": 0}, "initial_states_capacity"),
+        ({"rollout_buffer_class": RolloutBuffer}, "rollout_buffer_class.*DiceRolloutBuffer"),
+    ],
+)
+def test_bad_values(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PPODICE("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_our_buffer_subclass_is_accepted():
+    model = PPODICE("MlpPolicy", "Pendulum-v1", rollout_buffer_class=_Subclass, n_steps=64, batch_size=32)
+    assert isinstance(model.rollout_buffer, _Subclass)
+
+
+class _DictActionEnv(gym.Env):
+    observation_space = spaces.Box(-1, 1, (2,), np.float32)
+    action_space = spaces.Dict({"a": spaces.Discrete(2)})
+
+    def reset(self, *, seed=None, options=None):
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), 0.0, True, False, {}
+
+
+def test_unsupported_action_space():
+    with pytest.raises(ValueError, match="action space.*Box, Discrete, MultiDiscrete, MultiBinary"):
+        PPODICE("MlpPolicy", _DictActionEnv())
