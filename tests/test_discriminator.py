@@ -55,7 +55,9 @@ def test_fast_steps_equal_autograd_steps(action_space, activation, divergence):
         loss_slow = slow.train_steps(batch, 3)
         assert loss_fast == pytest.approx(loss_slow, rel=1e-9, abs=1e-12)
     moved = 0.0
-    for p_fast, p_slow, p_init in zip(fast.disc.parameters(), slow.disc.parameters(), _pair(action_space, activation)[1].params):
+    for p_fast, p_slow, p_init in zip(
+        fast.disc.parameters(), slow.disc.parameters(), _pair(action_space, activation)[1].params
+    ):
         th.testing.assert_close(p_fast, p_slow, rtol=1e-9, atol=1e-10)
         moved += float((p_fast - p_init).abs().sum())
     assert moved > 1e-2  # the steps did something

@@ -48,6 +48,8 @@ def test_estimate_is_zero_when_the_policy_does_not_move(divergence):
     assert all(abs(v) < 0.05 for v in recorder.values), recorder.values
     buf = model.rollout_buffer
     with th.no_grad():
-        g = model.discriminator(th.as_tensor(buf.observations), action_representation(model.action_space, th.as_tensor(buf.actions)))
+        g = model.discriminator(
+            th.as_tensor(buf.observations), action_representation(model.action_space, th.as_tensor(buf.actions))
+        )
     assert float(g.abs().max()) < 5.0
     assert buf.episode_starts.sum() > 5  # the rollouts did contain terminations

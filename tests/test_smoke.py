@@ -64,7 +64,11 @@ CASES = {
     "custom-arch": (
         "MlpPolicy",
         "Pendulum-v1",
-        {"policy_kwargs": {"net_arch": [16], "share_features_extractor": False}, "disc_net_arch": [8, 8], "disc_activation_fn": th.nn.Tanh},
+        {
+            "policy_kwargs": {"net_arch": [16], "share_features_extractor": False},
+            "disc_net_arch": [8, 8],
+            "disc_activation_fn": th.nn.Tanh,
+        },
     ),
     "box-float64": ("MlpPolicy", IdentityEnvBox(ep_length=20), {}),
     "disc-elu-autograd-path": ("MlpPolicy", "Pendulum-v1", {"disc_activation_fn": th.nn.ELU}),

@@ -57,5 +57,5 @@ class _DictActionEnv(gym.Env):
 
 
 def test_unsupported_action_space():
-    with pytest.raises(ValueError, match="action space.*Box, Discrete, MultiDiscrete, MultiBinary"):
+    with pytest.raises(ValueError, match=r"action space.*Box, Discrete, MultiDiscrete, MultiBinary"):
         PPODICE("MlpPolicy", _DictActionEnv())

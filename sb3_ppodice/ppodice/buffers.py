@@ -53,7 +53,6 @@ class _NextObservationMixin:
     n_envs: int
     pos: int
     episode_starts: np.ndarray
-    observation_space: spaces.Space
     generator_ready: bool
 
     def _init_next_obs(self, initial_states_capacity: int) -> None:
@@ -151,7 +150,7 @@ class DiceRolloutBuffer(_NextObservationMixin, RolloutBuffer):
             raise RuntimeError("set_last_observation() must be called before get(): the last row has no next state")
         last = self._last_obs
         if isinstance(self.observation_space, spaces.Discrete):
-            last = np.asarray(last).reshape((self.n_envs, *self.obs_shape))
+            last = np.asarray(last).reshape((self.n_envs, *self.obs_shape))  # type: ignore[misc]
         self.next_observations = self.swap_and_flatten(self._shifted(self.observations, last, None))
         self._collect_initial_states(self.observations)
 

@@ -210,7 +210,11 @@ class PPODICE(PPO):
             disc_max_grad_norm,
             initial_states,
         )
-        if isinstance(initial_states_capacity, bool) or not isinstance(initial_states_capacity, int) or initial_states_capacity < 1:
+        if (
+            isinstance(initial_states_capacity, bool)
+            or not isinstance(initial_states_capacity, int)
+            or initial_states_capacity < 1
+        ):
             raise ValueError(f"initial_states_capacity={initial_states_capacity!r} must be an integer >= 1")
         if isinstance(env, str):
             # Build the env here (as SB3 would) so that its spaces are checked before any other work.
@@ -558,7 +562,9 @@ class PPODICE(PPO):
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
 
                 # PPODICE: K discriminator steps on the detached samples, then lambda * D_hat(theta; psi fixed)
-                regularizer = self._regularizer_step(rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs)
+                regularizer = self._regularizer_step(
+                    rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs
+                )
                 if regularizer is not None:
                     loss = loss + regularizer
 
@@ -687,4 +693,3 @@ class PPODICE(PPO):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
-

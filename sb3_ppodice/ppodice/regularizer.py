@@ -68,6 +68,7 @@ def sample_representation(distribution: Distribution, generator: th.Generator) -
         return PolicySample(sample, bern.log_prob(sample).sum(dim=1))
     # Gaussian families: DiagGaussian, SquashedDiagGaussian, StateDependentNoise (per-state marginal)
     normal = distribution.distribution
+    assert isinstance(normal, th.distributions.Normal), f"Unsupported action distribution {type(distribution).__name__}"
     loc, scale = normal.loc, normal.scale
     eps = th.randn(loc.shape, generator=generator, device=loc.device, dtype=loc.dtype)
     action = loc + scale * eps
