@@ -2,6 +2,7 @@
 
 import os
 
+from sb3_ppodice.common import envs as _envs  # registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0
 from sb3_ppodice.ppodice import PPODICE, DiceDictRolloutBuffer, DiceRolloutBuffer
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
