@@ -190,7 +190,7 @@ class REINFORCE(OnPolicyAlgorithm):
             with th.no_grad():
                 values = self.policy.predict_values(obs_as_tensor(stacked[:, 0], self.device)).cpu()
         for t in range(len(rewards)):
-            buffer.add(stacked[t], actions_list[t], rewards[t], starts[t], values[t], th.as_tensor(log_probs[t]))
+            buffer.add(stacked[t], actions_list[t], rewards[t], starts[t], values[t], th.as_tensor(log_probs[t]))  # type: ignore[arg-type]
         reward_arr = np.asarray(rewards, dtype=np.float64).reshape(-1)
         start_arr = np.asarray(starts, dtype=np.float64).reshape(-1)
         buffer.returns[:, 0] = episode_returns(reward_arr, start_arr, self.gamma)

@@ -1,0 +1,91 @@
+"""``sb3-ppodice evaluate``: statistics, verdict, run-folder metadata, and clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3 import PPO
+
+from sb3_ppodice import PPODICE
+from sb3_ppodice.evaluate import evaluate, find_run_info, main, solved_threshold
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("run")
+    model = PPODICE("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32, n_epochs=1, seed=0)
+    model.learn(64)
+    model.save(folder / "model.zip")
+    return folder / "model.zip"
+
+
+def test_prints_statistics_and_verdict(tiny_model, capsys):
+    assert main([str(tiny_model), "--algo", "ppodice", "--env", "CartPole-v1", "--episodes", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["n_episodes"] == 3 and result["threshold"] == 475.0
+    assert result["min"] <= result["mean"] <= result["max"]
+    assert result["solved"] is (result["mean"] > 475.0)
+    assert main([str(tiny_model), "--algo", "ppodice", "--env", "CartPole-v1", "--episodes", "2", "--threshold", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "+-" in out and "-> solved" in out and "threshold 1" in out
+
+
+def test_matches_a_direct_evaluation(tiny_model):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    ours = evaluate(tiny_model, "ppodice", "CartPole-v1", n_episodes=4, seed=7)
+    model = PPODICE.load(tiny_model)
+    returns, _ = evaluate_policy(
+        model, make_vec_env("CartPole-v1", seed=7), 4, deterministic=True, return_episode_rewards=True
+    )
+    assert ours.mean == pytest.approx(np.mean(returns)) and ours.std == pytest.approx(np.std(returns))
+
+
+def test_algorithm_and_env_from_the_run_folder(tiny_model, capsys):
+    (tiny_model.parent / "config.yml").write_text(yaml.safe_dump({"algo": "ppodice", "env": "CartPole-v1"}))
+    try:
+        assert find_run_info(tiny_model)["algo"] == "ppodice"
+        assert main([str(tiny_model), "--episodes", "1"]) == 0
+        assert "ppodice on CartPole-v1" in capsys.readouterr().out
+        assert main([str(tiny_model), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+        assert "does not match the run folder's env 'CartPole-v1'" in capsys.readouterr().err
+    finally:
+        (tiny_model.parent / "config.yml").unlink()
+
+
+def test_zoo_args_yml_is_read_safely(tmp_path):
+    env_dir = tmp_path / "CartPole-v1"
+    env_dir.mkdir()
+    (env_dir / "args.yml").write_text(
+        "!!python/object/apply:collections.OrderedDict\n- - - algo\n    - ppodice\n  - - env\n    - CartPole-v1\n"
+    )
+    (tmp_path / "CartPole-v1.zip").write_bytes(b"")
+    info = find_run_info(tmp_path / "CartPole-v1.zip")
+    assert info["algo"] == "ppodice" and info["env"] == "CartPole-v1"
+
+
+def test_clear_errors(tiny_model, tmp_path, capsys):
+    assert main([str(tmp_path / "nope.zip"), "--algo", "ppo", "--env", "CartPole-v1"]) == 2
+    assert "No model at" in capsys.readouterr().err
+    assert main([str(tiny_model), "--env", "CartPole-v1"]) == 2
+    assert "pass --algo" in capsys.readouterr().err
+    assert main([str(tiny_model), "--algo", "ppodice", "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    assert "cannot run on Pendulum-v1" in capsys.readouterr().err
+    assert main([str(tiny_model), "--algo", "nope", "--env", "CartPole-v1"]) == 2
+    assert "Unknown algorithm 'nope'" in capsys.readouterr().err
+    assert main([str(tiny_model), "--algo", "ppo", "--env", "NoSuchEnv-v0"]) == 2
+    assert "Unknown env" in capsys.readouterr().err
+
+
+def test_ppo_model_with_the_wrong_algorithm_is_refused(tmp_path, capsys):
+    PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32).save(tmp_path / "ppo.zip")
+    assert main([str(tmp_path / "ppo.zip"), "--algo", "ppodice", "--env", "CartPole-v1", "--episodes", "1"]) == 2
+    assert "from_ppo" in capsys.readouterr().err
+
+
+def test_thresholds():
+    assert solved_threshold("BipedalWalker-v3") == 300.0
+    assert solved_threshold("Hopper-v5") == 3800.0  # gymnasium's registry
+    assert solved_threshold("Pendulum-v1") is None
