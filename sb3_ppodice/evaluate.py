@@ -22,6 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
 SOLVED_THRESHOLDS: dict[str, float] = {
@@ -97,7 +98,7 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
         args_file = candidate / "args.yml"
         if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml
             with open(args_file) as f:
-                args = yaml.load(f, Loader=_ZooArgsLoader)  # noqa: S506 (a SafeLoader subclass)
+                args = yaml.load(f, Loader=_ZooArgsLoader)  # a SafeLoader subclass: no arbitrary objects
             info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
         for name in ("config.json", "config.yml"):
             cfg_file = candidate / name
@@ -112,7 +113,7 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     return {k: v for k, v in info.items() if v is not None}
 
 
-def resolve_algorithm(name: str) -> type:
+def resolve_algorithm(name: str) -> type["BaseAlgorithm"]:
     """
     :param name: A short name (``ppodice``, ``ppo``, ``td3``, ...) or a dotted class path
     :return: The algorithm class
