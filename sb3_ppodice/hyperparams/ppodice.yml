@@ -1,0 +1,188 @@
+# PPO-DICE hyperparameters, rl-baselines3-zoo format (selection: exact env id, else `atari`, else `default`;
+# no merging; inheritance only through the YAML anchors below). Plain data, see ppo.yml.
+#
+# Where the paper ran PPO-DICE (MuJoCo, Atari) an entry starts from the paper's PPO recipe (the authors'
+# script, in SB3 terms; see paper/ppodice.yml); elsewhere from the zoo's PPO entry for that env (as in ppo.yml).
+# The PPO-DICE keys are explicit, at the paper's values (the `default` block's anchor), in every entry.
+# None of these has been tuned for PPO-DICE here yet.
+
+# source: paper values for the PPO-DICE keys (paper Sec. 7, Algorithm 1; see ALGORITHM.md) on the zoo's
+# untuned PPO `default`
+default: &dice-paper
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  divergence: kl  # Donsker-Varadhan KL, the paper's choice
+  dice_lambda: adaptive  # per minibatch, the lambda_quantile of |A_hat|
+  lambda_quantile: 0.9
+  n_disc_steps: 5  # K (the authors' MuJoCo script ran K = 1)
+  disc_lr_factor: 10.0  # c (the authors' code defaults to 1)
+  disc_lr_schedule: follow  # c * the policy's current learning rate (the authors kept it constant)
+  disc_net_arch: [64, 64]
+  disc_activation_fn: torch.nn.ReLU
+  disc_ortho_coef: 1.0e-4
+  disc_max_grad_norm: 0.5
+  initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
+
+# source: paper Atari table and the authors' Atari script (PPO part in SB3 terms) + the PPO-DICE keys
+atari:
+  <<: *dice-paper
+  env_wrapper:
+    - stable_baselines3.common.atari_wrappers.AtariWrapper
+  frame_stack: 4
+  policy: CnnPolicy
+  n_envs: 8
+  n_steps: 128
+  n_epochs: 4
+  batch_size: 256
+  n_timesteps: !!float 1e7
+  learning_rate: lin_2.5e-4
+  clip_range: 0.1
+  ent_coef: 0.01
+  vf_coef: 0.25  # the authors' 0.5 on 0.5 * MSE
+  gamma: 0.99
+  gae_lambda: 0.95
+  max_grad_norm: 0.5
+
+# === Classic control and Box2D: the zoo's PPO entry + the PPO-DICE keys ===
+
+# source: PPO part from rl-zoo3 2.9.2 hyperparams/ppo.yml `Pendulum-v1` (tuned by the zoo for PPO)
+Pendulum-v1:
+  <<: *dice-paper
+  n_envs: 4
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  n_steps: 1024
+  gae_lambda: 0.95
+  gamma: 0.9
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: 1.0e-3
+  clip_range: 0.2
+  use_sde: true
+  sde_sample_freq: 4
+
+# source: PPO part from rl-zoo3 2.9.2 hyperparams/ppo.yml `CartPole-v1` (tuned by the zoo for PPO)
+CartPole-v1:
+  <<: *dice-paper
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  n_steps: 32
+  batch_size: 256
+  gae_lambda: 0.8
+  gamma: 0.98
+  n_epochs: 20
+  ent_coef: 0.0
+  learning_rate: lin_1.0e-3
+  clip_range: lin_0.2
+
+# source: PPO part from rl-zoo3 2.9.2 hyperparams/ppo.yml `MountainCarContinuous-v0` (tuned by the zoo for PPO)
+MountainCarContinuous-v0:
+  <<: *dice-paper
+  normalize: true
+  n_envs: 1
+  n_timesteps: 20000
+  policy: MlpPolicy
+  batch_size: 256
+  n_steps: 8
+  gamma: 0.9999
+  learning_rate: 7.77e-05
+  ent_coef: 0.00429
+  clip_range: 0.1
+  n_epochs: 10
+  gae_lambda: 0.9
+  max_grad_norm: 5.0
+  vf_coef: 0.19
+  use_sde: true
+  policy_kwargs:
+    log_std_init: -3.29
+    ortho_init: false
+
+# source: PPO part from rl-zoo3 2.9.2 hyperparams/ppo.yml `BipedalWalker-v3`
+BipedalWalker-v3:
+  <<: *dice-paper
+  normalize: true
+  n_envs: 32
+  n_timesteps: !!float 5e6
+  policy: MlpPolicy
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.999
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: 3.0e-4
+  clip_range: 0.18
+
+# source: PPO part from rl-zoo3 2.9.2 hyperparams/ppo.yml `BipedalWalkerHardcore-v3` (10e7 = 1e8 steps, as the zoo)
+BipedalWalkerHardcore-v3:
+  <<: *dice-paper
+  normalize: true
+  n_envs: 16
+  n_timesteps: !!float 1e8
+  policy: MlpPolicy
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.99
+  n_epochs: 10
+  ent_coef: 0.001
+  learning_rate: lin_2.5e-4
+  clip_range: lin_0.2
+
+# source: PPO part from rl-zoo3 2.9.2 hyperparams/ppo.yml `LunarLanderContinuous-v3`
+LunarLanderContinuous-v3:
+  <<: *dice-paper
+  n_envs: 16
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  n_steps: 1024
+  batch_size: 64
+  gae_lambda: 0.98
+  gamma: 0.999
+  n_epochs: 4
+  ent_coef: 0.01
+
+# === MuJoCo v5: the paper's PPO recipe (the authors' MuJoCo script, SB3 terms) + the PPO-DICE keys ===
+
+# source: the authors' MuJoCo script (Kostrikov's defaults, paper protocol) + the PPO-DICE keys; paper ran v2
+HalfCheetah-v5: &paper-mujoco
+  <<: *dice-paper
+  normalize: true
+  n_envs: 1
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  learning_rate: lin_3.0e-4
+  n_steps: 2048
+  batch_size: 64
+  n_epochs: 10
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.25  # the authors' 0.5 on 0.5 * MSE
+  gamma: 0.99
+  gae_lambda: 0.95
+  max_grad_norm: 0.5
+
+# source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
+Hopper-v5:
+  <<: *paper-mujoco
+
+# source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
+Walker2d-v5:
+  <<: *paper-mujoco
+
+# source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
+Ant-v5:
+  <<: *paper-mujoco
+
+# source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
+Humanoid-v5:
+  <<: *paper-mujoco
+
+# source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
+InvertedPendulum-v5:
+  <<: *paper-mujoco
+
+# source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
+Swimmer-v5:
+  <<: *paper-mujoco
