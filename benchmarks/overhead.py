@@ -59,7 +59,8 @@ def worker(algo: str, n_disc_steps: int, steps: int, seed: int, env_id: str) -> 
 
 
 def _run(algo: str, k: int, steps: int, seed: int, env_id: str) -> dict[str, float]:
-    cmd = [sys.executable, __file__, "--worker", algo, "--k", str(k), "--steps", str(steps), "--seed", str(seed), "--env", env_id]
+    cmd = [sys.executable, __file__, "--worker", algo, "--k", str(k), "--steps", str(steps), "--seed", str(seed)]
+    cmd += ["--env", env_id]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
     return json.loads(out.strip().splitlines()[-1])

@@ -2,10 +2,19 @@
 
 import os
 
-from sb3_ppodice.common import envs as _envs  # registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0
+from sb3_ppodice.common import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
+from sb3_ppodice.common.callbacks import EntropyCollapseCallback, PolicyDiagnosticsCallback, StopTrainingOnRewardLowerBound
 from sb3_ppodice.ppodice import PPODICE, DiceDictRolloutBuffer, DiceRolloutBuffer
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
     __version__ = _file_handler.read().strip()
 
-__all__ = ["PPODICE", "DiceDictRolloutBuffer", "DiceRolloutBuffer", "__version__"]
+__all__ = [
+    "PPODICE",
+    "DiceDictRolloutBuffer",
+    "DiceRolloutBuffer",
+    "EntropyCollapseCallback",
+    "PolicyDiagnosticsCallback",
+    "StopTrainingOnRewardLowerBound",
+    "__version__",
+]

@@ -1,0 +1,21 @@
+"""Diagnostics shared by all algorithms: pure distribution maths and SB3 callbacks."""
+
+from sb3_ppodice.common.callbacks import (
+    EntropyCollapseCallback,
+    EntropyCollapseDetector,
+    EntropyCollapseWarning,
+    PolicyDiagnosticsCallback,
+    StopTrainingOnRewardLowerBound,
+    UpdateDiagnostics,
+    reward_lower_bound,
+)
+
+__all__ = [
+    "EntropyCollapseCallback",
+    "EntropyCollapseDetector",
+    "EntropyCollapseWarning",
+    "PolicyDiagnosticsCallback",
+    "StopTrainingOnRewardLowerBound",
+    "UpdateDiagnostics",
+    "reward_lower_bound",
+]
