@@ -18,10 +18,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import IdentityEnvMultiBinary, IdentityEnvMultiDiscrete, SimpleMultiObsEnv
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import KVWriter, Logger, configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv
+
+from scipy import stats
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.common import (
@@ -33,6 +35,7 @@ from sb3_ppodice.common import (
     UpdateDiagnostics,
     reward_lower_bound,
 )
+from sb3_ppodice.common.policies import SquashedGaussianActorCriticPolicy
 
 th.set_num_threads(1)
 
@@ -132,6 +135,38 @@ def test_own_csv_keeps_updates_that_log_interval_skips(tmp_path: Path) -> None:
         StopTrainingOnRewardLowerBound(1.0, csv_path=tmp_path / "d.csv").init_callback(model)
 
 
+class _TensorBoardLike(KVWriter):
+    """Records what SB3's TensorBoard writer writes: at each dump, the step and the keys not excluded from it."""
+
+    def __init__(self) -> None:
+        self.dumps: list[tuple[int, dict[str, Any]]] = []
+
+    def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]], step: int = 0) -> None:
+        kept = {k: v for k, v in key_values.items() if not (key_excluded.get(k) and "tensorboard" in key_excluded[k])}
+        self.dumps.append((step, kept))
+
+    def close(self) -> None:
+        pass
+
+
+def test_tensorboard_gets_the_timesteps_to_realign_the_curves(tmp_path: Path) -> None:
+    model = _make(PPO, "Pendulum-v1")
+    board = _TensorBoardLike()
+    model.set_logger(Logger(folder=str(tmp_path), output_formats=[board]))
+    model.learn(N_ITERATIONS * ROLLOUT, callback=PolicyDiagnosticsCallback(), log_interval=1)
+    dumps = [(step, values) for step, values in board.dumps if "diagnostics/kl_mean" in values]
+    # Update k is written at the next dump, step T_{k+1}, with SB3's train/* of the same update; the last
+    # one by the final dump at its own timestep: only diagnostics/timesteps gives the right x axis
+    assert [(step, v["diagnostics/timesteps"], v["diagnostics/iteration"]) for step, v in dumps] == [
+        (2 * ROLLOUT, ROLLOUT, 1),
+        (3 * ROLLOUT, 2 * ROLLOUT, 2),
+        (3 * ROLLOUT, 3 * ROLLOUT, 3),
+    ]
+    # SB3's train/* of the same update are in the same dumps (train/n_updates itself is kept out of TensorBoard)
+    assert all("train/approx_kl" in v and "train/n_updates" not in v for _, v in dumps)
+    assert [v["diagnostics/n_updates"] for _, v in dumps] == [2, 4, 6]  # PPO counts n_epochs (2) per train()
+
+
 @pytest.mark.parametrize("algo", [PPO, PPODICE, A2C])
 def test_callback_does_not_change_training(algo: type[BaseAlgorithm]) -> None:
     plain = _make(algo, "Pendulum-v1").learn(2 * ROLLOUT)
@@ -162,9 +197,21 @@ class _KeepOldPolicy(BaseCallback):
         self.log_probs = th.as_tensor(buf.log_probs.reshape(-1).copy())
 
 
-@pytest.mark.parametrize("env_id, use_sde", [("Pendulum-v1", False), ("Pendulum-v1", True), ("CartPole-v1", False)])
-def test_exact_kl_and_clip_fraction_match_recomputation(env_id: str, use_sde: bool) -> None:
-    model = _make(PPO, env_id, learning_rate=3e-3, n_epochs=4, use_sde=use_sde)
+@pytest.mark.parametrize(
+    "env_id, use_sde, policy",
+    [
+        ("Pendulum-v1", False, "MlpPolicy"),
+        ("Pendulum-v1", True, "MlpPolicy"),
+        ("Pendulum-v1", False, SquashedGaussianActorCriticPolicy),  # tanh without gSDE
+        ("CartPole-v1", False, "MlpPolicy"),
+    ],
+    ids=["gaussian", "gsde", "squashed", "categorical"],
+)
+def test_exact_kl_and_clip_fraction_match_recomputation(env_id: str, use_sde: bool, policy: Any) -> None:
+    env = make_vec_env(env_id, n_envs=N_ENVS, seed=0)
+    model = PPO(
+        policy, env, n_steps=N_STEPS, batch_size=32, n_epochs=4, learning_rate=3e-3, use_sde=use_sde, seed=0, device="cpu"
+    )
     oracle, diagnostics = _KeepOldPolicy(), PolicyDiagnosticsCallback()
     model.learn(2 * ROLLOUT, callback=[oracle, diagnostics])
     last = diagnostics.history[-1]
@@ -178,6 +225,45 @@ def test_exact_kl_and_clip_fraction_match_recomputation(env_id: str, use_sde: bo
     assert last.kl_max == pytest.approx(float(kl.max()), rel=1e-5)
     assert last.kl_mean > 0
     assert last.clip_fraction == pytest.approx(float((th.abs(ratio - 1) > 0.2).float().mean()), abs=1e-9)
+
+
+def _oracle_discretized_entropy(
+    mean: np.ndarray, std: np.ndarray, low: np.ndarray, high: np.ndarray, squashed: bool, n_bins: int = 1000
+) -> float:
+    """scipy: 1000 equal bins on the env's bounds, CDF differences, the tails in the end bins; mean over dims and states."""
+    edges = np.linspace(low, high, n_bins + 1, axis=1)[:, 1:-1]  # (d, n_bins - 1) interior edges, env units
+    if squashed:  # action = low + (tanh(u) + 1) / 2 * (high - low): the edges in the Gaussian variable u
+        edges = np.arctanh(2.0 * (edges - low[:, None]) / (high - low)[:, None] - 1.0)
+    cdf = stats.norm.cdf(edges[None], loc=mean[..., None], scale=std[..., None])
+    probs = np.diff(cdf, prepend=0.0, append=1.0, axis=-1)
+    return float(stats.entropy(probs, axis=-1).mean())
+
+
+@pytest.mark.parametrize("policy", ["MlpPolicy", SquashedGaussianActorCriticPolicy], ids=["clipped", "squashed"])
+def test_discretized_entropy_matches_scipy_oracle(policy: Any) -> None:
+    env = make_vec_env("Pendulum-v1", n_envs=N_ENVS, seed=0)
+    model = PPO(policy, env, n_steps=N_STEPS, batch_size=32, n_epochs=4, learning_rate=3e-3, seed=0, device="cpu")
+    oracle, diagnostics = _KeepOldPolicy(), PolicyDiagnosticsCallback()
+    model.learn(2 * ROLLOUT, callback=[oracle, diagnostics])
+    last = diagnostics.history[-1]  # computed at the end of training, on the last rollout's states
+    with th.no_grad():
+        normal = model.policy.get_distribution(oracle.obs).distribution  # the new policy (pre-tanh if squashed)
+    space = model.action_space
+    expected = _oracle_discretized_entropy(
+        normal.mean.double().numpy(),
+        normal.stddev.double().numpy(),
+        space.low.astype(np.float64),
+        space.high.astype(np.float64),
+        squashed=policy is SquashedGaussianActorCriticPolicy,
+    )
+    assert last.discretized_entropy == pytest.approx(expected, abs=1e-9)
+    assert last.discretized_entropy_normalized == pytest.approx(expected / math.log(1000), abs=1e-12)
+    assert 0 < expected < math.log(1000)
+    if policy is SquashedGaussianActorCriticPolicy:
+        # log(1 - tanh^2) <= 0: the squashed entropy is below the Gaussian's, both in env units (log 2 per dim)
+        gaussian = float(normal.entropy().sum(-1).mean()) + math.log(2.0)
+        assert last.entropy is not None and last.entropy < gaussian
+        assert last.log_std_mean == pytest.approx(float(normal.stddev.log().mean()), abs=1e-6)
 
 
 def test_exact_kl_is_of_the_order_of_sb3_k3_estimate(tmp_path: Path) -> None:
@@ -295,7 +381,11 @@ class _ScriptedDiagnostics(PolicyDiagnosticsCallback):
     def __init__(self, trace: list[float], **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.trace = trace
-        self.initial_discretized_entropy = 1.0
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()  # a fresh run resets the reference: script it again
+        if self.initial_discretized_entropy is None:
+            self.initial_discretized_entropy = 1.0
 
     def compute_diagnostics(self, snapshot: Any) -> UpdateDiagnostics:
         real = super().compute_diagnostics(snapshot)
@@ -331,6 +421,61 @@ def test_collapse_callback_stays_quiet(trace: list[float], return_threshold: flo
         model.learn(6 * ROLLOUT, callback=_ScriptedDiagnostics(trace, callback_after_update=collapse))
     assert not collapse.collapsed and collapse.collapse_timestep is None
     assert model.num_timesteps == 6 * ROLLOUT
+
+
+def test_collapse_detection_starts_over_in_a_fresh_run() -> None:
+    collapse = EntropyCollapseCallback(fraction=0.5, window=3, stop_training=True)
+    diagnostics = _ScriptedDiagnostics([1.0, 0.9, 0.4, 0.3, 0.2] + [0.1] * 5, callback_after_update=collapse)
+    for _ in range(2):  # the same callbacks, two fresh runs: the second detects (and stops) exactly like the first
+        model = _make(PPO, "CartPole-v1")
+        with pytest.warns(EntropyCollapseWarning, match="timestep 320"):
+            model.learn(10 * ROLLOUT, callback=diagnostics)
+        assert collapse.collapse_timestep == 5 * ROLLOUT and collapse.detector.detected_at == 4
+        assert model.num_timesteps == 5 * ROLLOUT + N_ENVS
+        assert [h.iteration for h in diagnostics.history] == [1, 2, 3, 4, 5]
+    # A continued run keeps the collapse and, with stop_training, stops at its first step
+    model.learn(ROLLOUT, callback=diagnostics, reset_num_timesteps=False)
+    assert collapse.collapsed and model.num_timesteps == 5 * ROLLOUT + 2 * N_ENVS
+
+
+def test_fresh_run_resets_a_reused_diagnostics_callback() -> None:
+    reused = PolicyDiagnosticsCallback(n_states=40, n_entropy_states=10)
+    _make(PPO, "Pendulum-v1", seed=1).learn(3 * ROLLOUT, callback=reused)
+    assert len(reused.history) == 3
+    model = _make(PPO, "Pendulum-v1", seed=2)
+    model.learn(2 * ROLLOUT, callback=reused)
+    fresh = PolicyDiagnosticsCallback(n_states=40, n_entropy_states=10)
+    _make(PPO, "Pendulum-v1", seed=2).learn(2 * ROLLOUT, callback=fresh)
+    # As if new: history, counters, collapse reference and the private generators (same state subsets)
+    assert reused.history == fresh.history and len(fresh.history) == 2
+    assert reused.initial_discretized_entropy == fresh.initial_discretized_entropy is not None
+    # A continued run keeps everything: the history grows, the iteration keeps counting
+    model.learn(ROLLOUT, callback=reused, reset_num_timesteps=False)
+    assert [(h.iteration, h.timesteps) for h in reused.history] == [(1, ROLLOUT), (2, 2 * ROLLOUT), (3, 3 * ROLLOUT)]
+    assert reused.initial_discretized_entropy == fresh.initial_discretized_entropy
+
+
+def test_csv_auto_writes_to_the_logger_folder(tmp_path: Path) -> None:
+    model = _make(A2C, "CartPole-v1")
+    model.set_logger(configure(str(tmp_path / "run"), ["csv"]))
+    diagnostics = PolicyDiagnosticsCallback(csv_path="auto", callback_after_update=EntropyCollapseCallback(csv_path="auto"))
+    stop = StopTrainingOnRewardLowerBound(1e9, n_episodes=2, csv_path="auto")
+    model.learn(2 * ROLLOUT, callback=[diagnostics, stop])
+    assert diagnostics.csv_path == str(tmp_path / "run" / "diagnostics.csv")
+    files = sorted(p.name for p in (tmp_path / "run").iterdir())
+    assert files == ["diagnostics.csv", "entropy_collapse.csv", "progress.csv", "reward_lower_bound.csv"]
+    assert pd.read_csv(tmp_path / "run" / "diagnostics.csv")["iteration"].tolist() == [1, 2]
+    assert pd.read_csv(tmp_path / "run" / "entropy_collapse.csv")["iteration"].tolist() == [1, 2]
+    assert len(pd.read_csv(tmp_path / "run" / "reward_lower_bound.csv")) == len(model.ep_info_buffer) > 0
+    # None (the default): no CSV
+    assert PolicyDiagnosticsCallback().csv_path is None
+    model.set_logger(configure(str(tmp_path / "quiet"), ["csv"]))
+    model.learn(ROLLOUT, callback=[PolicyDiagnosticsCallback(), StopTrainingOnRewardLowerBound(1e9, n_episodes=2)])
+    assert sorted(p.name for p in (tmp_path / "quiet").iterdir()) == ["progress.csv"]
+    # "auto" with a logger that has no folder: an error, not a file somewhere unexpected
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    with pytest.raises(ValueError, match="auto"):
+        model.learn(ROLLOUT, callback=PolicyDiagnosticsCallback(csv_path="auto"))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -385,35 +530,50 @@ def _expected_stop(threshold: float, n: int, horizon: int = 200) -> tuple[int, l
     return None
 
 
-@pytest.mark.parametrize("n_steps", [5, 4])  # step 24 mid-rollout (seen at the next step) / at a rollout's end
+def _scripted_venv() -> DummyVecEnv:
+    return DummyVecEnv(
+        [lambda length=length, r=r: Monitor(_ScriptedReturnEnv(r, length)) for length, r in zip(LENGTHS, RETURNS, strict=True)]
+    )
+
+
+@pytest.mark.parametrize("n_steps", [5, 4])  # step 24 mid-rollout / the last step of rollout 6
 def test_lower_bound_stops_exactly_where_the_formula_says(n_steps: int, tmp_path: Path) -> None:
     threshold, n = 7.0, 4
     expected = _expected_stop(threshold, n)
     assert expected is not None
     step, order = expected
     assert step == 24  # with env 1 before env 0 in the tie at step 15 the rule would fire at step 21
-    venv = DummyVecEnv(
-        [lambda length=length, r=r: Monitor(_ScriptedReturnEnv(r, length)) for length, r in zip(LENGTHS, RETURNS, strict=True)]
-    )
-    model = A2C("MlpPolicy", venv, n_steps=n_steps, seed=0, device="cpu")
+    model = A2C("MlpPolicy", _scripted_venv(), n_steps=n_steps, seed=0, device="cpu")
     stop = StopTrainingOnRewardLowerBound(threshold, n_episodes=n, csv_path=tmp_path / "lb.csv")
     model.learn(1000, callback=stop)
 
     assert stop.reached and stop.threshold_timestep == step * N_ENVS
     assert stop.threshold_iteration == math.ceil(step / n_steps)
     assert stop.lower_bound >= threshold
-    assert model.num_timesteps == (step + 1) * N_ENVS  # stopped at the next env step
+    assert model.num_timesteps == step * N_ENVS  # stopped at that very env step
+    # No train() after the rollout during which the threshold was reached (A2C: one update per train())
+    assert model._n_updates == stop.threshold_iteration - 1
     rows = pd.read_csv(tmp_path / "lb.csv")
     assert rows["episode_return"].tolist() == order  # end order, ties by env index
     assert rows["reached"].tolist() == [0] * (len(order) - 1) + [1]
+    assert rows["timesteps"].iloc[-1] == step * N_ENVS
+
+
+def test_lower_bound_starts_over_in_a_fresh_run() -> None:
+    stop = StopTrainingOnRewardLowerBound(7.0, n_episodes=4)
+    for _ in range(2):  # the same callback, two fresh runs: both stop at step 24
+        model = A2C("MlpPolicy", _scripted_venv(), n_steps=5, seed=0, device="cpu")
+        model.learn(1000, callback=stop)
+        assert stop.reached and stop.threshold_timestep == model.num_timesteps == 24 * N_ENVS
+        assert stop.threshold_iteration == 5
+    # A continued run of a run that reached the threshold stops at its first step
+    model.learn(100, callback=stop, reset_num_timesteps=False)
+    assert model.num_timesteps == 25 * N_ENVS and stop.threshold_timestep == 24 * N_ENVS
 
 
 def test_lower_bound_does_not_stop_below_threshold() -> None:
     assert _expected_stop(10.5, 4) is None
-    venv = DummyVecEnv(
-        [lambda length=length, r=r: Monitor(_ScriptedReturnEnv(r, length)) for length, r in zip(LENGTHS, RETURNS, strict=True)]
-    )
-    model = A2C("MlpPolicy", venv, n_steps=5, seed=0, device="cpu")
+    model = A2C("MlpPolicy", _scripted_venv(), n_steps=5, seed=0, device="cpu")
     stop = StopTrainingOnRewardLowerBound(10.5, n_episodes=4)
     model.learn(100, callback=stop)
     assert not stop.reached and stop.threshold_timestep is None and model.num_timesteps == 100

@@ -67,6 +67,27 @@ def test_near_deterministic_policy_approaches_zero(std: float) -> None:
     assert squashed == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.parametrize("squashed", [False, True])
+def test_point_mass_on_a_bin_edge_is_one_bin(squashed: bool) -> None:
+    # std == 0: the whole mass in the bin [a_i, a_{i+1}) holding the mean, also exactly on an interior edge
+    # (a tiny positive std there is a genuine half-and-half split, log 2); outside the bounds: an end bin
+    edges = bin_edges(-1.0, 1.0, 1000)[0]
+    actions = th.tensor([0.0, float(edges[3]), float(edges[-1]), -1.0, 1.0, -3.0, 3.0, 0.0005], dtype=th.float64)
+    expected_bins = [500, 4, 999, 0, 999, 0, 999, 500]
+    mean = (th.atanh(actions.clamp(-1 + 1e-15, 1 - 1e-15)) if squashed else actions)[None, :]
+    zero = th.zeros_like(mean)
+    probs = gaussian_bin_probabilities(mean, zero, -1.0, 1.0, 1000, squashed=squashed)[0]
+    assert probs.argmax(dim=-1).tolist() == expected_bins
+    assert th.equal(probs.max(dim=-1).values, th.ones(len(actions), dtype=th.float64))
+    assert th.equal(probs.sum(dim=-1), th.ones(len(actions), dtype=th.float64))
+    value = discretized_gaussian_entropy(mean, zero, -1.0, 1.0, 1000, squashed=squashed)
+    assert th.equal(value, th.zeros_like(value)) and not th.signbit(value).any()  # exactly 0 (not -0.0)
+    # A mix of zero and positive std in one batch: only the zero ones are point masses
+    on_edge = th.tensor([[0.0, 0.0]], dtype=th.float64)
+    mixed = discretized_gaussian_entropy(on_edge, th.tensor([[0.0, 1e-9]], dtype=th.float64), -1.0, 1.0, 1000)
+    assert float(mixed[0, 0]) == 0.0 and float(mixed[0, 1]) == pytest.approx(LOG_2, abs=1e-9)
+
+
 @pytest.mark.parametrize("squashed, std, tol", [(False, 1e4, 2e-3), (False, 1e6, 2e-5), (True, 1e5, 1e-3), (True, 1e7, 1e-5)])
 def test_very_wide_distribution_piles_on_the_end_bins(squashed: bool, std: float, tol: float) -> None:
     # Half the mass lands on each end bin (out-of-bounds mass assigned there): entropy -> log(2)
@@ -216,6 +237,31 @@ def test_squashed_gaussian_entropy_matches_numerical_integration() -> None:
         th.tensor([[mu]], dtype=th.float64), th.tensor([[sigma]], dtype=th.float64), 200_000, gen
     )
     assert float(value[0]) == pytest.approx(expected, abs=0.01)
+
+
+def test_squashed_entropy_draws_on_the_generator_device(monkeypatch: pytest.MonkeyPatch) -> None:
+    # On CUDA, th.randn(..., generator=<CPU generator>, device="cuda") raises; emulate that check on CPU
+    # with the "meta" device, which holds shapes but no data
+    real_randn = th.randn
+
+    def strict_randn(
+        *args: object, generator: th.Generator | None = None, device: object = None, **kwargs: object
+    ) -> th.Tensor:
+        if generator is not None and th.device(device or "cpu").type != generator.device.type:
+            raise RuntimeError(f"Expected a '{th.device(device).type}' device type for generator but found 'cpu'")
+        return real_randn(*args, generator=generator, device=device, **kwargs)  # type: ignore[call-overload]
+
+    monkeypatch.setattr(th, "randn", strict_randn)
+    mean, std = th.zeros(4, 2, dtype=th.float64, device="meta"), th.ones(4, 2, dtype=th.float64, device="meta")
+    value = squashed_gaussian_entropy(mean, std, 3, th.Generator().manual_seed(0))
+    assert value.shape == (4,) and value.device.type == "meta"
+    # The draws are the generator's, whatever the device: the CPU result is the formula with those draws
+    mean, std = th.tensor([[0.3, -1.0]], dtype=th.float64), th.tensor([[0.5, 2.0]], dtype=th.float64)
+    value = squashed_gaussian_entropy(mean, std, 5, th.Generator().manual_seed(7))
+    u = mean + std * real_randn((5, 1, 2), generator=th.Generator().manual_seed(7), dtype=th.float64)
+    expected = gaussian_entropy(std) + th.log1p(-th.tanh(u) ** 2).sum(-1).mean(0)
+    assert float(value[0]) == pytest.approx(float(expected[0]), abs=1e-12)
+    assert entropy(GaussianParams(mean.to("meta"), std.to("meta"), squashed=True), 2, th.Generator()).device.type == "meta"
 
 
 # ------------------------------------------------------------------------------------------------

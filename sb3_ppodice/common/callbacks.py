@@ -10,8 +10,8 @@ detection, and the reward lower-bound stopping rule of the step-size study.
 - :class:`StopTrainingOnRewardLowerBound`: stops when ``mean(G) - 3 std(G) / sqrt(n) >= threshold`` over
   the last ``n`` episode returns.
 
-Each can also append its rows to a CSV file (``csv_path``), so that a harness can read them without
-TensorBoard. The maths lives in :mod:`sb3_ppodice.common.distributions`.
+Each can also append its rows to a CSV file (``csv_path``; ``"auto"``: a file in the logger's folder),
+so that a harness can read them without TensorBoard. The maths lives in :mod:`sb3_ppodice.common.distributions`.
 """
 
 import csv
@@ -60,6 +60,8 @@ __all__ = [
 ]
 
 CsvPath = str | os.PathLike[str] | None
+# csv_path value meaning "a file in the logger's folder"
+_AUTO = "auto"
 
 # Replay-buffer states used off-policy when ``n_states`` is None, and the default ``update_freq`` there
 # (an off-policy "update" is one train() call, i.e. every ``train_freq`` steps).
@@ -84,15 +86,35 @@ def _check_real(name: str, value: Any) -> None:
 
 
 class _CsvRows:
-    """Appends rows to a CSV file, writing the header when the file is new or empty."""
+    """
+    Appends rows to a CSV file, writing the header when the file is new or empty.
 
-    def __init__(self, path: CsvPath, fieldnames: Sequence[str]) -> None:
-        self.path = None if path is None else os.fspath(path)
+    :param path: The file; ``"auto"``: ``default_name`` in the logger's folder, resolved by :meth:`open`;
+        None: no file
+    :param fieldnames: The columns
+    :param default_name: File name used with ``path="auto"``
+    """
+
+    def __init__(self, path: CsvPath, fieldnames: Sequence[str], default_name: str) -> None:
+        self.requested = None if path is None else os.fspath(path)
+        self.auto = self.requested == _AUTO
+        self.path = None if self.auto else self.requested
+        self.default_name = default_name
         self.fieldnames = list(fieldnames)
         self._pending: list[dict[str, Any]] = []
 
-    def open(self) -> None:
-        """Create the folder and check that an existing file has the same columns."""
+    def open(self, log_dir: str | None) -> None:
+        """
+        Resolve ``"auto"`` to ``log_dir`` (each ``learn()`` call: a fresh run may log to a new folder),
+        create the folder and check that an existing file has the same columns.
+
+        :param log_dir: The logger's folder (``logger.get_dir()``)
+        """
+        if self.auto:
+            if log_dir is None:
+                raise ValueError('csv_path="auto" writes to the logger\'s folder, but the logger has none: pass a path')
+            self.flush()  # rows queued for a previous folder stay there
+            self.path = os.path.join(log_dir, self.default_name)
         if self.path is None:
             return
         os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
@@ -108,6 +130,7 @@ class _CsvRows:
             self._pending.append({key: ("" if value is None else value) for key, value in row.items()})
 
     def flush(self) -> None:
+        """Write the queued rows."""
         if self.path is None or not self._pending:
             return
         new_file = not os.path.exists(self.path) or os.path.getsize(self.path) == 0
@@ -307,22 +330,53 @@ class PolicyDiagnosticsCallback(EventCallback):
       (clipped to the bounds). Discrete: the categorical entropy, normalised by ``log(n)``;
     - ``diagnostics/log_std_mean``: mean log std of the (pre-squash) Gaussian, per state (under gSDE the
       std of the action, not of the noise matrix);
-    - ``diagnostics/timesteps``, ``diagnostics/iteration``: the update these values describe.
+    - ``diagnostics/timesteps``, ``diagnostics/iteration``, ``diagnostics/n_updates``: the update these
+      values describe (written to every output format, TensorBoard included, so that curves can be
+      realigned; see below).
 
     Timing. SB3 has no hook after ``train()``. At ``_on_rollout_end`` this callback keeps the rollout's
     states, actions and log-probabilities and the old distribution's parameters (the buffer's arrays are
     rebound by ``reset()`` before the next ``_on_rollout_start``), and computes after the update at the
     next ``_on_rollout_start``, or at ``_on_training_end`` for the last update. Update ``k`` (the
     ``train()`` after rollout ``k``, which ended at ``T_k`` timesteps) is recorded with
-    ``diagnostics/timesteps = T_k`` and ``diagnostics/iteration = k``. On-policy, SB3 dumps the logger
-    *before* ``train()``, so its ``train/*`` values of update ``k`` and these ``diagnostics/*`` values
-    both land in the ``progress.csv`` row dumped after rollout ``k + 1`` (``time/total_timesteps =
-    T_{k+1}``, ``time/iterations = k + 1``): the ``train/*`` and ``diagnostics/*`` values of one row
-    describe the same update, one rollout after it. The last update, which SB3 never writes, is written
-    by this callback: at ``_on_training_end`` it dumps the logger (a row without ``time/*`` values). With
-    ``log_interval > 1`` SB3 writes only every ``log_interval``-th row and the logger keeps only the
-    latest values; ``csv_path`` then still gets one row per diagnosed update, with ``timesteps = T_k``.
-    Off-policy, ``T_k`` is the timestep of the ``train()`` call and SB3 dumps at episode ends.
+    ``diagnostics/timesteps = T_k``, ``diagnostics/iteration = k`` and ``diagnostics/n_updates`` (SB3's
+    ``train/n_updates`` after it).
+
+    Where the values land. On-policy, SB3 dumps the logger after collecting a rollout and *before*
+    ``train()``, with ``step = num_timesteps``. Its ``train/*`` values of update ``k`` and these
+    ``diagnostics/*`` values are both recorded between the dump after rollout ``k`` and the one after
+    rollout ``k + 1``, so both land one rollout late, in the dump at ``T_{k+1}``: the ``progress.csv``
+    row with ``time/total_timesteps = T_{k+1}`` (and ``time/iterations = k + 1``), and the TensorBoard
+    event at step ``T_{k+1}``. In one row (or at one TensorBoard step) the ``train/*`` and
+    ``diagnostics/*`` values describe the same update, ``k``. The last update, which SB3 never writes,
+    is written by this callback: at ``_on_training_end`` it dumps the logger with ``step = T_K``, the
+    timestep of that update itself (a ``progress.csv`` row without ``time/*`` values). So:
+
+    - to plot against the timestep of the update a value describes (``train/*`` as well as
+      ``diagnostics/*``), use ``diagnostics/timesteps`` from the same row / TensorBoard step as the x
+      axis, not the dump step; do not shift by a constant ``n_steps * n_envs``, which is wrong for the
+      last point (and for ``log_interval > 1``);
+    - to join a ``progress.csv`` row with SB3's ``train/*``, match ``train/n_updates ==
+      diagnostics/n_updates`` (SB3 keeps ``train/n_updates`` out of TensorBoard, where the shared step
+      of one dump already pairs them);
+    - with ``log_interval > 1`` SB3 dumps only every ``log_interval``-th rollout and the logger keeps only
+      the latest values, so only the update just before each dump is written there; ``csv_path`` still
+      gets one row per diagnosed update, with ``timesteps = T_k``.
+
+    Off-policy, ``T_k`` is the timestep of the ``train()`` call; SB3 dumps at episode ends, at whatever
+    ``num_timesteps`` that is, so ``diagnostics/timesteps`` is again the value to plot against.
+
+    Reuse. A ``learn()`` call that starts a fresh run (``reset_num_timesteps=True``, so
+    ``num_timesteps == 0`` at ``_on_training_start``) resets this callback as if it were new:
+    ``history``, ``last_diagnostics``, ``initial_discretized_entropy`` (the collapse reference, taken again
+    from the new run's first policy), the update and rollout counters and the private random generators;
+    a child :class:`EntropyCollapseCallback` resets its detector too. A continued run
+    (``reset_num_timesteps=False``) keeps all of it: ``history`` grows, ``diagnostics/iteration`` keeps
+    counting rollouts from the start of the run (SB3's ``time/iterations`` restarts at 1 in each
+    ``learn()`` call), the collapse reference stays that of the first policy. An explicit ``csv_path`` is
+    appended to in both cases (a fresh run's rows then start again at small ``timesteps``); with
+    ``csv_path="auto"`` the file follows the logger's folder, which SB3 changes for a fresh run that logs
+    to TensorBoard (``PPO_1``, ``PPO_2``, ...).
 
     Cost: two forward passes of the actor on the states and ``n_states * action_dim * n_bins`` CDF
     evaluations per diagnosed update; the training itself is untouched (subsampling and Monte Carlo use
@@ -336,7 +390,10 @@ class PolicyDiagnosticsCallback(EventCallback):
     :param update_freq: Diagnose every ``update_freq``-th policy update (the first is always diagnosed);
         None: 1 on-policy, 1000 off-policy (where an update is one ``train()`` call, every ``train_freq``)
     :param n_entropy_samples: Monte Carlo draws per state for the entropy of a squashed Gaussian
-    :param csv_path: Append one row per diagnosed update to this CSV file (created with its folder)
+    :param csv_path: Append one row per diagnosed update to this CSV file (created with its folder);
+        ``"auto"``: ``diagnostics.csv`` in the logger's folder (``logger.get_dir()``, resolved at each
+        ``learn()``; SB3's default logger, without ``tensorboard_log`` or ``set_logger``, has a temporary
+        folder: read the resolved path from :attr:`csv_path`); None: no CSV
     :param callback_after_update: Callback run after each diagnosed update, e.g.
         :class:`EntropyCollapseCallback`; it reads ``self.parent.last_diagnostics``. If it returns False,
         training stops at the next environment step.
@@ -369,7 +426,12 @@ class PolicyDiagnosticsCallback(EventCallback):
         self.update_freq = update_freq
         self.n_entropy_samples = n_entropy_samples
         self.seed = seed
-        self._csv = _CsvRows(csv_path, _DIAGNOSTIC_FIELDS)
+        self._csv = _CsvRows(csv_path, _DIAGNOSTIC_FIELDS, "diagnostics.csv")
+        self._continue_training = True
+        self._reset_run()
+
+    def _reset_run(self) -> None:
+        """Forget everything about the previous run (see "Reuse" in the class docstring)."""
         self.last_diagnostics: UpdateDiagnostics | None = None
         self.history: list[UpdateDiagnostics] = []
         # Discretised entropy of the policy before the first update (the reference of EntropyCollapseCallback)
@@ -377,12 +439,12 @@ class PolicyDiagnosticsCallback(EventCallback):
         self._snapshot: _Snapshot | None = None
         self._n_rollouts = 0
         self._n_candidate_updates = 0
-        self._continue_training = True
-        self._np_rng = np.random.default_rng(seed)
-        self._th_rng = th.Generator().manual_seed(seed)
+        self._np_rng = np.random.default_rng(self.seed)
+        self._th_rng = th.Generator().manual_seed(self.seed)
 
     @property
     def csv_path(self) -> str | None:
+        """The CSV file written to (with ``"auto"``: None until the callback is initialised)."""
         return self._csv.path
 
     def _init_callback(self) -> None:
@@ -392,14 +454,15 @@ class PolicyDiagnosticsCallback(EventCallback):
         space = self.model.action_space
         if isinstance(space, spaces.Box) and _box_bounds(space)[0] is None and self.verbose >= 1:
             print(f"{type(self).__name__}: the action space has infinite bounds, no discretised entropy")
-        self._csv.open()
+        self._csv.open(self.logger.get_dir())
 
     def _on_training_start(self) -> None:
-        super()._on_training_start()
         self._continue_training = True
         self._snapshot = None
-        if self.model.num_timesteps == 0:  # a fresh run (reset_num_timesteps=True): count from 1 again
-            self._n_rollouts = self._n_candidate_updates = 0
+        if self.model.num_timesteps == 0:  # a fresh run (reset_num_timesteps=True): start over
+            self._reset_run()
+        # The child last: it may stop a continued run at once (EntropyCollapseCallback)
+        super()._on_training_start()
 
     def _on_step(self) -> bool:
         return self._continue_training
@@ -561,8 +624,8 @@ class PolicyDiagnosticsCallback(EventCallback):
         self.history.append(result)
         for key, value in asdict(result).items():
             if value is not None:
-                exclude = ("tensorboard",) if key in ("timesteps", "iteration", "n_updates") else None
-                self.logger.record(f"diagnostics/{key}", value, exclude=exclude)
+                # timesteps / iteration / n_updates too, in every format: they realign the curves
+                self.logger.record(f"diagnostics/{key}", value)
         self._csv.add(asdict(result))
         self._csv.flush()
         if self.verbose >= 1:
@@ -618,6 +681,14 @@ class EntropyCollapseDetector:
         self.fraction = float(fraction)
         self.window = int(window)
         self.return_threshold = float(return_threshold)
+        self.reset(initial)
+
+    def reset(self, initial: float | None = None) -> None:
+        """
+        Start over, as if new (the parameters are kept).
+
+        :param initial: Initial entropy; None: the first value passed to :meth:`update`
+        """
         self.initial = initial
         self.n_updates = 0
         self.n_below = 0
@@ -656,11 +727,18 @@ class EntropyCollapseCallback(BaseCallback):
 
         PolicyDiagnosticsCallback(callback_after_update=EntropyCollapseCallback(fraction=0.2, window=5))
 
+    Reuse. A fresh run (``reset_num_timesteps=True``, ``num_timesteps == 0`` at ``_on_training_start``)
+    resets the detector, ``collapse_timestep`` and ``collapse_iteration`` (and the parent takes a new
+    initial entropy). A continued run (``reset_num_timesteps=False``) keeps them: the run counts as
+    collapsed once detected, the consecutive count goes on, and with ``stop_training`` a continued run
+    after a detected collapse stops at its first step.
+
     :param fraction: Fraction of the initial discretised entropy, in (0, 1)
     :param window: Number of consecutive diagnosed updates, >= 1
     :param return_threshold: Collapse counts only while the mean return is below this (default: always)
     :param stop_training: Stop training when collapse is detected
-    :param csv_path: Append one row per diagnosed update to this CSV file
+    :param csv_path: Append one row per diagnosed update to this CSV file; ``"auto"``:
+        ``entropy_collapse.csv`` in the logger's folder (see :class:`PolicyDiagnosticsCallback`); None: no CSV
     :param verbose: Verbosity level: 0 no output, 1 a line when collapse is detected
     """
 
@@ -681,6 +759,7 @@ class EntropyCollapseCallback(BaseCallback):
         self._csv = _CsvRows(
             csv_path,
             ["timesteps", "iteration", "discretized_entropy", "initial", "ratio", "mean_return", "n_below", "collapsed"],
+            "entropy_collapse.csv",
         )
 
     @property
@@ -693,7 +772,15 @@ class EntropyCollapseCallback(BaseCallback):
                 f"{type(self).__name__} reads the entropy from a PolicyDiagnosticsCallback: "
                 "pass it as PolicyDiagnosticsCallback(callback_after_update=...)"
             )
-        self._csv.open()
+        self._csv.open(self.logger.get_dir())
+
+    def _on_training_start(self) -> None:
+        assert isinstance(self.parent, PolicyDiagnosticsCallback)
+        if self.model.num_timesteps == 0:  # a fresh run: start over
+            self.detector.reset()
+            self.collapse_timestep = self.collapse_iteration = None
+        elif self.stop_training and self.detector.collapsed:
+            self.parent._continue_training = False  # a continued run after the collapse: stop at once
 
     def _mean_return(self) -> float | None:
         buffer = self.model.ep_info_buffer
@@ -765,16 +852,27 @@ class StopTrainingOnRewardLowerBound(BaseCallback):
     ``threshold_timestep`` / ``threshold_iteration`` (and logged as ``diagnostics/threshold_timestep``
     and ``diagnostics/threshold_iteration``), for "iterations to threshold" plots.
 
-    Returns are read from ``model.ep_info_buffer`` (SB3's ``Monitor`` episodes), which SB3 fills right
-    *after* each ``on_step``: an episode ending at step ``t`` is seen at step ``t + 1`` (or at the end of
-    the rollout), so training stops at the environment step after the one where the threshold was
-    reached; ``threshold_timestep`` is that episode's end. ``threshold_iteration`` is the number of the
-    rollout during which it ended (SB3's ``time/iterations`` on-policy, counted from 1). Once the rule has
-    been met, every later ``on_step`` returns False (a further ``learn()`` call stops at once).
+    Returns are read at each ``on_step`` from the episodes that end at this very step,
+    ``self.locals["infos"][i]["episode"]`` (written by SB3's ``Monitor`` / ``VecMonitor``; the same
+    records SB3 copies into ``model.ep_info_buffer`` just after ``on_step``), taken in env-index order.
+    When the rule is met, ``on_step`` returns False at once: training stops exactly at the environment
+    step where the threshold was reached, before any further ``train()`` (even when that step is the
+    last of a rollout). ``threshold_timestep`` is ``num_timesteps`` at that step (all envs' steps
+    counted, as SB3 does), and ``threshold_iteration`` the number of the rollout during which it happened
+    (SB3's ``time/iterations`` on-policy, counted from 1; off-policy, the number of ``collect_rollouts``
+    calls). Once the rule has been met, every later ``on_step`` returns False (a further ``learn()`` call
+    of the same run stops at its first step).
+
+    Reuse. A fresh run (``reset_num_timesteps=True``, ``num_timesteps == 0`` at ``_on_training_start``)
+    starts over: the returns, the iteration count, ``reached``, ``lower_bound`` and the threshold
+    timestep and iteration are reset. A continued run (``reset_num_timesteps=False``) keeps them: the last
+    ``n_episodes`` returns span the ``learn()`` calls, and a run that reached the threshold stops at once.
 
     :param threshold: Return threshold
     :param n_episodes: Number of most recent episodes, >= 2
-    :param csv_path: Append one row per finished episode to this CSV file
+    :param csv_path: Append one row per finished episode to this CSV file; ``"auto"``:
+        ``reward_lower_bound.csv`` in the logger's folder (see :class:`PolicyDiagnosticsCallback`); None:
+        no CSV
     :param verbose: Verbosity level: 0 no output, 1 a line when the threshold is reached
     """
 
@@ -785,65 +883,58 @@ class StopTrainingOnRewardLowerBound(BaseCallback):
         self.threshold = float(threshold)
         self.n_episodes = int(n_episodes)
         self.returns: deque[float] = deque(maxlen=self.n_episodes)
+        self._csv = _CsvRows(
+            csv_path,
+            ["timesteps", "iteration", "episode_return", "n_returns", "mean", "std", "lower_bound", "reached"],
+            "reward_lower_bound.csv",
+        )
+        self._reset_run()
+
+    def _reset_run(self) -> None:
+        self.returns.clear()
         self.lower_bound = float("nan")
         self.reached = False
         self.threshold_timestep: int | None = None
         self.threshold_iteration: int | None = None
         self._iteration = 0
-        self._last_seen: Any = None
-        self._csv = _CsvRows(
-            csv_path, ["timesteps", "iteration", "episode_return", "n_returns", "mean", "std", "lower_bound", "reached"]
-        )
 
     def _init_callback(self) -> None:
-        self._csv.open()
+        self._csv.open(self.logger.get_dir())
 
     def _on_training_start(self) -> None:
         if self.model.num_timesteps == 0:  # a fresh run (reset_num_timesteps=True)
-            self.returns.clear()
-            self._iteration = 0
-        buffer = self.model.ep_info_buffer
-        self._last_seen = buffer[-1] if buffer else None  # episodes before this learn() call do not count
-        if buffer is not None and buffer.maxlen is not None and self.training_env.num_envs > buffer.maxlen:
-            raise ValueError(f"{type(self).__name__} needs stats_window_size >= n_envs ({self.training_env.num_envs})")
+            self._reset_run()
 
     def _on_rollout_start(self) -> None:
         self._iteration += 1
 
     def _on_step(self) -> bool:
-        # Episodes registered since the last call ended at the previous step
-        self._consume(self.num_timesteps - self.training_env.num_envs)
+        if not self.reached:
+            infos: Sequence[dict[str, Any]] = self.locals.get("infos", ())
+            new = [info["episode"] for info in infos if isinstance(info.get("episode"), Mapping)]
+            self._consume(new, self.num_timesteps)
+            if self.reached:
+                self._csv.flush()
         return not self.reached
 
     def _on_rollout_end(self) -> None:
-        self._consume(self.num_timesteps)
         self._csv.flush()
 
     def _on_training_end(self) -> None:
         self._csv.flush()
 
-    def _new_episodes(self) -> list[dict[str, Any]]:
-        buffer = self.model.ep_info_buffer
-        if not buffer or buffer[-1] is self._last_seen:
-            return []
-        new: list[dict[str, Any]] = []
-        for info in reversed(buffer):  # Monitor makes a new dict per episode: identity marks what was seen
-            if info is self._last_seen:
+    def _consume(self, episodes: Sequence[Mapping[str, Any]], timestep: int) -> None:
+        """Add the returns of ``episodes`` (in this order) and apply the rule after each one."""
+        for episode in episodes:
+            if self.reached:  # later episodes of the stopping step are not used
                 break
-            new.append(info)
-        self._last_seen = buffer[-1]
-        return new[::-1]
-
-    def _consume(self, timestep: int) -> None:
-        new = self._new_episodes()
-        for info in new:
-            self.returns.append(float(info["r"]))
+            self.returns.append(float(episode["r"]))
             n = len(self.returns)
             mean = float(np.mean(self.returns))
             std = float(np.std(self.returns, ddof=1)) if n >= 2 else float("nan")
             if n == self.n_episodes:
                 self.lower_bound = reward_lower_bound(self.returns)
-                if not self.reached and self.lower_bound >= self.threshold:
+                if self.lower_bound >= self.threshold:
                     self.reached = True
                     self.threshold_timestep, self.threshold_iteration = timestep, self._iteration
                     self.logger.record("diagnostics/threshold_timestep", timestep)
@@ -857,7 +948,7 @@ class StopTrainingOnRewardLowerBound(BaseCallback):
                 {
                     "timesteps": timestep,
                     "iteration": self._iteration,
-                    "episode_return": info["r"],
+                    "episode_return": episode["r"],
                     "n_returns": n,
                     "mean": mean,
                     "std": std,
@@ -865,5 +956,5 @@ class StopTrainingOnRewardLowerBound(BaseCallback):
                     "reached": int(self.reached),
                 }
             )
-        if new and not math.isnan(self.lower_bound):
+        if episodes and not math.isnan(self.lower_bound):
             self.logger.record("diagnostics/return_lower_bound", self.lower_bound)

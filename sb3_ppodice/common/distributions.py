@@ -249,12 +249,15 @@ def squashed_gaussian_entropy(
     :param mean: Shape ``(n, d)``
     :param std: Shape ``(n, d)``
     :param n_samples: Monte Carlo draws per state
-    :param generator: Random generator for the draws
-    :return: Shape ``(n,)``
+    :param generator: Random generator for the draws. The draws are made on the generator's device (a
+        plain ``th.Generator()`` is a CPU one) and then moved to ``mean``'s device, so a CPU generator
+        works with CUDA tensors and gives the same draws whatever the device of ``mean``.
+    :return: Shape ``(n,)``, on ``mean``'s device
     """
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
-    eps = th.randn((n_samples, *mean.shape), generator=generator, dtype=mean.dtype, device=mean.device)
+    draw_device = generator.device if generator is not None else mean.device
+    eps = th.randn((n_samples, *mean.shape), generator=generator, dtype=mean.dtype, device=draw_device).to(mean.device)
     u = mean + std * eps
     # log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)), stable for large |u|
     log_det = 2.0 * (math.log(2.0) - u - th.nn.functional.softplus(-2.0 * u))
@@ -372,20 +375,33 @@ def _padded_standard_edges(low: Bounds, high: Bounds, n_bins: int, n_dims: int, 
     return th.cat([-inf, edges, inf], dim=1)
 
 
-def _gaussian_bin_probs_chunk(mean: th.Tensor, inv_scale: th.Tensor, edges: th.Tensor) -> th.Tensor:
+def _gaussian_bin_probs_chunk(mean: th.Tensor, std: th.Tensor, edges: th.Tensor) -> th.Tensor:
+    """
+    Bin masses of ``N(mean, std^2)`` on the padded ``edges`` (shape ``(d, n_bins + 1)``), shape
+    ``(n, d, n_bins)``. A zero std is a point mass: all of it in the bin ``[a_i, a_{i+1})`` holding the
+    mean (an end bin when the mean is outside the bounds), also when the mean lies exactly on an edge.
+    """
     # F(e) = (1 + erf((e - m) / (s sqrt 2))) / 2; erf is several times faster than ndtr here, and the
-    # in-place steps keep to two allocations per chunk
+    # in-place steps keep to two allocations per chunk. The clamp only avoids 0 * inf = NaN at a zero
+    # std, whose rows are replaced below.
     z = edges[None, :, :] - mean[:, :, None]
-    z.mul_(inv_scale[:, :, None]).erf_()
+    z.mul_((_SQRT_HALF / std.clamp_min(1e-300))[:, :, None]).erf_()
     probs = z[..., 1:] - z[..., :-1]
-    return probs.mul_(0.5).clamp_min_(0.0)
+    probs.mul_(0.5).clamp_min_(0.0)
+    point = std == 0.0
+    if point.any():
+        rows, dims = point.nonzero(as_tuple=True)
+        # Number of interior edges <= mean: the index of the bin [a_i, a_{i+1}) holding the mean
+        index = th.searchsorted(edges[dims, 1:-1].contiguous(), mean[rows, dims, None].contiguous(), right=True)
+        probs[rows, dims] = 0.0
+        probs[rows, dims, index.squeeze(-1)] = 1.0
+    return probs
 
 
 def _prepare_gaussian(mean: th.Tensor, std: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     if mean.shape != std.shape or mean.dim() != 2:
         raise ValueError(f"mean and std must both have shape (n, d), got {tuple(mean.shape)} and {tuple(std.shape)}")
-    # A zero std (deterministic action) is the limit of a tiny one: all mass in the mean's bin.
-    return mean.detach().to("cpu", th.float64), std.detach().to("cpu", th.float64).clamp_min(1e-300)
+    return mean.detach().to("cpu", th.float64), std.detach().to("cpu", th.float64)
 
 
 def gaussian_bin_probabilities(
@@ -400,11 +416,13 @@ def gaussian_bin_probabilities(
     :param high: Upper bounds; in ``[-1, 1]`` when ``squashed``
     :param n_bins: Number of bins, >= 2
     :param squashed: Whether the action is ``tanh`` of the Gaussian variable
-    :return: Shape ``(n, d, n_bins)``, float64; each ``(state, dim)`` row sums to 1
+    :return: Shape ``(n, d, n_bins)``, float64; each ``(state, dim)`` row sums to 1. Where ``std`` is 0
+        (a deterministic action) the whole mass is in the bin ``[a_i, a_{i+1})`` holding the mean (the
+        end bins for a mean outside the bounds).
     """
     mean, std = _prepare_gaussian(mean, std)
     edges = _padded_standard_edges(low, high, n_bins, mean.shape[1], squashed)
-    return _gaussian_bin_probs_chunk(mean, _SQRT_HALF / std, edges)
+    return _gaussian_bin_probs_chunk(mean, std, edges)
 
 
 def discretized_gaussian_entropy(
@@ -419,7 +437,8 @@ def discretized_gaussian_entropy(
     Discretised entropy of a clipped (or tanh-squashed) diagonal Gaussian per state and dimension.
 
     Vectorised over states, dimensions and bins, in chunks of states so that the working set stays
-    small (cost is linear in ``n * d * n_bins``). Computed in float64 on the CPU.
+    small (cost is linear in ``n * d * n_bins``). Computed in float64 on the CPU. A zero ``std`` (a
+    deterministic action) gives exactly 0: the whole mass is in one bin, even for a mean on a bin edge.
 
     :param mean: Shape ``(n, d)``
     :param std: Shape ``(n, d)``
@@ -433,11 +452,10 @@ def discretized_gaussian_entropy(
     n, d = mean.shape
     edges = _padded_standard_edges(low, high, n_bins, d, squashed)
     chunk = max(1, _CHUNK_ELEMENTS // (d * (n_bins + 1)))
-    inv_scale = _SQRT_HALF / std
     out = th.empty((n, d), dtype=th.float64)
     for start in range(0, n, chunk):
         stop = min(n, start + chunk)
-        probs = _gaussian_bin_probs_chunk(mean[start:stop], inv_scale[start:stop], edges)
+        probs = _gaussian_bin_probs_chunk(mean[start:stop], std[start:stop], edges)
         # -sum p log p; p = 0 is clamped to 1e-300, which contributes ~1e-297
         out[start:stop] = -(probs * probs.clamp_min(1e-300).log_()).sum(dim=-1)
-    return out
+    return out.add_(0.0)  # -0.0 (a single bin of mass 1) -> 0.0
