@@ -10,7 +10,9 @@ rl-zoo3 has no plugin mechanism, so this module
    the ``paper`` set with ``--conf-set paper``, or the user's ``--conf-file x.yml``) and hands the zoo a Python
    conf module whose ``hyperparams`` mapping loads, validates and resolves that file (the zoo would pass a dotted
    class name to SB3 as a string); a ``.py`` file or a module name given as ``--conf-file`` goes to the zoo
-   unchanged;
+   unchanged. ``--algo`` / ``--env`` are passed on only where given (else the zoo's defaults, ``ppo`` and
+   ``CartPole-v1``, apply on both sides), and abbreviations of the options read here (``--alg``, ``--conf``),
+   which the zoo's parser would accept behind our back, are refused;
 3. runs rl-zoo3's own ``train()`` / ``enjoy()`` with the rest of the command line unchanged.
 
 rl_zoo3 is imported lazily: it is an optional extra (``pip install sb3-ppodice[zoo]``).
@@ -24,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_ppodice.common.config import (
+    ALGORITHMS,
     REQUIRED_KEYS,
     ConfigError,
     hyperparams_path,
@@ -35,6 +38,7 @@ from sb3_ppodice.common.config import (
 
 __all__ = [
     "CONF_MODULE",
+    "UsageError",
     "ZooConf",
     "convert_ppodice_params",
     "main",
@@ -168,32 +172,90 @@ def _install_conf(conf: ZooConf) -> str:
     return CONF_MODULE
 
 
+class UsageError(ValueError):
+    """The ``train`` command line is ambiguous for this wrapper (e.g. an abbreviated option it reads itself)."""
+
+
+# rl-zoo3's own defaults for --algo and --env (used to select our entry when the user gives neither)
+ZOO_DEFAULT_ALGO = "ppo"
+ZOO_DEFAULT_ENV = "CartPole-v1"
+# The option strings this wrapper reads before the zoo: the zoo's parser accepts abbreviations of its own
+_OUR_OPTIONS = ("--algo", "--env", "--conf-file", "-conf", "--conf-set")
+
+
+def _reject_abbreviations(rest: Sequence[str]) -> None:
+    """
+    rl-zoo3's parser accepts unique prefixes of its options (``--alg`` for ``--algo``, ``--conf`` for
+    ``--conf-file``); ours does not, so an abbreviation of an option we read would reach the zoo unseen and be
+    overridden (or override our conf module). Refuse them, with argparse's prefix rule (``-con`` is ``-conf``).
+    """
+    for token in rest:
+        if token == "--":
+            break
+        name = token.split("=", 1)[0]
+        if not name.startswith("-") or name in ("-", "--") or name in _OUR_OPTIONS:
+            continue
+        matches = [option for option in _OUR_OPTIONS if option.startswith(name)]
+        if matches:
+            raise UsageError(
+                f"{token!r} abbreviates {' or '.join(matches)}: sb3-ppodice-zoo reads {', '.join(_OUR_OPTIONS)} itself "
+                "and accepts them only written in full"
+            )
+
+
 def _pre_parser() -> argparse.ArgumentParser:
-    # Only what we need before the zoo parses the rest; the zoo's defaults for --algo and --env.
+    # Only what we need before the zoo parses the rest; None where the user did not give it.
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
-    parser.add_argument("--algo", default="ppo")
-    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--algo", default=None)
+    parser.add_argument("--env", default=None)
     parser.add_argument("-conf", "--conf-file", default=None)
-    parser.add_argument("--conf-set", default="default", choices=("default", "paper"))
+    parser.add_argument("--conf-set", default=None, choices=("default", "paper"))
     return parser
 
 
 def _train_argv(rest: list[str]) -> list[str]:
-    """Build the zoo's ``train`` command line, with our conf module unless the user gave a Python conf."""
+    """
+    Build the zoo's ``train`` command line: the user's arguments (``--algo`` and ``--env`` only where given,
+    the zoo's defaults apply otherwise), with ``--conf-file`` our conf module unless the user gave a Python conf.
+    """
+    _reject_abbreviations(rest)
     args, others = _pre_parser().parse_known_args(rest)
-    argv = [*others, "--algo", args.algo, "--env", args.env]
+    algo: str = ZOO_DEFAULT_ALGO if args.algo is None else args.algo
+    env_id: str = ZOO_DEFAULT_ENV if args.env is None else args.env
+    argv = [
+        *others,
+        *(["--algo", algo] if args.algo is not None else []),
+        *(["--env", env_id] if args.env is not None else []),
+    ]
     conf_file: str | None = args.conf_file
+    if conf_file is not None and args.conf_set is not None:
+        raise UsageError(f"--conf-set {args.conf_set} picks one of our shipped files: give it or --conf-file, not both")
     if conf_file is not None and not conf_file.endswith((".yml", ".yaml")):
         return [*argv, "--conf-file", conf_file]  # a .py file or a module: the zoo's semantics, unchanged
-    path = Path(conf_file) if conf_file is not None else hyperparams_path(args.algo, args.conf_set)
+    if algo not in ALGORITHMS:
+        if conf_file is not None:
+            raise ConfigError(
+                f"sb3-ppodice-zoo validates YAML files for {', '.join(sorted(ALGORITHMS))} only, not for {algo!r}: "
+                "give a Python conf (a .py file or a module) or run rl-zoo3 itself (python -m rl_zoo3.train)",
+                path=conf_file,
+            )
+        if args.conf_set is not None:
+            raise ConfigError(
+                f"no shipped {args.conf_set!r} hyperparameters for {algo!r}", path=hyperparams_path(algo, args.conf_set)
+            )
+        print(f"sb3-ppodice-zoo: no shipped hyperparameters for {algo!r}: rl-zoo3's own are used", file=sys.stderr)
+        return argv
+    path = Path(conf_file) if conf_file is not None else hyperparams_path(algo, args.conf_set or "default")
     if not path.is_file():
         if conf_file is not None:
             raise ConfigError("no such file", path=path)
-        print(f"sb3-ppodice-zoo: no shipped hyperparameters for {args.algo!r}: rl-zoo3's own are used", file=sys.stderr)
+        if args.conf_set is not None:
+            raise ConfigError(f"no shipped {args.conf_set!r} hyperparameters for {algo!r}", path=path)
+        print(f"sb3-ppodice-zoo: no shipped hyperparameters for {algo!r}: rl-zoo3's own are used", file=sys.stderr)
         return argv
-    conf = ZooConf(args.algo, path)
-    selected = conf.select(args.env)
-    print(f"sb3-ppodice-zoo: hyperparameters for {args.algo} on {args.env}: entry {selected!r} of {path}")
+    conf = ZooConf(algo, path)
+    selected = conf.select(env_id)
+    print(f"sb3-ppodice-zoo: hyperparameters for {algo} on {env_id}: entry {selected!r} of {path}")
     return [*argv, "--conf-file", _install_conf(conf)]
 
 
@@ -201,7 +263,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     ``sb3-ppodice-zoo train|enjoy [rl-zoo3 arguments]``.
 
-    Our own option (``train`` only): ``--conf-set {default,paper}`` picks the shipped file set.
+    Our own option (``train`` only): ``--conf-set {default,paper}`` picks the shipped file set. ``train`` reads
+    ``--algo``, ``--env``, ``--conf-file`` / ``-conf`` and ``--conf-set`` before the zoo: they must be written in
+    full (rl-zoo3's abbreviations of them are refused, exit status 2). A YAML ``--conf-file`` is validated for the
+    algorithms of :data:`~sb3_ppodice.common.config.ALGORITHMS` only; for another rl-zoo3 algorithm it is refused
+    (exit status 2): give a Python conf instead.
 
     :param argv: Command line without the program name (default: ``sys.argv[1:]``)
     :return: Exit status
@@ -226,7 +292,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             try:
                 rest = _train_argv(rest)
-            except ConfigError as e:
+            except (ConfigError, UsageError) as e:
                 print(f"sb3-ppodice-zoo: error: {e}", file=sys.stderr)
                 return 2
     saved_argv = sys.argv

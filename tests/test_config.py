@@ -173,6 +173,8 @@ def test_entry_loads_validates_and_constructs(conf_set: str, algo: str, path: Pa
             assert getattr(model, key) == (list(expected) if isinstance(expected, list) else expected), key
         if "learning_rate" in raw:
             assert model.lr_schedule(1.0) == pytest.approx(float(str(raw["learning_rate"]).removeprefix("lin_")))
+        for key, value in raw.get("policy_kwargs", {}).get("optimizer_kwargs", {}).items():
+            assert model.policy.optimizer.defaults[key] == value, key  # e.g. the paper's Adam eps 1e-5
     finally:
         model.get_env().close()
 
@@ -197,6 +199,54 @@ def test_paper_files_share_one_ppo_recipe() -> None:
     assert mujoco["normalize"] is True and mujoco["n_timesteps"] == 1e6
     assert dice["Hopper-v5"]["n_disc_steps"] == 5 and dice["Hopper-v5"]["disc_lr_factor"] == 10.0
     assert ppo["atari"]["n_steps"] * ppo["atari"]["n_envs"] // ppo["atari"]["batch_size"] == 4  # 4 minibatches
+    # the authors' --eps default (Adam eps 1e-5) applies to every entry, Atari included
+    for env in ppo:
+        assert ppo[env]["policy_kwargs"]["optimizer_kwargs"] == {"eps": 1.0e-5}, env
+
+
+PAPER_ENTRIES_IN_DEFAULT_PPODICE = (
+    "HalfCheetah-v5",
+    "Hopper-v5",
+    "Walker2d-v5",
+    "Ant-v5",
+    "Humanoid-v5",
+    "InvertedPendulum-v5",
+    "Swimmer-v5",
+    "atari",
+)
+
+
+@pytest.mark.parametrize("env", PAPER_ENTRIES_IN_DEFAULT_PPODICE)
+def test_default_ppodice_paper_entries_are_the_papers(env: str) -> None:
+    """ppodice.yml's MuJoCo and Atari entries claim the authors' protocol: they are paper/ppodice.yml's, key for key."""
+    default = config.read_hyperparams_file(config.hyperparams_path("ppodice"))
+    paper = config.read_hyperparams_file(config.hyperparams_path("ppodice", "paper"))
+    assert default[env] == paper[env]
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        REPO / "sb3_ppodice" / "hyperparams" / "ppo.yml",
+        REPO / "sb3_ppodice" / "hyperparams" / "ppodice.yml",
+        REPO / "examples" / "zoo_train.sh",
+    ],
+    ids=lambda path: path.name,
+)
+def test_default_ppo_and_ppodice_bases_differ_and_the_paper_set_compares(path: Path) -> None:
+    """The default `--algo ppo` (zoo v4) and `--algo ppodice` (paper) start from different PPO bases: said, with the fix."""
+    text = path.read_text()
+    assert "DIFFERENT PPO bases" in text and "like-for-like" in text, path
+    for algo in ("ppo", "ppodice"):
+        assert re.search(rf"sb3-ppodice-zoo train --algo {algo} --conf-set paper --env Hopper-v5", text), (path, algo)
+
+
+@pytest.mark.parametrize("conf_set, algo, path", [pytest.param(*f, id=f"{f[0]}-{f[1]}") for f in config.shipped_files()])
+def test_files_with_an_atari_entry_say_which_env_ids(conf_set: str, algo: str, path: Path) -> None:
+    if "atari" not in config.read_hyperparams_file(path):
+        pytest.skip("no atari entry")
+    header = path.read_text().split("\n\n", 1)[0]  # the comment block at the top of the file
+    assert "NoFrameskip-v4" in header and "ALE/" in header and "AtariWrapper" in header, path
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -247,6 +297,21 @@ def test_atari_entry_needs_an_atari_env(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as error:
         config.load_hyperparams("ppo", "Acrobot-v1", path)
     assert str(path) in str(error.value) and "Acrobot-v1" in str(error.value) and "default" in str(error.value)
+
+
+def test_atari_env_without_an_atari_entry_is_an_error(tmp_path: Path, fake_atari_id: str) -> None:
+    """rl-zoo3 reads hyperparams_dict["atari"] for an Atari env (a KeyError), never `default`: the same here."""
+    path = _write(tmp_path, "default:\n  policy: MlpPolicy\n  n_timesteps: 10\n")
+    for select in (
+        lambda: config.load_hyperparams("ppo", fake_atari_id, path),
+        lambda: config.make_model("ppo", fake_atari_id, path),
+    ):
+        with pytest.raises(ConfigError, match="'atari'") as error:
+            select()
+        assert str(path) in str(error.value) and fake_atari_id in str(error.value) and error.value.env == fake_atari_id
+    # an exact entry still wins
+    path = _write(tmp_path, f"{fake_atari_id}:\n  policy: CnnPolicy\n  n_timesteps: 10\n", "exact.yml")
+    assert config.load_hyperparams("ppo", fake_atari_id, path)["policy"] == "CnnPolicy"
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -300,6 +365,53 @@ BAD_CONFIGS = {
         "unknown key",
     ),
     "unknown-noise": ("td3", BASE + "  noise_type: gaussian\n  noise_std: 0.1\n", "noise_type", "not one of"),
+    # the zoo imports and calls these names with the YAML kwargs: only classes of the right kind
+    "callback-any-callable": (
+        "ppo",
+        BASE + "  callback:\n    - subprocess.run:\n        args: [touch, /tmp/sb3_ppodice_pwned]\n",
+        "callback",
+        "stable_baselines3.common.callbacks.BaseCallback",
+    ),
+    "callback-a-wrapper": ("ppo", BASE + "  callback: gymnasium.wrappers.TimeLimit\n", "callback", "BaseCallback"),
+    "env-wrapper-function": ("ppo", BASE + "  env_wrapper: os.system\n", "env_wrapper", "gymnasium.core.Wrapper"),
+    "env-wrapper-callback": (
+        "ppo",
+        BASE + "  env_wrapper: [stable_baselines3.common.callbacks.CheckpointCallback]\n",
+        "env_wrapper",
+        "gymnasium.core.Wrapper",
+    ),
+    "vec-env-wrapper-gym-wrapper": (
+        "ppo",
+        BASE + "  vec_env_wrapper: gymnasium.wrappers.TimeLimit\n",
+        "vec_env_wrapper",
+        "VecEnvWrapper",
+    ),
+    "vec-env-wrapper-not-a-class": ("ppo", BASE + "  vec_env_wrapper: builtins.eval\n", "vec_env_wrapper", "VecEnvWrapper"),
+    "callback-unknown-kwarg": (
+        "ppo",
+        BASE
+        + "  callback:\n    - stable_baselines3.common.callbacks.CheckpointCallback: {save_frequency: 10, save_path: x}\n",
+        "callback",
+        "no argument 'save_frequency'",
+    ),
+    "callback-missing-kwarg": (
+        "ppo",
+        BASE + "  callback: stable_baselines3.common.callbacks.CheckpointCallback\n",
+        "callback",
+        "needs the argument(s) 'save_freq', 'save_path'",
+    ),
+    "env-wrapper-env-kwarg": (
+        "ppo",
+        BASE + "  env_wrapper:\n    - gymnasium.wrappers.TimeLimit: {env: CartPole-v1, max_episode_steps: 5}\n",
+        "env_wrapper",
+        "passed by rl-zoo3",
+    ),
+    "wrapper-cannot-import": ("ppo", BASE + "  env_wrapper: no_such_module.Wrapper\n", "env_wrapper", "cannot import"),
+    # `self` is the constructor's instance, not a hyperparameter
+    "self-key": ("ppo", BASE + "  self: 1\n", "self", "unknown key"),
+    "self-key-ppodice": ("ppodice", BASE + "  self: null\n", "self", "unknown key"),
+    "self-policy-kwarg": ("ppo", BASE + "  policy_kwargs:\n    self: 1\n", "policy_kwargs.self", "unknown key"),
+    "self-normalize": ("ppo", BASE + "  normalize:\n    self: 1\n", "normalize.self", "unknown key"),
 }
 
 
@@ -312,6 +424,25 @@ def test_bad_config_names_file_entry_and_key(tmp_path: Path, algo: str, text: st
     assert str(path) in message and "'Pendulum-v1'" in message and f"key {key!r}" in message, message
     assert words in message, message
     assert (error.value.path, error.value.env, error.value.key) == (str(path), "Pendulum-v1", key)
+
+
+def test_wrappers_and_callbacks_of_the_right_kind_load_and_build(tmp_path: Path) -> None:
+    text = BASE + (
+        "  env_wrapper:\n    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 7}\n"
+        "  vec_env_wrapper:\n    - stable_baselines3.common.vec_env.VecFrameStack: {n_stack: 2}\n"
+        "  callback:\n    - stable_baselines3.common.callbacks.CheckpointCallback: {save_freq: 10, save_path: ckpt}\n"
+        "    - stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes:\n        max_episodes: 3\n"
+    )
+    path = _write(tmp_path, text)
+    raw = config.load_hyperparams("ppo", "Pendulum-v1", path)
+    assert raw["callback"][1] == {"stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes": {"max_episodes": 3}}
+    model, settings = config.make_model("ppo", "Pendulum-v1", path, overrides={"n_steps": 64, "batch_size": 64})
+    try:
+        assert model.get_env().observation_space.shape == (6,)  # 2 stacked frames of 3
+        assert settings.callback == raw["callback"]  # left to the caller (the zoo instantiates them)
+        assert model.get_env().envs[0].spec.max_episode_steps == 7
+    finally:
+        model.get_env().close()
 
 
 def test_missing_entry_without_default(tmp_path: Path) -> None:
@@ -408,7 +539,8 @@ def test_lin_schedules_for_our_own_schedulable_keys(monkeypatch: pytest.MonkeyPa
 def test_allowed_keys_follow_the_signature() -> None:
     keys = config.algorithm_keys("ppodice")
     assert {"n_disc_steps", "disc_lr_factor", "divergence", "dice_lambda", "n_steps", "normalize", "n_timesteps"} <= set(keys)
-    assert not {"env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model"} & set(keys)
+    assert not {"self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model"} & set(keys)
+    assert "self" not in config.algorithm_keys("td3")
     assert "buffer_size" in config.algorithm_keys("td3") and "n_disc_steps" not in config.algorithm_keys("ppo")
 
 

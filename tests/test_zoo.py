@@ -22,6 +22,8 @@ from sb3_ppodice.common import config
 
 REPO = Path(__file__).resolve().parents[1]
 QUIET = ["--verbose", "0", "--num-threads", "1"]
+# A tiny run, should a check that must stop the command before training be missing
+TINY = ["-n", "64", "--eval-freq", "-1", "--save-freq", "-1"]
 
 
 def _run_folder(log_folder: Path, algo: str, env_id: str) -> Path:
@@ -260,6 +262,113 @@ def test_bad_conf_fails_before_training(
     assert str(path) in error and "Pendulum-v1" in error, error
     assert key is None or f"key {key!r}" in error, error
     assert not (tmp_path / "logs").exists()  # nothing started
+
+
+def test_a_callback_that_is_not_a_callback_never_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`callback: [{subprocess.run: {args: [...]}}]` would be called by rl-zoo3: refused before the zoo starts."""
+    marker = tmp_path / "pwned"
+    path = tmp_path / "evil.yml"
+    callback = f"  callback:\n    - subprocess.run:\n        args: [touch, {marker}]\n"
+    path.write_text("Pendulum-v1:\n  policy: MlpPolicy\n  n_timesteps: 64\n" + callback)
+    argv = ["train", "--algo", "ppo", "--env", "Pendulum-v1", "--conf-file", str(path), "-f", str(tmp_path / "logs"), *QUIET]
+    assert zoo.main([*argv, *TINY]) == 2
+    error = capsys.readouterr().err
+    assert str(path) in error and "'Pendulum-v1'" in error and "key 'callback'" in error and "BaseCallback" in error, error
+    assert not marker.exists() and not (tmp_path / "logs").exists()
+
+
+ABBREVIATIONS = {
+    "alg": ["--alg", "ppodice"],
+    "al=": ["--al=ppodice"],
+    "en": ["--en", "Pendulum-v1"],
+    "conf": ["--conf", "my.yml"],
+    "conf-f=": ["--conf-f=my.yml"],
+    "-con": ["-con", "my.yml"],
+    "conf-s": ["--conf-s", "paper"],
+}
+
+
+@pytest.mark.parametrize("tokens", ABBREVIATIONS.values(), ids=ABBREVIATIONS.keys())
+def test_abbreviations_of_our_options_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], tokens: list[str]
+) -> None:
+    """rl-zoo3's parser would take `--alg ppodice` as --algo behind our back (and train PPO): refused, exit 2."""
+    with pytest.raises(zoo.UsageError, match="abbreviates"):
+        zoo._train_argv([*tokens, "-n", "10"])
+    assert zoo.main(["train", *tokens, *TINY, "-f", str(tmp_path / "logs"), *QUIET]) == 2
+    assert "abbreviates" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()
+
+
+def test_zoo_options_and_values_that_look_alike_still_pass() -> None:
+    argv = ["--algo", "ppo", "--env", "Pendulum-v1", "--env-kwargs", "g:9.8", "--eval-freq", "-1", "-conf", "m.hyperparams"]
+    expected = ["--env-kwargs", "g:9.8", "--eval-freq", "-1", "--algo", "ppo", "--env", "Pendulum-v1"]
+    assert zoo._train_argv(argv) == [*expected, "--conf-file", "m.hyperparams"]
+
+
+def test_algo_and_env_are_passed_only_when_given(capsys: pytest.CaptureFixture[str]) -> None:
+    # neither given: the zoo's defaults (ppo, CartPole-v1) apply on both sides, nothing is added but our conf
+    assert zoo._train_argv(["-n", "10"]) == ["-n", "10", "--conf-file", zoo.CONF_MODULE]
+    assert "hyperparameters for ppo on CartPole-v1" in capsys.readouterr().out
+    assert zoo._train_argv(["--env", "Pendulum-v1", "-n", "10"]) == [
+        "-n",
+        "10",
+        "--env",
+        "Pendulum-v1",
+        "--conf-file",
+        zoo.CONF_MODULE,
+    ]
+    assert zoo.sys.modules[zoo.CONF_MODULE].hyperparams.algo == "ppo"
+    # repeated: the last one wins, as in the zoo's parser, and only that one is passed on
+    assert zoo._train_argv(["--algo", "ppo", "--algo", "ppodice", "--env", "Pendulum-v1"])[:2] == ["--algo", "ppodice"]
+    assert zoo.sys.modules[zoo.CONF_MODULE].hyperparams.algo == "ppodice"
+
+
+def test_conf_set_and_conf_file_together_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["train", "--algo", "ppo", "--env", "Pendulum-v1", "--conf-set", "paper", "--conf-file", "x.yml"]
+    assert zoo.main([*argv, *TINY, "-f", str(tmp_path / "logs"), *QUIET]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_conf_set_paper_without_a_paper_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`--algo td3 --conf-set paper` would silently train with rl-zoo3's own (v4-less) td3 file."""
+    argv = ["train", "--algo", "td3", "--env", "Hopper-v5", "--conf-set", "paper", "-f", str(tmp_path / "logs")]
+    assert zoo.main([*argv, *TINY, *QUIET]) == 2
+    error = capsys.readouterr().err
+    assert "no shipped 'paper' hyperparameters for 'td3'" in error, error
+
+
+def test_yaml_conf_for_an_algorithm_we_do_not_know(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`--algo tqc --conf-file x.yml`: a clean error (exit 2) naming the file and the algorithm, not a traceback."""
+    path = tmp_path / "tqc.yml"
+    path.write_text("Pendulum-v1:\n  policy: MlpPolicy\n  n_timesteps: 1000\n")
+    argv = ["train", "--algo", "tqc", "--env", "Pendulum-v1", "--conf-file", str(path), "-f", str(tmp_path / "logs")]
+    assert zoo.main([*argv, *TINY, *QUIET]) == 2
+    error = capsys.readouterr().err
+    assert str(path) in error and "'tqc'" in error and "Python conf" in error, error
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.fixture
+def fake_atari_id() -> Any:
+    import gymnasium as gym
+
+    env_id = "Sb3PpodiceFakeAtariZoo-v0"
+    gym.register(env_id, entry_point="ale_py.env:AtariEnv")  # rl-zoo3 and we read the entry point only
+    yield env_id
+    del gym.envs.registry[env_id]
+
+
+def test_atari_env_without_an_atari_entry_fails_before_training(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], fake_atari_id: str
+) -> None:
+    """rl-zoo3 raises KeyError('atari') there rather than use `default`: a clean error naming file and env."""
+    path = tmp_path / "conf.yml"
+    path.write_text("default:\n  policy: MlpPolicy\n  n_timesteps: 1000\n")
+    argv = ["train", "--algo", "ppo", "--env", fake_atari_id, "--conf-file", str(path), "-f", str(tmp_path / "logs")]
+    assert zoo.main([*argv, *QUIET]) == 2
+    error = capsys.readouterr().err
+    assert str(path) in error and fake_atari_id in error and "'atari'" in error, error
 
 
 def test_python_conf_file_goes_to_the_zoo_unchanged() -> None:

@@ -11,6 +11,9 @@ Unlike the zoo, no Python code is accepted in a file: ``policy_kwargs`` and ``no
 with :mod:`importlib` by :func:`resolve_hyperparams`, and ``lin_<value>`` strings denote linear schedules.
 Files are read with ``yaml.safe_load`` only; every entry is checked against the algorithm's ``__init__``
 signature (plus the keys the zoo consumes itself) and an error names the file, the entry and the key.
+The keys whose dotted names rl-zoo3 imports and calls itself (``env_wrapper``, ``vec_env_wrapper``, ``callback``)
+must name a ``gymnasium.Wrapper``, an SB3 ``VecEnvWrapper`` and an SB3 ``BaseCallback`` subclass respectively,
+with kwargs that fit its ``__init__``: never an arbitrary callable.
 
 Public API: :func:`load_hyperparams` (validated, raw), :func:`resolve_hyperparams` (classes and schedules
 resolved), :func:`split_hyperparams`, :func:`make_vec_env_from_hyperparams` and :func:`make_model` (build a
@@ -100,7 +103,7 @@ ZOO_SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std"
 # Constructor arguments rl-zoo3 sets from its command line: a YAML value would clash with them.
 _SET_BY_ZOO = ("env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 # Policy constructor arguments the algorithm passes itself.
-_SET_BY_ALGORITHM = ("self", "observation_space", "action_space", "lr_schedule", "use_sde")
+_SET_BY_ALGORITHM = ("observation_space", "action_space", "lr_schedule", "use_sde")
 _NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 #: Keys every file entry must hold (the zoo reads both).
 REQUIRED_KEYS = ("policy", "n_timesteps")
@@ -265,6 +268,8 @@ def is_atari(env_id: str) -> bool:
 def select_entry(hyperparams_dict: Mapping[str, Any], env_id: str, path: str | Path | None = None) -> str:
     """
     The zoo's selection: the exact env id, else ``atari`` for an Atari env, else ``default``. Never merged.
+    An Atari env with neither its own entry nor an ``atari`` one is an error, as in rl-zoo3 (which raises a
+    ``KeyError`` there rather than use ``default``).
 
     :param hyperparams_dict: The file's entries
     :param env_id: The env id
@@ -273,8 +278,16 @@ def select_entry(hyperparams_dict: Mapping[str, Any], env_id: str, path: str | P
     """
     if env_id in hyperparams_dict:
         return env_id
-    if "atari" in hyperparams_dict and is_atari(env_id):
-        return "atari"
+    if is_atari(env_id):
+        if "atari" in hyperparams_dict:
+            return "atari"
+        # rl-zoo3 reads hyperparams_dict["atari"] for an Atari env without an entry of its own: never `default`
+        raise ConfigError(
+            f"{env_id!r} is an Atari env and the file has neither an entry for it nor an 'atari' entry "
+            f"(rl-zoo3 does not fall back to 'default' for Atari envs; entries: {sorted(hyperparams_dict)})",
+            path=path,
+            env=env_id,
+        )
     if "default" in hyperparams_dict:
         return "default"
     raise ConfigError(
@@ -298,14 +311,17 @@ def get_algorithm_class(algo: str) -> type[BaseAlgorithm]:
 
 
 def _constructor_types(cls: type, exclude: tuple[str, ...]) -> dict[str, Any]:
-    """Parameter name -> annotation (``Any`` where absent) of ``cls.__init__``, without ``exclude`` and ``**kwargs``."""
+    """
+    Parameter name -> annotation (``Any`` where absent) of ``cls.__init__``, without its first parameter (the
+    instance, ``self``), ``exclude``, ``*args`` and ``**kwargs``.
+    """
     init = cls.__init__  # type: ignore[misc]
     try:
         hints = typing.get_type_hints(init)
     except Exception:  # unresolvable forward references: check names only
         hints = {}
     allowed = {}
-    for name, parameter in inspect.signature(init).parameters.items():
+    for name, parameter in list(inspect.signature(init).parameters.items())[1:]:
         if name in exclude or parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD):
             continue
         allowed[name] = hints.get(name, Any)
@@ -494,17 +510,65 @@ def _check_mapping_keys(key: str, value: dict[str, Any], allowed: dict[str, Any]
             _resolve_class(dotted, sub_value, bounds, where)
 
 
+def _wrapper_bases() -> dict[str, tuple[type, str]]:
+    """What each of the zoo's wrapper/callback keys may name: the base class and how rl-zoo3 calls it."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    return {
+        "env_wrapper": (gym.Wrapper, "wrapper_class(env, **kwargs)"),
+        "vec_env_wrapper": (VecEnvWrapper, "wrapper_class(vec_env, **kwargs)"),
+        "callback": (BaseCallback, "callback_class(**kwargs)"),
+    }
+
+
+def _check_wrapper_kwargs(key: str, name: str, cls: type, kwargs: dict[str, Any], where: dict[str, Any]) -> None:
+    """Check a wrapper's or callback's YAML kwargs against its ``__init__`` (names, and that none is missing)."""
+    parameters = list(inspect.signature(cls.__init__).parameters.values())[1:]  # type: ignore[misc]  # without self
+    if key != "callback" and parameters and parameters[0].kind != parameters[0].VAR_POSITIONAL:
+        passed = parameters.pop(0)  # rl-zoo3 passes the env (or the VecEnv) positionally
+        if passed.name in kwargs:
+            raise ConfigError(f"{name}: {passed.name!r} is passed by rl-zoo3 (the env), not in the file", key=key, **where)
+    named = [p for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    names = [p.name for p in named]
+    takes_any = any(p.kind == p.VAR_KEYWORD for p in parameters)
+    unknown = [sub_key for sub_key in kwargs if sub_key not in names]
+    if unknown and not takes_any:
+        raise ConfigError(
+            f"{name} has no argument {', '.join(map(repr, unknown))} (its arguments: {', '.join(names) or 'none'})",
+            key=key,
+            **where,
+        )
+    missing = [p.name for p in named if p.default is p.empty and p.name not in kwargs]
+    if missing:
+        raise ConfigError(f"{name} needs the argument(s) {', '.join(map(repr, missing))}", key=key, **where)
+
+
 def _check_wrappers(key: str, value: Any, where: dict[str, Any]) -> None:
-    names = value if isinstance(value, list) else [] if value is None else [value]
-    for item in names:
+    """
+    ``env_wrapper``, ``vec_env_wrapper`` and ``callback``: rl-zoo3 imports each dotted name and calls it with the
+    YAML kwargs, so each must name a class of the right kind (a ``gymnasium.Wrapper``, an SB3 ``VecEnvWrapper``,
+    an SB3 ``BaseCallback``), not any importable callable, and its kwargs must fit the class's ``__init__``.
+    """
+    base, call = _wrapper_bases()[key]
+    allowed = f"a subclass of {base.__module__}.{base.__qualname__} (rl-zoo3 calls {call})"
+    items = value if isinstance(value, list) else [] if value is None else [value]
+    for item in items:
+        kwargs: dict[str, Any] = {}
         if isinstance(item, dict):
             if len(item) != 1:
                 raise ConfigError("each wrapper/callback with arguments is a one-key mapping name: {kwargs}", key=key, **where)
-            item = next(iter(item))
+            item, kwargs = next(iter(item.items()))
+            kwargs = kwargs or {}
+        if not isinstance(item, str):
+            raise ConfigError(f"expected a dotted class name, got {item!r}: {key} takes {allowed}", key=key, **where)
         try:
-            resolve_dotted_name(item)
+            obj = resolve_dotted_name(item)
         except ImportError as e:
-            raise ConfigError(str(e), key=key, **where) from e
+            raise ConfigError(f"{e}; {key} takes {allowed}", key=key, **where) from e
+        if not (isinstance(obj, type) and issubclass(obj, base)):
+            raise ConfigError(f"{item!r} is not allowed: {key} takes {allowed}", key=key, **where)
+        _check_wrapper_kwargs(key, item, obj, kwargs, where)
 
 
 def _check_key(algo: str, allowed: dict[str, Any], key: str, value: Any, where: dict[str, Any]) -> None:
@@ -556,7 +620,7 @@ def validate_entry(
         policy_keys = _constructor_types(policy_class, _SET_BY_ALGORITHM)
         _check_mapping_keys("policy_kwargs", entry["policy_kwargs"], policy_keys, policy_class.__name__, where)
     if isinstance(entry.get("normalize"), dict):
-        normalize_keys = _constructor_types(VecNormalize, ("self", "venv"))
+        normalize_keys = _constructor_types(VecNormalize, ("venv",))
         _check_mapping_keys("normalize", entry["normalize"], normalize_keys, "VecNormalize", where)
     for key in ("env_wrapper", "vec_env_wrapper", "callback"):
         if key in entry:

@@ -6,6 +6,18 @@
 # rl-zoo3 2.9.2 ships no -v5 MuJoCo entries (`--algo ppo --env Hopper-v5` falls back to its untuned
 # `default:` without VecNormalize). The v5 entries below are the zoo's v4 (or v2) entries translated to v5
 # unchanged: they were tuned by the zoo on v4, not re-tuned on v5 here.
+#
+# PPO vs PPO-DICE on MuJoCo: the default files start from DIFFERENT PPO bases. `--algo ppo` uses ppo.yml (the
+# zoo's v4 recipes: e.g. Hopper 512 steps, 256-256 ReLU, tuned learning rates), `--algo ppodice` uses
+# ppodice.yml (the paper's recipe: 2048 steps, 64-64 tanh, lin_3.0e-4, Adam eps 1e-5), so a difference between
+# the two default runs is not PPO-DICE's alone. For a like-for-like comparison use the paper set for both:
+#   sb3-ppodice-zoo train --algo ppo --conf-set paper --env Hopper-v5
+#   sb3-ppodice-zoo train --algo ppodice --conf-set paper --env Hopper-v5
+#
+# Atari (`atari` block): use the `*NoFrameskip-v4` ids (e.g. PongNoFrameskip-v4), as the paper did: the block's
+# AtariWrapper does the frame skip (4, max-pooled), no-op resets, episodic life, fire reset, 84x84 grey and reward
+# clipping itself. ale-py's `ALE/*-v5` ids (e.g. ALE/Pong-v5) build frameskip=4 and sticky actions (p=0.25) into
+# the env, so AtariWrapper would skip 4 more frames (16 per action): not the paper's setting.
 
 # source: rl-zoo3 2.9.2 hyperparams/ppo.yml `default` (untuned)
 default:

@@ -5,6 +5,19 @@
 # script, in SB3 terms; see paper/ppodice.yml); elsewhere from the zoo's PPO entry for that env (as in ppo.yml).
 # The PPO-DICE keys are explicit, at the paper's values (the `default` block's anchor), in every entry.
 # None of these has been tuned for PPO-DICE here yet.
+# The MuJoCo v5 and `atari` entries are the paper's (identical to paper/ppodice.yml; a test checks it).
+#
+# PPO vs PPO-DICE on MuJoCo: the default files start from DIFFERENT PPO bases. `--algo ppo` uses ppo.yml (the
+# zoo's v4 recipes: e.g. Hopper 512 steps, 256-256 ReLU, tuned learning rates), `--algo ppodice` uses
+# ppodice.yml (the paper's recipe: 2048 steps, 64-64 tanh, lin_3.0e-4, Adam eps 1e-5), so a difference between
+# the two default runs is not PPO-DICE's alone. For a like-for-like comparison use the paper set for both:
+#   sb3-ppodice-zoo train --algo ppo --conf-set paper --env Hopper-v5
+#   sb3-ppodice-zoo train --algo ppodice --conf-set paper --env Hopper-v5
+#
+# Atari (`atari` block): use the `*NoFrameskip-v4` ids (e.g. PongNoFrameskip-v4), as the paper did: the block's
+# AtariWrapper does the frame skip (4, max-pooled), no-op resets, episodic life, fire reset, 84x84 grey and reward
+# clipping itself. ale-py's `ALE/*-v5` ids (e.g. ALE/Pong-v5) build frameskip=4 and sticky actions (p=0.25) into
+# the env, so AtariWrapper would skip 4 more frames (16 per action): not the paper's setting.
 
 # source: paper values for the PPO-DICE keys (paper Sec. 7, Algorithm 1; see ALGORITHM.md) on the zoo's
 # untuned PPO `default`
@@ -23,7 +36,8 @@ default: &dice-paper
   disc_max_grad_norm: 0.5
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
 
-# source: paper Atari table and the authors' Atari script (PPO part in SB3 terms) + the PPO-DICE keys
+# source: paper Atari table and the authors' Atari script (PPO part in SB3 terms) + the PPO-DICE keys, as
+# paper/ppodice.yml `atari` (identical, a test checks it)
 atari:
   <<: *dice-paper
   env_wrapper:
@@ -42,6 +56,9 @@ atari:
   gamma: 0.99
   gae_lambda: 0.95
   max_grad_norm: 0.5
+  policy_kwargs:
+    optimizer_kwargs:
+      eps: 1.0e-5  # the authors' --eps default 1e-5 (Adam), Atari included
 
 # === Classic control and Box2D: the zoo's PPO entry + the PPO-DICE keys ===
 
@@ -145,7 +162,8 @@ LunarLanderContinuous-v3:
 
 # === MuJoCo v5: the paper's PPO recipe (the authors' MuJoCo script, SB3 terms) + the PPO-DICE keys ===
 
-# source: the authors' MuJoCo script (Kostrikov's defaults, paper protocol) + the PPO-DICE keys; paper ran v2
+# source: the authors' MuJoCo script (Kostrikov's defaults, paper protocol) + the PPO-DICE keys, copied from
+# paper/ppodice.yml `default` (identical, a test checks it); paper ran v2
 HalfCheetah-v5: &paper-mujoco
   <<: *dice-paper
   normalize: true
@@ -162,6 +180,16 @@ HalfCheetah-v5: &paper-mujoco
   gamma: 0.99
   gae_lambda: 0.95
   max_grad_norm: 0.5
+  normalize_advantage: true  # deviation: SB3 normalises per minibatch, the authors over the whole rollout
+  policy_kwargs:  # Kostrikov's MLPBase: separate 64-64 tanh actor and critic, orthogonal init, Adam eps 1e-5
+    net_arch:
+      pi: [64, 64]
+      vf: [64, 64]
+    activation_fn: torch.nn.Tanh
+    ortho_init: true
+    log_std_init: 0.0
+    optimizer_kwargs:
+      eps: 1.0e-5
 
 # source: as HalfCheetah-v5 (the authors' MuJoCo script + the PPO-DICE keys); paper ran v2
 Hopper-v5:

@@ -8,6 +8,11 @@
 # MuJoCo: the authors' script (Kostrikov's pytorch-a2c-ppo-acktr-gail defaults), 1M steps.
 # Atari: the paper's Atari table / the authors' Atari script, 10M steps.
 # Envs the paper did not run get its MuJoCo recipe unchanged (said on each entry).
+#
+# Atari (`atari` block): use the `*NoFrameskip-v4` ids (e.g. PongNoFrameskip-v4), as the paper did: the block's
+# AtariWrapper does the frame skip (4, max-pooled), no-op resets, episodic life, fire reset, 84x84 grey and reward
+# clipping itself. ale-py's `ALE/*-v5` ids (e.g. ALE/Pong-v5) build frameskip=4 and sticky actions (p=0.25) into
+# the env, so AtariWrapper would skip 4 more frames (16 per action): not the paper's setting.
 
 # source: the authors' MuJoCo script as it ran (facebookresearch/ppo-dice, Kostrikov's defaults), SB3 terms
 default: &paper-mujoco
@@ -65,6 +70,9 @@ atari:
   gamma: 0.99
   gae_lambda: 0.95
   max_grad_norm: 0.5
+  policy_kwargs:
+    optimizer_kwargs:
+      eps: 1.0e-5  # the authors' --eps default 1e-5 (Adam) applies to Atari too
   divergence: kl  # Donsker-Varadhan KL, the paper's choice
   dice_lambda: adaptive  # per minibatch, the lambda_quantile of |A_hat|
   lambda_quantile: 0.9
