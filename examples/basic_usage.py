@@ -20,7 +20,8 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(1)
 
-    hyperparams = dict(n_steps=1024, gae_lambda=0.95, gamma=0.9, n_epochs=10, learning_rate=1e-3, use_sde=True, sde_sample_freq=4)
+    # the zoo's Pendulum-v1 PPO settings (one env)
+    hyperparams = dict(n_steps=1024, gae_lambda=0.95, gamma=0.9, n_epochs=10, learning_rate=1e-3, use_sde=True)
     for algo in (PPO, PPODICE):
         model = algo("MlpPolicy", args.env, seed=args.seed, verbose=0, **hyperparams)
         model.learn(args.steps)

@@ -239,6 +239,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_evaluate_command(subparsers: Any) -> None:
+    """
+    Register ``sb3-ppodice evaluate`` (see ``sb3_ppodice.experiments.cli.COMMANDS``).
+
+    :param subparsers: The top-level parser's subparsers
+    """
+    parser = subparsers.add_parser("evaluate", help="deterministic evaluation with the solved verdict", description=__doc__)
+    add_arguments(parser).set_defaults(handler=run)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m sb3_ppodice.evaluate``"""
     parser = add_arguments(argparse.ArgumentParser(prog="sb3-ppodice evaluate", description=__doc__.split("\n\n")[0]))

@@ -549,3 +549,11 @@ def test_shipped_yaml_is_plain_data() -> None:
         text = path.read_text()
         assert "!!python" not in text and "dict(" not in text, path
         yaml.safe_load(text)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ppodice", "td3"])
+def test_lin_schedules_resolve_for_every_algorithm(algo):
+    """PPO's signature has a forward reference that defeats get_type_hints as a whole; schedules must still resolve."""
+    resolved = config.resolve_hyperparams(algo, {"learning_rate": "lin_1.0e-3"})
+    assert callable(resolved["learning_rate"])
+    assert resolved["learning_rate"](0.5) == pytest.approx(5e-4)

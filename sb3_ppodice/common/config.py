@@ -318,14 +318,26 @@ def _constructor_types(cls: type, exclude: tuple[str, ...]) -> dict[str, Any]:
     init = cls.__init__  # type: ignore[misc]
     try:
         hints = typing.get_type_hints(init)
-    except Exception:  # unresolvable forward references: check names only
+    except Exception:  # one unresolvable forward reference: resolve the parameters one by one
         hints = {}
+        for name, annotation in getattr(init, "__annotations__", {}).items():
+            try:
+                hints[name] = typing.get_type_hints(_Annotated(annotation), getattr(init, "__globals__", None))["x"]
+            except Exception:
+                continue
     allowed = {}
     for name, parameter in list(inspect.signature(init).parameters.items())[1:]:
         if name in exclude or parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD):
             continue
         allowed[name] = hints.get(name, Any)
     return allowed
+
+
+class _Annotated:
+    """A stand-in object with a single annotation ``x``, to resolve one annotation with ``typing.get_type_hints``."""
+
+    def __init__(self, annotation: Any) -> None:
+        self.__annotations__ = {"x": annotation}
 
 
 def algorithm_keys(algo: str) -> dict[str, Any]:

@@ -1,0 +1,12 @@
+"""
+The comparison harness: resumable sweeps of PPODICE vs PPO / TD3 (and any SB3 algorithm), with statistics,
+plots and a report. Local subprocesses by default, Ray for clusters. The algorithm package never imports it.
+
+Modules: :mod:`.spec` (sweep spec -> runs), :mod:`.train` (``train_one``), :mod:`.runner` (local executor),
+:mod:`.ray_executor`, :mod:`.collect` (run folders -> tables), :mod:`.metrics` and :mod:`.stats` (pure
+functions), :mod:`.analysis`, :mod:`.plots` (functions taking an ``ax``), :mod:`.report`, :mod:`.cli`.
+"""
+
+from sb3_ppodice.experiments.spec import EvalSpec, RunSpec, SpecError, SweepSpec, expand, load_spec, parse_spec
+
+__all__ = ["EvalSpec", "RunSpec", "SpecError", "SweepSpec", "expand", "load_spec", "parse_spec"]

@@ -1,0 +1,266 @@
+"""
+Per-configuration and per-algorithm tables from the runs table (pure functions over DataFrames):
+group statistics, the best configuration per algorithm and env, the pre-declared family of comparisons
+(each algorithm's best configuration against the baseline's, per env; Holm within that family only), the
+reliability ranking, normalised-score aggregates, and plain-language answers.
+
+Caveat (stated in the report): the best configuration is chosen on the same seeds that are then compared,
+which favours algorithms with larger grids; a held-out set of seeds removes that bias.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sb3_ppodice.experiments import stats
+from sb3_ppodice.experiments.spec import smallest_p_value
+
+__all__ = ["answers", "best_configs", "comparison_table", "group_table", "normalized_aggregate", "reliability_ranking"]
+
+GROUP_KEYS = ["algo", "env_id", "config_hash"]
+
+
+def _rng(seed: int, *key: Any) -> np.random.Generator:
+    """A generator fixed by the sweep's bootstrap seed and the group's identity (independent of table order)."""
+    return np.random.default_rng([seed, zlib.crc32("/".join(map(str, key)).encode())])
+
+
+def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """
+    One row per (algorithm, env, configuration): counts, across-seed statistics and interval estimates.
+
+    :param runs: The runs table (``collect``)
+    :param n_resamples: Bootstrap resamples
+    :param seed: Bootstrap seed
+    :return: The table (sorted by env, algorithm, configuration)
+    """
+    rows = []
+    hp_columns = [column for column in runs.columns if column.startswith("hp.")]
+    for (algo, env_id, config_hash), group in runs.groupby(GROUP_KEYS, sort=True):
+        ok = group[group["status"] == "ok"]
+        row: dict[str, Any] = {"algo": algo, "env_id": env_id, "config_hash": config_hash, "config": group["config"].iloc[0]}
+        row.update({column: group[column].iloc[0] for column in hp_columns})
+        row.update(n_runs=len(group), n_ok=len(ok), n_failed=int((group["status"] == "failed").sum()))
+        for metric, prefix in (("final_eval_return", "eval"), ("final_train_reward", "train")):
+            values = ok[metric].to_numpy(dtype=float) if metric in ok else np.zeros(0)
+            summary = stats.seed_summary(values)
+            row.update({f"{prefix}_{name}": summary[name] for name in ("mean", "std", "sem", "cv", "cv_flag")})
+            point, (low, high) = stats.bootstrap_ci(
+                values, stats.iqm, n_resamples, rng=_rng(seed, algo, env_id, config_hash, metric)
+            )
+            row.update({f"{prefix}_iqm": point, f"{prefix}_iqm_low": low, f"{prefix}_iqm_high": high})
+        for metric in (
+            "t80",
+            "smoothness_std",
+            "smoothness_detrended",
+            "auc_train",
+            "auc_eval",
+            "normalized_final_eval",
+            "wall_time_s",
+        ):
+            values = ok[metric].to_numpy(dtype=float) if metric in ok else np.zeros(0)
+            row[f"{metric}_median" if metric == "t80" else f"{metric}_mean"] = (
+                float(np.nanmedian(values) if metric == "t80" else np.nanmean(values))
+                if np.isfinite(values).any()
+                else float("nan")
+            )
+        if "threshold_reached" in ok and len(ok) and ok["threshold_reached"].notna().all():
+            median, _ = stats.censored_median(ok["time_to_threshold"], ok["threshold_reached"].astype(bool))
+            row.update(
+                threshold=float(ok["threshold"].iloc[0]),
+                threshold_reached=int(ok["threshold_reached"].sum()),
+                time_to_threshold_median=median,
+            )
+        else:
+            row.update(threshold=float("nan"), threshold_reached=0, time_to_threshold_median=float("nan"))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def best_configs(groups: pd.DataFrame, metric: str = "final_eval_return") -> pd.DataFrame:
+    """
+    Per (algorithm, env): the configuration with the highest across-seed mean of ``metric`` (ties: lower std,
+    then configuration hash). Groups without a finished run are not eligible.
+
+    :param groups: From :func:`group_table`
+    :param metric: ``final_eval_return`` or ``final_train_reward``
+    :return: The chosen rows of ``groups``
+    """
+    prefix = "eval" if metric == "final_eval_return" else "train"
+    eligible = groups[groups["n_ok"] > 0].copy()
+    if eligible.empty:
+        return eligible
+    eligible["_std"] = eligible[f"{prefix}_std"].fillna(np.inf)
+    eligible = eligible.sort_values(
+        ["env_id", "algo", f"{prefix}_mean", "_std", "config_hash"], ascending=[True, True, False, True, True]
+    )
+    return eligible.groupby(["env_id", "algo"], sort=True).head(1).drop(columns="_std").reset_index(drop=True)
+
+
+def _values(runs: pd.DataFrame, algo: str, env_id: str, config_hash: str, metric: str) -> np.ndarray:
+    mask = (
+        (runs["algo"] == algo) & (runs["env_id"] == env_id) & (runs["config_hash"] == config_hash) & (runs["status"] == "ok")
+    )
+    return runs.loc[mask, metric].to_numpy(dtype=float)
+
+
+def comparison_table(
+    runs: pd.DataFrame,
+    best: pd.DataFrame,
+    baseline: str,
+    metric: str = "final_eval_return",
+    n_resamples: int = 2000,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """
+    The pre-declared family: per env, each other algorithm's best configuration against the baseline's best.
+    Effect sizes first, then Mann-Whitney U and Welch t; Holm within this family (separately per test).
+
+    :param runs: The runs table
+    :param best: From :func:`best_configs`
+    :param baseline: The baseline algorithm (``ppodice`` by default in a spec)
+    :param metric: The compared per-run metric
+    :param n_resamples: Bootstrap resamples
+    :param seed: Bootstrap seed
+    :return: One row per comparison
+    """
+    rows = []
+    for env_id, chosen in best.groupby("env_id", sort=True):
+        base = chosen[chosen["algo"] == baseline]
+        if base.empty:
+            continue
+        b = _values(runs, baseline, env_id, base["config_hash"].iloc[0], metric)
+        for _, other in chosen[chosen["algo"] != baseline].iterrows():
+            a = _values(runs, other["algo"], env_id, other["config_hash"], metric)
+            result = stats.compare(a, b, n_resamples=n_resamples, rng=_rng(seed, "compare", env_id, other["algo"]))
+            row = {
+                "env_id": env_id,
+                "algo": other["algo"],
+                "config": other["config"],
+                "baseline": baseline,
+                "baseline_config": base["config"].iloc[0],
+            }
+            row.update(result._asdict())
+            row["smallest_possible_p"] = smallest_p_value(len(a), len(b)) if len(a) and len(b) else float("nan")
+            rows.append(row)
+    table = pd.DataFrame(rows)
+    if len(table):
+        table["mann_whitney_p_holm"] = stats.holm(table["mann_whitney_p"])
+        table["welch_p_holm"] = stats.holm(table["welch_p"])
+    return table
+
+
+def reliability_ranking(groups: pd.DataFrame, best: pd.DataFrame) -> pd.DataFrame:
+    """
+    Per env, the algorithms at their best configuration ranked three ways: final reward (IQM of the final
+    evaluation, higher first), reliability (more seeds reaching the threshold, then lower across-seed std of
+    the final evaluation), speed (lower median T80; runs that never improved rank last).
+
+    :param groups: From :func:`group_table`
+    :param best: From :func:`best_configs`
+    :return: One row per (env, algorithm) with ``rank_final``, ``rank_reliability``, ``rank_speed``
+    """
+    if best.empty:
+        return best
+    table = best.copy()
+    table["reached_fraction"] = table["threshold_reached"] / table["n_ok"].clip(lower=1)
+    parts = []
+    for _, part in table.groupby("env_id", sort=True):
+        part = part.copy()
+        part["rank_final"] = part["eval_iqm"].rank(ascending=False, method="min", na_option="bottom").astype(int)
+        reliability = list(zip(-part["reached_fraction"].fillna(0), part["eval_std"].fillna(np.inf)))
+        order = sorted(range(len(part)), key=lambda i: reliability[i])
+        ranks = np.empty(len(part), dtype=int)
+        for rank, index in enumerate(order, start=1):
+            ranks[index] = rank
+        part["rank_reliability"] = ranks
+        part["rank_speed"] = part["t80_median"].rank(ascending=True, method="min", na_option="bottom").astype(int)
+        parts.append(part)
+    columns = [
+        "env_id",
+        "algo",
+        "config",
+        "n_ok",
+        "eval_iqm",
+        "eval_iqm_low",
+        "eval_iqm_high",
+        "eval_mean",
+        "eval_std",
+        "eval_cv",
+    ]
+    columns += ["reached_fraction", "t80_median", "rank_final", "rank_reliability", "rank_speed"]
+    return pd.concat(parts, ignore_index=True)[columns]
+
+
+def normalized_aggregate(runs: pd.DataFrame, best: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """
+    Per algorithm, across envs: IQM of normalised final evaluation returns at each env's best configuration,
+    with a stratified bootstrap 95 % CI (strata = envs). Only envs with a reference score count.
+
+    :param runs: The runs table
+    :param best: From :func:`best_configs`
+    :param n_resamples: Bootstrap resamples
+    :param seed: Bootstrap seed
+    :return: One row per algorithm
+    """
+    rows = []
+    for algo, chosen in best.groupby("algo", sort=True):
+        strata = [_values(runs, algo, row.env_id, row.config_hash, "normalized_final_eval") for row in chosen.itertuples()]
+        strata = [values[np.isfinite(values)] for values in strata]
+        strata = [values for values in strata if values.size]
+        if not strata:
+            continue
+        point, (low, high) = stats.stratified_bootstrap_ci(strata, stats.iqm, n_resamples, rng=_rng(seed, "aggregate", algo))
+        rows.append({"algo": algo, "n_envs": len(strata), "normalized_iqm": point, "low": low, "high": high})
+    return pd.DataFrame(rows)
+
+
+def _fmt(value: float) -> str:
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}"
+
+
+def answers(ranking: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
+    """
+    Plain-language answers per env: which algorithm has the best final reward, converges most reliably, fastest,
+    and whether the data can tell them apart.
+
+    :param ranking: From :func:`reliability_ranking`
+    :param comparisons: From :func:`comparison_table`
+    :return: One sentence block per env
+    """
+    lines = []
+    for env_id, part in ranking.groupby("env_id", sort=True):
+        final = part.sort_values("rank_final").iloc[0]
+        reliable = part.sort_values("rank_reliability").iloc[0]
+        fastest = part.sort_values("rank_speed").iloc[0]
+        text = (
+            f"**{env_id}**: best final reward: {final['algo']} (IQM {_fmt(final['eval_iqm'])}, 95 % CI "
+            f"[{_fmt(final['eval_iqm_low'])}, {_fmt(final['eval_iqm_high'])}], {final['config']}); "
+            f"most reliable: {reliable['algo']} ({reliable['reached_fraction']:.0%} of seeds reached the threshold, "
+            f"across-seed std {_fmt(reliable['eval_std'])}); "
+            f"fastest: {fastest['algo']} (median T80 {_fmt(fastest['t80_median'])} steps)."
+        )
+        if len(part) > 1:
+            others = part[part["algo"] != final["algo"]]
+            overlap = bool((others["eval_iqm_high"] >= final["eval_iqm_low"]).any())
+            if overlap:
+                text += " The IQM intervals overlap: at this seed count the final rewards are not clearly separated."
+        rows = comparisons[comparisons["env_id"] == env_id] if len(comparisons) else comparisons
+        if len(rows):
+            significant = rows[rows["mann_whitney_p_holm"] < 0.05]
+            floor = float(rows["smallest_possible_p"].min())
+            text += f" Significant differences against {rows['baseline'].iloc[0]} (Holm-adjusted Mann-Whitney p < 0.05): " + (
+                ", ".join(significant["algo"]) if len(significant) else "none"
+            )
+            if floor * len(comparisons) >= 0.05:
+                text += f" (with these seeds no p-value can go below {floor:.3g} before correction)"
+            text += "."
+        lines.append(text)
+    return lines

@@ -1,0 +1,175 @@
+"""
+The ``sb3-ppodice`` command line. Only this module touches argv and chooses folders.
+
+``sb3-ppodice sweep run SPEC [--workers N] [--executor local|ray] [--address ADDR] [--out DIR] [--dry-run]
+[--retry-failed] [--set [ALGO.]KEY=VALUE ...]`` and ``sb3-ppodice sweep report DIR``; also runnable as
+``python -m sb3_ppodice.experiments.cli ...``. Subcommands register through ``add_*_commands(subparsers)``
+functions, so later commands (e.g. ``evaluate``) plug into :func:`build_parser` the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from sb3_ppodice.evaluate import add_evaluate_command
+
+__all__ = ["COMMANDS", "add_sweep_commands", "build_parser", "main"]
+
+EXIT_USAGE = 2
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def _sweep_run(args: argparse.Namespace) -> int:
+    from sb3_ppodice.experiments import runner
+    from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, plan_summary
+
+    try:
+        spec = load_spec(args.spec)
+        runs = expand(spec, parse_overrides(args.set or [], spec))
+    except SpecError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    out_dir = Path(args.out) if args.out else Path("runs") / spec.name
+    workers = args.workers or os.cpu_count() or 1
+    if args.dry_run:
+        counts = runner.sweep_status(runs, out_dir) if out_dir.is_dir() else {"ok": 0, "failed": 0}
+        failed = 0 if args.retry_failed else counts["failed"]
+        print(plan_summary(spec, runs, workers, finished=counts["ok"], failed=failed))
+        print(f"  output folder: {out_dir} (nothing was written: dry run)")
+        return 0
+    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "sb3-ppodice"
+    settings = {
+        key: value
+        for key, value in spec.to_dict().items()
+        if key in ("name", "thresholds", "comparisons", "bootstrap", "envs", "seeds")
+    }
+    plan = {"spec_text": Path(args.spec).read_text(), "command": command, "settings": settings}
+    print(plan_summary(spec, runs, workers), file=sys.stderr)
+    try:
+        if args.executor == "ray":
+            from sb3_ppodice.experiments.ray_executor import run_sweep_ray
+
+            outcome = run_sweep_ray(
+                runs,
+                out_dir,
+                address=args.address,
+                workers=args.workers,
+                retry_failed=args.retry_failed,
+                num_cpus=args.cpus_per_run,
+                max_retries=args.max_retries,
+                return_files=args.return_files,
+                progress=not args.quiet,
+                command_line=command,
+                plan=plan,
+            )
+        else:
+            outcome = runner.run_sweep(
+                runs, out_dir, workers, args.retry_failed, progress=not args.quiet, command_line=command, plan=plan
+            )
+    except (runner.SweepBusy, RuntimeError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    print(
+        f"sweep {spec.name!r} in {out_dir}: {len(outcome.ok)} ok, {len(outcome.failed)} failed, "
+        f"{len(outcome.skipped)} already finished (skipped), {len(outcome.kept_failed)} failed before (kept"
+        f"{'; rerun them with --retry-failed' if outcome.kept_failed else ''})"
+        + (" -- interrupted: unfinished runs rerun next time" if outcome.interrupted else "")
+    )
+    for run_id in outcome.failed + outcome.kept_failed:
+        result = runner.read_json(out_dir / run_id / runner.RESULT_NAME) or {}
+        print(f"  FAILED {run_id}: {result.get('error')}")
+    if not args.no_report and not outcome.interrupted:
+        from sb3_ppodice.experiments.report import build_report
+
+        files = build_report(out_dir)
+        print(f"report: {files.markdown} and {files.html}")
+    return outcome.exit_code
+
+
+def _sweep_report(args: argparse.Namespace) -> int:
+    from sb3_ppodice.experiments.report import build_report
+
+    folder = Path(args.dir)
+    try:
+        files = build_report(folder, n_resamples=args.n_resamples)
+    except FileNotFoundError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"{files.n_runs} runs ({', '.join(f'{k} {v}' for k, v in files.status.items())}): {files.markdown}, {files.html}")
+    return 0
+
+
+def add_sweep_commands(subparsers: Any) -> None:
+    """
+    Register ``sweep run`` and ``sweep report``.
+
+    :param subparsers: The top-level parser's subparsers
+    """
+    sweep = subparsers.add_parser("sweep", help="run and report comparison sweeps", description="Comparison sweeps.")
+    commands = sweep.add_subparsers(dest="sweep_command", required=True, metavar="{run,report}")
+
+    run = commands.add_parser(
+        "run", help="run a sweep spec (resumable)", description="Run a sweep: finished runs are skipped."
+    )
+    run.add_argument("spec", help="sweep spec YAML file (e.g. sweeps/quick.yml)")
+    run.add_argument("--workers", type=_positive_int, default=None, help="concurrent runs (default: number of cores)")
+    run.add_argument("--executor", choices=("local", "ray"), default="local", help="local subprocesses or Ray tasks")
+    run.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else a local Ray)")
+    run.add_argument("--cpus-per-run", type=float, default=1.0, help="Ray: CPUs reserved per run")
+    run.add_argument("--max-retries", type=int, default=3, help="Ray: retries of a task whose worker died")
+    run.add_argument("--return-files", action="store_true", help="Ray: send run folders back (no shared filesystem)")
+    run.add_argument("--out", default=None, help="sweep folder (default: runs/<spec name>)")
+    run.add_argument("--dry-run", action="store_true", help="print the plan, its cost and the reachable p-values; run nothing")
+    run.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before (default: keep them, exit 1)")
+    run.add_argument(
+        "--set", action="append", metavar="[ALGO.]KEY=VALUE", help="override a hyperparameter (highest precedence)"
+    )
+    run.add_argument("--no-report", action="store_true", help="do not build the report at the end")
+    run.add_argument("--quiet", action="store_true", help="no live progress display")
+    run.set_defaults(handler=_sweep_run)
+
+    report = commands.add_parser("report", help="collect a sweep folder and write report.md / report.html")
+    report.add_argument("dir", help="sweep folder")
+    report.add_argument("--n-resamples", type=_positive_int, default=None, help="bootstrap resamples (default: the spec's)")
+    report.set_defaults(handler=_sweep_report)
+
+
+#: Registration functions of the top-level commands; a new command adds its own here.
+COMMANDS: list[Callable[[Any], None]] = [add_sweep_commands, add_evaluate_command]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """:return: The ``sb3-ppodice`` parser with every registered command"""
+    parser = argparse.ArgumentParser(prog="sb3-ppodice", description="sb3-ppodice command line")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in COMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """
+    :param argv: Arguments (default: ``sys.argv[1:]``)
+    :return: Exit code: 0 ok, 1 a run failed, 2 bad input, 130 interrupted
+    """
+    args = build_parser().parse_args(argv)
+    return int(args.handler(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,251 @@
+"""
+Run folders -> tidy pandas tables, rebuildable at any time from the folders alone:
+
+- ``runs``: one row per planned run (its spec, grid point ``hp.<key>``, status, error, wall time, metrics);
+- ``curves``: long format ``run_id, algo, env_id, seed, config_hash, source (train|eval), timestep, value``;
+- ``diagnostics``: long format ``run_id, ..., timestep, key, value`` (SB3's ``train/*`` values from
+  ``progress.csv`` and the diagnostics callback's CSV).
+
+Saved as Parquet under ``<sweep>/tables/`` (CSV when pyarrow is missing; the format used is reported).
+Each planned run is counted once, whatever happened to its folder (``plan.json`` lists the runs).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sb3_ppodice.experiments import metrics
+from sb3_ppodice.experiments.spec import RunSpec
+from sb3_ppodice.experiments.train import RESULT_NAME, read_json
+
+__all__ = ["Tables", "collect", "load_plan", "read_eval_curve", "read_monitor_curve", "run_metrics", "save_tables"]
+
+_DIAGNOSTIC_KEYS = ("train/entropy_loss", "train/approx_kl", "train/clip_fraction", "train/std", "train/loss")
+_NOT_DIAGNOSTICS = ("iteration", "n_updates")
+_TIMESTEP_COLUMNS = ("time/total_timesteps", "timesteps", "timestep", "num_timesteps", "total_timesteps")
+
+
+@dataclass
+class Tables:
+    """
+    :param runs: One row per run
+    :param curves: Long-format learning curves
+    :param diagnostics: Long-format diagnostics
+    :param settings: The sweep's settings (thresholds, comparisons, bootstrap), from ``plan.json``
+    """
+
+    runs: pd.DataFrame
+    curves: pd.DataFrame
+    diagnostics: pd.DataFrame
+    settings: dict[str, Any]
+
+
+def load_plan(out_dir: Path) -> tuple[list[RunSpec], dict[str, Any]]:
+    """
+    :param out_dir: A sweep folder
+    :return: ``(runs, sweep settings)`` from its ``plan.json``
+    :raises FileNotFoundError: If the folder holds no plan
+    """
+    plan = read_json(Path(out_dir) / "plan.json")
+    if plan is None:
+        raise FileNotFoundError(f"{out_dir} holds no readable plan.json: is it a sweep folder (sweep run --out DIR)?")
+    return [RunSpec.from_dict(run) for run in plan["runs"]], dict(plan.get("sweep", {}))
+
+
+def read_monitor_curve(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """
+    The training curve from SB3 Monitor files (all envs merged by wall time; timestep = cumulative length).
+
+    :param folder: The run's ``monitor`` folder
+    :return: ``(timesteps, returns)`` of each episode
+    """
+    frames = []
+    for path in sorted(folder.glob("*.monitor.csv")):
+        frame = pd.read_csv(path, skiprows=1)
+        if len(frame):
+            frames.append(frame[["r", "l", "t"]])
+    if not frames:
+        return np.zeros(0), np.zeros(0)
+    episodes = pd.concat(frames).sort_values("t", kind="stable")
+    return np.cumsum(episodes["l"].to_numpy(dtype=np.float64)), episodes["r"].to_numpy(dtype=np.float64)
+
+
+def read_eval_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """
+    :param path: ``evaluations.npz`` written by ``EvalCallback``
+    :return: ``(timesteps, mean return per evaluation)``
+    """
+    if not path.is_file():
+        return np.zeros(0), np.zeros(0)
+    with np.load(path) as data:
+        return data["timesteps"].astype(np.float64), data["results"].mean(axis=1).astype(np.float64)
+
+
+def _read_diagnostics(folder: Path) -> pd.DataFrame:
+    frames = []
+    for name, keys in (("progress.csv", _DIAGNOSTIC_KEYS), ("diagnostics.csv", None)):
+        path = folder / name
+        if not path.is_file() or path.stat().st_size == 0:
+            continue
+        try:
+            frame = pd.read_csv(path)
+        except (pd.errors.EmptyDataError, pd.errors.ParserError):
+            continue
+        column = next((c for c in _TIMESTEP_COLUMNS if c in frame.columns), None)
+        if column is None:
+            continue
+        chosen = [c for c in (keys or frame.columns) if c in frame.columns and c != column and c not in _NOT_DIAGNOSTICS]
+        numeric = [c for c in chosen if pd.api.types.is_numeric_dtype(frame[c])]
+        if not numeric:
+            continue
+        long = frame[[column, *numeric]].melt(id_vars=column, var_name="key", value_name="value").dropna()
+        long = long.rename(columns={column: "timestep"})
+        if name == "diagnostics.csv":
+            long["key"] = "diag/" + long["key"].astype(str)
+        frames.append(long)
+    if not frames:
+        return pd.DataFrame(columns=["timestep", "key", "value"])
+    return pd.concat(frames, ignore_index=True)
+
+
+def run_metrics(
+    train: tuple[np.ndarray, np.ndarray],
+    evaluation: tuple[np.ndarray, np.ndarray],
+    n_timesteps: int,
+    threshold: float | None,
+    env_id: str,
+) -> dict[str, float]:
+    """
+    All per-run metrics (docs/experiments.md) from the training and evaluation curves.
+
+    :param train: ``(timesteps, returns)`` of training episodes
+    :param evaluation: ``(timesteps, mean returns)`` of evaluations
+    :param n_timesteps: The run's length (censoring horizon)
+    :param threshold: Return for time-to-threshold (None: not computed)
+    :param env_id: For the normalised score
+    :return: Metric name -> value
+    """
+    x, y = train
+    ex, ey = evaluation
+    std, detrended = metrics.smoothness(x, y)
+    result = {
+        "final_train_reward": metrics.final_train_reward(y),
+        "final_eval_return": metrics.final_eval_return(ey),
+        "t80": metrics.t80(x, y),
+        "eval_t80": metrics.t80(ex, ey, window=1),
+        "smoothness_std": std,
+        "smoothness_detrended": detrended,
+        "auc_train": metrics.area_under_curve(x, y),
+        "auc_eval": metrics.area_under_curve(ex, ey),
+        "n_episodes": float(y.size),
+        "n_evaluations": float(ey.size),
+    }
+    result["normalized_final_eval"] = float(metrics.normalized_score(result["final_eval_return"], env_id))
+    if threshold is not None:
+        reached = metrics.time_to_threshold(x, y, threshold, horizon=n_timesteps)
+        result.update(threshold=float(threshold), time_to_threshold=reached.time, threshold_reached=float(reached.observed))
+    else:
+        result.update(threshold=float("nan"), time_to_threshold=float("nan"), threshold_reached=float("nan"))
+    return result
+
+
+def collect(out_dir: str | Path) -> Tables:
+    """
+    Build the tables of a sweep folder (each planned run exactly once).
+
+    :param out_dir: The sweep folder
+    :return: :class:`Tables`
+    """
+    out_dir = Path(out_dir)
+    runs, settings = load_plan(out_dir)
+    thresholds: Mapping[str, float] = {**metrics.THRESHOLDS, **settings.get("thresholds", {})}
+    rows: list[dict[str, Any]] = []
+    curve_frames: list[pd.DataFrame] = []
+    diag_frames: list[pd.DataFrame] = []
+    for run in runs:
+        folder = out_dir / run.run_id
+        result = read_json(folder / RESULT_NAME) if folder.is_dir() else None
+        status = "missing" if not folder.is_dir() else "unfinished" if result is None else str(result.get("status"))
+        ident = {
+            "run_id": run.run_id,
+            "algo": run.algo,
+            "env_id": run.env_id,
+            "seed": run.seed,
+            "config_hash": run.config_hash,
+        }
+        row: dict[str, Any] = {**ident, "config": run.config_label, "status": status}
+        row.update({f"hp.{key}": value for key, value in run.point.items()})
+        row.update(
+            error=(result or {}).get("error") or "",
+            wall_time_s=float((result or {}).get("wall_time_s", np.nan)),
+            n_timesteps=run.n_timesteps,
+            hyperparams=json.dumps(run.hyperparams, sort_keys=True),
+        )
+        if status == "ok":
+            train = read_monitor_curve(folder / "monitor")
+            evaluation = read_eval_curve(folder / "evaluations.npz")
+            row.update(run_metrics(train, evaluation, run.n_timesteps, thresholds.get(run.env_id), run.env_id))
+            for source, (x, y) in (("train", train), ("eval", evaluation)):
+                if x.size:
+                    curve_frames.append(pd.DataFrame({**ident, "source": source, "timestep": x, "value": y}))
+            diagnostics = _read_diagnostics(folder)
+            if len(diagnostics):
+                for key, value in ident.items():
+                    diagnostics[key] = value
+                diag_frames.append(diagnostics)
+        rows.append(row)
+    runs_df = pd.DataFrame(rows)
+    curves = (
+        pd.concat(curve_frames, ignore_index=True)
+        if curve_frames
+        else pd.DataFrame(columns=[*_IDENT, "source", "timestep", "value"])
+    )
+    diagnostics_df = (
+        pd.concat(diag_frames, ignore_index=True)
+        if diag_frames
+        else pd.DataFrame(columns=[*_IDENT, "timestep", "key", "value"])
+    )
+    return Tables(runs_df, curves, diagnostics_df, settings)
+
+
+_IDENT = ("run_id", "algo", "env_id", "seed", "config_hash")
+
+
+def _stringify_hyperparams(frame: pd.DataFrame) -> pd.DataFrame:
+    """Grid values can be of mixed types (e.g. lists): Parquet needs one type per column."""
+    frame = frame.copy()
+    for column in frame.columns:
+        if column.startswith("hp.") and frame[column].map(lambda v: isinstance(v, (list, dict))).any():
+            frame[column] = frame[column].map(json.dumps)
+    return frame
+
+
+def save_tables(tables: Tables, folder: str | Path) -> dict[str, Path]:
+    """
+    Save the tables as Parquet (CSV when pyarrow is not installed).
+
+    :param tables: From :func:`collect`
+    :param folder: Destination (created)
+    :return: Table name -> file written
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    parquet = importlib.util.find_spec("pyarrow") is not None
+    written = {}
+    for name, frame in (("runs", tables.runs), ("curves", tables.curves), ("diagnostics", tables.diagnostics)):
+        path = folder / f"{name}.{'parquet' if parquet else 'csv'}"
+        frame = _stringify_hyperparams(frame)
+        if parquet:
+            frame.to_parquet(path, index=False)
+        else:
+            frame.to_csv(path, index=False)
+        written[name] = path
+    return written

@@ -1,0 +1,503 @@
+"""
+The harness's only coupling to the rest of the package and to SB3: algorithm registry, hyperparameter loading
+(the zoo-format YAML loader :mod:`sb3_ppodice.common.config` when present, else a small built-in table), model
+and env construction with the zoo's semantics, the diagnostics callback, cost estimates.
+
+Everything that might be rewired when a sibling module changes its API lives here, in small functions.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import importlib
+import inspect
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+__all__ = [
+    "ALGORITHMS",
+    "BUILTIN_HYPERPARAMS",
+    "INT_KEYS",
+    "SCHEDULE_KEYS",
+    "LinearSchedule",
+    "algorithm_class",
+    "build_training",
+    "diagnostics_callback",
+    "estimate_seconds",
+    "hyperparameter_defaults",
+    "incompatibility",
+    "load_entry",
+    "package_version",
+    "registered_envs",
+    "resolve_dotted_name",
+    "validate_hyperparams",
+]
+
+#: Algorithm names usable in a sweep spec without ``class`` (the zoo's names), and their classes.
+ALGORITHMS: dict[str, str] = {
+    "ppodice": "sb3_ppodice.ppodice:PPODICE",
+    "ppo": "stable_baselines3:PPO",
+    "a2c": "stable_baselines3:A2C",
+    "td3": "stable_baselines3:TD3",
+    "sac": "stable_baselines3:SAC",
+    "ddpg": "stable_baselines3:DDPG",
+    "dqn": "stable_baselines3:DQN",
+}
+
+#: Keys whose ``lin_<value>`` strings are linear schedules (as in rl-zoo3).
+SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
+#: Keys that must be integers.
+INT_KEYS = (
+    "n_steps",
+    "batch_size",
+    "n_epochs",
+    "n_envs",
+    "buffer_size",
+    "learning_starts",
+    "gradient_steps",
+    "policy_delay",
+    "n_disc_steps",
+    "frame_stack",
+    "n_timesteps",
+    "target_update_interval",
+    "initial_states_capacity",
+    "sde_sample_freq",
+)
+
+NUMBER = object()  # sentinel: "a number is expected" for zoo keys
+MAPPING = object()  # sentinel: "a mapping is expected"
+ANY = None
+
+# Zoo keys the harness understands (env construction, training length), with what they expect.
+_ZOO_KEYS: dict[str, Any] = {
+    "n_timesteps": NUMBER,
+    "n_envs": NUMBER,
+    "normalize": ANY,  # bool or a mapping of VecNormalize kwargs
+    "policy": "MlpPolicy",
+    "policy_kwargs": MAPPING,
+    "env_kwargs": MAPPING,
+    "monitor_kwargs": MAPPING,
+    "frame_stack": NUMBER,
+    "noise_type": "normal",
+    "noise_std": NUMBER,
+}
+# Zoo keys whose semantics the harness does not reproduce: rejected with a clear message.
+_UNSUPPORTED_ZOO_KEYS = ("env_wrapper", "vec_env_wrapper", "callback")
+_SET_BY_HARNESS = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model", "action_noise")
+_BOX_ONLY = ("TD3", "SAC", "DDPG")
+_DISCRETE_ONLY = ("DQN",)
+
+#: Fallback when :mod:`sb3_ppodice.common.config` is absent: rl-zoo3 2.9.2's tuned classic-control entries.
+BUILTIN_HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
+    "ppo": {
+        "default": {"policy": "MlpPolicy", "n_timesteps": 1_000_000},
+        # source: rl-zoo3 2.9.2 hyperparams/ppo.yml CartPole-v1
+        "CartPole-v1": {
+            "policy": "MlpPolicy",
+            "n_envs": 8,
+            "n_timesteps": 100_000,
+            "n_steps": 32,
+            "batch_size": 256,
+            "gae_lambda": 0.8,
+            "gamma": 0.98,
+            "n_epochs": 20,
+            "ent_coef": 0.0,
+            "learning_rate": "lin_1.0e-3",
+            "clip_range": "lin_0.2",
+        },
+        # source: rl-zoo3 2.9.2 hyperparams/ppo.yml Pendulum-v1
+        "Pendulum-v1": {
+            "policy": "MlpPolicy",
+            "n_envs": 4,
+            "n_timesteps": 100_000,
+            "n_steps": 1024,
+            "gae_lambda": 0.95,
+            "gamma": 0.9,
+            "n_epochs": 10,
+            "ent_coef": 0.0,
+            "learning_rate": 1.0e-3,
+            "clip_range": 0.2,
+            "use_sde": True,
+            "sde_sample_freq": 4,
+        },
+    },
+    # source: rl-zoo3 2.9.2 hyperparams/td3.yml default and Pendulum-v1
+    "td3": {
+        "default": {"policy": "MlpPolicy", "n_timesteps": 1_000_000, "noise_type": "normal", "noise_std": 0.1},
+        "Pendulum-v1": {
+            "policy": "MlpPolicy",
+            "n_timesteps": 20_000,
+            "gamma": 0.98,
+            "buffer_size": 200_000,
+            "learning_starts": 10_000,
+            "noise_type": "normal",
+            "noise_std": 0.1,
+            "gradient_steps": 1,
+            "train_freq": 1,
+            "learning_rate": 1.0e-3,
+            "policy_kwargs": {"net_arch": [400, 300]},
+        },
+    },
+}
+BUILTIN_HYPERPARAMS["ppodice"] = copy.deepcopy(BUILTIN_HYPERPARAMS["ppo"])  # PPO's settings, PPODICE's defaults
+
+# Steps per second of one run on one core of a 2-core laptop (ECOSYSTEM.md and our measurements), for estimates.
+_RATES: dict[tuple[str, str], float] = {
+    ("PPO", "classic"): 2500.0,
+    ("PPO", "box2d"): 1000.0,
+    ("PPO", "mujoco"): 1300.0,
+    ("PPODICE", "classic"): 1100.0,
+    ("PPODICE", "box2d"): 550.0,
+    ("PPODICE", "mujoco"): 650.0,
+    ("A2C", "classic"): 1500.0,
+    ("TD3", "classic"): 150.0,
+    ("TD3", "box2d"): 110.0,
+    ("TD3", "mujoco"): 90.0,
+    ("SAC", "classic"): 100.0,
+    ("SAC", "mujoco"): 60.0,
+    ("DQN", "classic"): 800.0,
+}
+_STARTUP_SECONDS = 4.0  # interpreter + imports + env construction, per run
+
+
+class LinearSchedule:
+    """
+    Linear schedule from ``initial_value`` (progress remaining 1) to 0, as rl-zoo3's ``lin_<value>``. Picklable.
+
+    :param initial_value: Value at the start of training
+    """
+
+    def __init__(self, initial_value: float):
+        self.initial_value = float(initial_value)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.initial_value
+
+    def __repr__(self) -> str:
+        return f"lin_{self.initial_value}"
+
+
+def _config_module() -> Any | None:
+    """:return: :mod:`sb3_ppodice.common.config` when it exists (the zoo-format loader), else None"""
+    try:
+        return importlib.import_module("sb3_ppodice.common.config")
+    except ImportError:
+        return None
+
+
+def package_version() -> str:
+    """:return: sb3-ppodice's version (part of every run's hash)"""
+    from sb3_ppodice import __version__
+
+    return __version__
+
+
+def resolve_dotted_name(name: str) -> Any:
+    """
+    :param name: ``package.module:Name`` or ``package.module.Name``
+    :return: The object, imported with :mod:`importlib` (never ``eval``)
+    :raises ValueError: If it cannot be imported
+    """
+    module_name, sep, attr = name.partition(":")
+    if not sep:
+        module_name, _, attr = name.rpartition(".")
+    if not module_name or not attr:
+        raise ValueError(f"{name!r} is not a dotted name such as 'torch.nn.ReLU'")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"cannot import {module_name!r} for {name!r}: {error}") from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"{module_name!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    return obj
+
+
+@functools.cache
+def algorithm_class(class_name: str) -> type:
+    """
+    :param class_name: Dotted name of a ``BaseAlgorithm`` subclass
+    :return: The class
+    :raises ValueError: If it is not importable or not an SB3 algorithm
+    """
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    cls = resolve_dotted_name(class_name)
+    if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
+        raise ValueError(f"{class_name!r} is not a stable_baselines3 BaseAlgorithm subclass")
+    return cls
+
+
+@functools.cache
+def hyperparameter_defaults(class_name: str) -> dict[str, Any]:
+    """
+    The keys a sweep may set for an algorithm, with what their values should look like: the constructor's
+    default (a number means "a number", a bool "a bool"), or the sentinels for the zoo keys.
+
+    :param class_name: Dotted class name
+    :return: Key -> default or sentinel
+    """
+    cls = algorithm_class(class_name)
+    defaults: dict[str, Any] = {}
+    for name, parameter in inspect.signature(cls).parameters.items():
+        if name in _SET_BY_HARNESS or parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD):
+            continue
+        defaults[name] = None if parameter.default is inspect.Parameter.empty else parameter.default
+    for name in ("learning_rate", "batch_size", "n_steps"):
+        if name in defaults and defaults[name] is None:
+            defaults[name] = NUMBER
+    if "policy_kwargs" in defaults:
+        defaults["policy_kwargs"] = MAPPING
+    defaults.update(_ZOO_KEYS)
+    return defaults
+
+
+def registered_envs(env_id: str) -> set[str]:
+    """
+    :param env_id: An env id, possibly ``module:Env-v0`` (the module is imported first, as gymnasium does)
+    :return: The registered ids
+    """
+    module_name, sep, _ = env_id.partition(":")
+    if sep:
+        try:
+            importlib.import_module(module_name)
+        except ImportError:
+            return set()
+    return set(gym.registry)
+
+
+@functools.cache
+def _action_space_kind(env_id: str) -> str:
+    env = gym.make(env_id)
+    try:
+        return type(env.action_space).__name__
+    finally:
+        env.close()
+
+
+def incompatibility(class_name: str, env_id: str) -> str | None:
+    """
+    :param class_name: Dotted algorithm class
+    :param env_id: Env id
+    :return: Why the algorithm cannot run on the env (action space), or None
+    """
+    short = class_name.replace(":", ".").rsplit(".", 1)[-1]
+    if short not in _BOX_ONLY + _DISCRETE_ONLY:
+        return None
+    kind = _action_space_kind(env_id)
+    if short in _BOX_ONLY and kind != "Box":
+        return f"{short} needs a continuous (Box) action space, {env_id} has {kind}"
+    if short in _DISCRETE_ONLY and kind != "Discrete":
+        return f"{short} needs a Discrete action space, {env_id} has {kind}"
+    return None
+
+
+def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tuple[dict[str, Any], str]:
+    """
+    The selected hyperparameter entry for ``algo`` on ``env_id`` (zoo semantics: exact id, else ``atari``, else
+    ``default``; never merged), raw.
+
+    :param algo: Algorithm name in the spec
+    :param class_name: Its class
+    :param env_id: Env id
+    :param path: A zoo-format file (default: the shipped file, else the built-in table)
+    :return: ``(entry, source)``, source saying which file and entry were selected
+    """
+    config = _config_module()
+    if config is not None:
+        file = Path(path) if path is not None else config.hyperparams_path(algo) if algo in config.ALGORITHMS else None
+        if file is not None and file.is_file():
+            entries = config.read_hyperparams_file(file)
+            selected = config.select_entry(entries, env_id, file)
+            return copy.deepcopy(dict(entries[selected])), f"{file} [{selected}]"
+    elif path is not None:
+        raise ValueError(f"hyperparams_file {path!r} needs sb3_ppodice.common.config (the zoo-format loader)")
+    table = BUILTIN_HYPERPARAMS.get(algo, {"default": {"policy": "MlpPolicy"}})
+    selected = env_id if env_id in table else "default"
+    return copy.deepcopy(table[selected]), f"builtin [{algo}: {selected}]"
+
+
+def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, Any], env_id: str) -> dict[str, Any]:
+    """
+    Validate a merged entry (file entry < spec < grid point < overrides) with the zoo loader's rules where
+    available, reject zoo keys the harness does not reproduce, and turn integral floats into ints.
+
+    :param algo: Algorithm name
+    :param class_name: Its class
+    :param hyperparams: The merged entry
+    :param env_id: Env id (for messages)
+    :return: A normalised copy
+    :raises ValueError: Naming the key
+    """
+    for key in _UNSUPPORTED_ZOO_KEYS:
+        if hyperparams.get(key) is not None:
+            raise ValueError(f"key {key!r}: not supported by the sweep harness (no env wrappers or zoo callbacks)")
+    hyperparams = {"policy": "MlpPolicy", **hyperparams}
+    config = _config_module()
+    if config is not None and ALGORITHMS.get(algo) == class_name and algo in getattr(config, "ALGORITHMS", {}):
+        config.validate_entry(algo, hyperparams, env=env_id)
+    result = copy.deepcopy(dict(hyperparams))
+    for key in INT_KEYS:
+        if isinstance(result.get(key), float) and result[key].is_integer():
+            result[key] = int(result[key])
+    return result
+
+
+def _resolve_classes(kwargs: dict[str, Any]) -> None:
+    for key, value in list(kwargs.items()):
+        if isinstance(value, str) and (key.endswith("_class") or key.endswith("_fn")) and "." in value:
+            kwargs[key] = resolve_dotted_name(value)
+
+
+def resolve_run_hyperparams(hyperparams: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    Split a run's entry into constructor kwargs (schedules and dotted classes resolved) and env settings.
+
+    :param hyperparams: The run's entry
+    :return: ``(kwargs, settings)``; settings holds n_envs, normalize, env_kwargs, monitor_kwargs, frame_stack,
+        noise_type, noise_std
+    """
+    kwargs = copy.deepcopy(dict(hyperparams))
+    kwargs.pop("n_timesteps", None)
+    settings = {
+        "n_envs": int(kwargs.pop("n_envs", 1)),
+        "normalize": kwargs.pop("normalize", False),
+        "env_kwargs": kwargs.pop("env_kwargs", None) or {},
+        "monitor_kwargs": kwargs.pop("monitor_kwargs", None) or {},
+        "frame_stack": kwargs.pop("frame_stack", None),
+        "noise_type": kwargs.pop("noise_type", None),
+        "noise_std": kwargs.pop("noise_std", None),
+    }
+    for key in SCHEDULE_KEYS:
+        value = kwargs.get(key)
+        if isinstance(value, str):
+            match = re.fullmatch(r"lin_(.+)", value)
+            if match is None:
+                raise ValueError(f"key {key!r}: {value!r} is neither a number nor lin_<number>")
+            kwargs[key] = LinearSchedule(float(match[1]))
+    _resolve_classes(kwargs)
+    if isinstance(kwargs.get("policy_kwargs"), dict):
+        _resolve_classes(kwargs["policy_kwargs"])
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    return kwargs, settings
+
+
+def _make_env(
+    env_id: str, settings: Mapping[str, Any], seed: int, monitor_dir: str | None, gamma: float | None, eval_env: bool
+) -> Any:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
+
+    env = make_vec_env(
+        env_id,
+        n_envs=1 if eval_env else settings["n_envs"],
+        seed=seed,
+        env_kwargs=settings["env_kwargs"],
+        monitor_dir=monitor_dir,
+        monitor_kwargs=settings["monitor_kwargs"],
+    )
+    normalize = settings["normalize"]
+    if normalize:
+        normalize_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
+        if gamma is not None:
+            normalize_kwargs.setdefault("gamma", gamma)  # as rl-zoo3 does
+        if eval_env:
+            normalize_kwargs.update(training=False, norm_reward=False)
+        env = VecNormalize(env, **normalize_kwargs)
+    if settings["frame_stack"]:
+        env = VecFrameStack(env, int(settings["frame_stack"]))
+    return env
+
+
+def build_training(
+    class_name: str, env_id: str, hyperparams: Mapping[str, Any], seed: int, monitor_dir: str
+) -> tuple[Any, Any, Any]:
+    """
+    Build the model, its training env (``Monitor`` files in ``monitor_dir``, flushed per episode) and an
+    evaluation env wrapped the same way (``VecNormalize`` frozen; ``EvalCallback`` syncs its statistics).
+
+    :param class_name: Dotted algorithm class
+    :param env_id: Env id
+    :param hyperparams: The run's entry
+    :param seed: Seed of the model and the envs (the eval env uses ``seed + 10_000``)
+    :param monitor_dir: Folder for the Monitor CSVs
+    :return: ``(model, train_env, eval_env)``
+    """
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    kwargs, settings = resolve_run_hyperparams(hyperparams)
+    gamma = kwargs.get("gamma")
+    env = _make_env(env_id, settings, seed, monitor_dir, gamma, eval_env=False)
+    eval_env = _make_env(env_id, settings, seed + 10_000, None, gamma, eval_env=True)
+    if settings["noise_type"] is not None:
+        n_actions = int(np.prod(env.action_space.shape))
+        sigma = float(settings["noise_std"] or 0.0) * np.ones(n_actions)
+        noise_classes = {"normal": NormalActionNoise, "ornstein-uhlenbeck": OrnsteinUhlenbeckActionNoise}
+        if settings["noise_type"] not in noise_classes:
+            raise ValueError(f"key 'noise_type': {settings['noise_type']!r} is not one of {sorted(noise_classes)}")
+        kwargs["action_noise"] = noise_classes[settings["noise_type"]](mean=np.zeros(n_actions), sigma=sigma)
+    model = algorithm_class(class_name)(env=env, seed=seed, verbose=0, device="cpu", **kwargs)
+    return model, env, eval_env
+
+
+def diagnostics_callback(folder: Path) -> tuple[Any | None, str]:
+    """
+    The policy diagnostics callback writing its CSV into the run folder, if the package provides one.
+
+    :param folder: The run folder
+    :return: ``(callback or None, note)``; the note says what was attached or why nothing was
+    """
+    try:
+        module = importlib.import_module("sb3_ppodice.common.callbacks")
+        callback_class = module.PolicyDiagnosticsCallback
+    except (ImportError, AttributeError) as error:
+        return None, f"diagnostics requested but unavailable ({error}); SB3's train/* values are in progress.csv"
+    parameters = inspect.signature(callback_class.__init__).parameters
+    path = folder / "diagnostics.csv"
+    for name in ("csv_path", "log_path", "path", "csv_file", "filename"):
+        if name in parameters:
+            return callback_class(**{name: str(path)}), f"PolicyDiagnosticsCallback({name}={path.name})"
+    for name in ("log_dir", "folder", "output_dir"):
+        if name in parameters:
+            return callback_class(**{name: str(folder)}), f"PolicyDiagnosticsCallback({name}=<run folder>)"
+    return callback_class(), "PolicyDiagnosticsCallback() (no CSV argument found: values in progress.csv)"
+
+
+def _env_family(env_id: str) -> str:
+    try:
+        entry_point = str(gym.spec(env_id).entry_point)
+    except gym.error.Error:
+        return "classic"
+    for family in ("mujoco", "box2d"):
+        if family in entry_point:
+            return family
+    return "classic"
+
+
+def estimate_seconds(class_name: str, env_id: str, n_timesteps: int, evaluation: Any) -> float:
+    """
+    Rough wall time of one run on one core (for the dry run's plan).
+
+    :param class_name: Dotted algorithm class
+    :param env_id: Env id
+    :param n_timesteps: Training length
+    :param evaluation: An ``EvalSpec``
+    :return: Seconds
+    """
+    short = class_name.replace(":", ".").rsplit(".", 1)[-1]
+    family = _env_family(env_id)
+    rate = _RATES.get((short, family), _RATES.get((short, "classic"), 500.0))
+    try:
+        episode = gym.spec(env_id).max_episode_steps or 1000
+    except gym.error.Error:
+        episode = 1000
+    eval_steps = (n_timesteps // max(1, evaluation.freq)) * evaluation.n_episodes * episode
+    return _STARTUP_SECONDS + n_timesteps / rate + eval_steps / 4000.0

@@ -1,0 +1,217 @@
+"""
+Figures for a sweep. Every function takes a matplotlib ``ax``, draws plain data on it and returns it; none
+creates figures or touches files (the report does).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sb3_ppodice.experiments.metrics import curve_on_grid
+
+__all__ = [
+    "mean_and_standard_error",
+    "plot_boxplot",
+    "plot_diagnostic",
+    "plot_heatmap",
+    "plot_intervals",
+    "plot_learning_curves",
+    "plot_probability_of_improvement",
+]
+
+Curve = tuple[ArrayLike, ArrayLike]
+
+
+def mean_and_standard_error(curves: Sequence[Curve], grid: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Curves on a common timestep grid: mean and standard error (std ddof=1 / sqrt(n)) over the curves defined
+    at each grid point.
+
+    :param curves: ``(timesteps, values)`` per seed
+    :param grid: The grid
+    :return: ``(mean, standard error, count)`` on the grid (NaN where no curve is defined; SE 0 with one curve)
+    """
+    g = np.asarray(grid, dtype=np.float64)
+    values = np.array([curve_on_grid(x, y, g) for x, y in curves]) if curves else np.full((0, g.size), np.nan)
+    count = np.isfinite(values).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, np.nansum(values, axis=0) / np.maximum(count, 1), np.nan)
+        centered = np.where(np.isfinite(values), values - mean, 0.0)
+        std = np.sqrt(np.sum(centered**2, axis=0) / np.maximum(count - 1, 1))
+        sem = np.where(count > 1, std / np.sqrt(np.maximum(count, 1)), np.where(count == 1, 0.0, np.nan))
+    return mean, sem, count
+
+
+def plot_learning_curves(
+    ax: Any, curves: Mapping[str, Sequence[Curve]], n_points: int = 100, title: str = "", ylabel: str = "return"
+) -> Any:
+    """
+    Learning curves: per label, mean +- standard error across seeds on a common timestep grid.
+
+    :param ax: Matplotlib axes
+    :param curves: Label -> ``(timesteps, values)`` per seed
+    :param n_points: Grid points (from 0 to the largest timestep)
+    :param title: Axes title
+    :param ylabel: Y label
+    :return: ``ax``
+    """
+    ends = [float(np.max(x)) for runs in curves.values() for x, _ in runs if np.size(x)]
+    grid = np.linspace(0.0, max(ends) if ends else 1.0, n_points)
+    for label, runs in curves.items():
+        mean, sem, _ = mean_and_standard_error(runs, grid)
+        (line,) = ax.plot(grid, mean, label=f"{label} (n={len(runs)})")
+        ax.fill_between(grid, mean - sem, mean + sem, alpha=0.25, color=line.get_color(), linewidth=0)
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if curves:
+        ax.legend(fontsize="small")
+    return ax
+
+
+def plot_heatmap(
+    ax: Any,
+    values: ArrayLike,
+    row_labels: Sequence[Any],
+    col_labels: Sequence[Any],
+    row_name: str,
+    col_name: str,
+    title: str = "",
+) -> Any:
+    """
+    A heatmap with the value written in each cell (e.g. mean final reward over learning rate x batch size).
+
+    :param ax: Matplotlib axes
+    :param values: 2-d array ``[row, column]`` (NaN for missing cells)
+    :param row_labels: Row tick labels
+    :param col_labels: Column tick labels
+    :param row_name: Y label
+    :param col_name: X label
+    :param title: Axes title
+    :return: ``ax``
+    """
+    data = np.asarray(values, dtype=np.float64)
+    image = ax.imshow(np.ma.masked_invalid(data), cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(col_labels)), [str(label) for label in col_labels])
+    ax.set_yticks(range(len(row_labels)), [str(label) for label in row_labels])
+    ax.set_xlabel(col_name)
+    ax.set_ylabel(row_name)
+    ax.set_title(title)
+    finite = data[np.isfinite(data)]
+    middle = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
+    for (row, col), value in np.ndenumerate(data):
+        text = "n/a" if not np.isfinite(value) else f"{value:.3g}"
+        ax.text(
+            col,
+            row,
+            text,
+            ha="center",
+            va="center",
+            color="black" if np.isfinite(value) and value > middle else "white",
+            fontsize="small",
+        )
+    ax.figure.colorbar(image, ax=ax)
+    return ax
+
+
+def plot_boxplot(ax: Any, data: Mapping[str, ArrayLike], title: str = "", ylabel: str = "final return") -> Any:
+    """
+    Boxplots with each seed's value drawn on top.
+
+    :param ax: Matplotlib axes
+    :param data: Label -> values across seeds
+    :param title: Axes title
+    :param ylabel: Y label
+    :return: ``ax``
+    """
+    labels = list(data)
+    arrays = [np.asarray(data[label], dtype=np.float64) for label in labels]
+    ax.boxplot(arrays, showmeans=True)
+    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20, ha="right", fontsize="small")
+    for position, values in enumerate(arrays, start=1):
+        jitter = np.linspace(-0.08, 0.08, values.size) if values.size > 1 else np.zeros(values.size)
+        ax.plot(position + jitter, values, "o", alpha=0.6, markersize=4)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    return ax
+
+
+def plot_intervals(
+    ax: Any, estimates: Mapping[str, tuple[float, tuple[float, float]]], xlabel: str = "IQM", title: str = ""
+) -> Any:
+    """
+    Interval estimates (e.g. IQM with 95 % bootstrap CI) as horizontal bars with the point marked.
+
+    :param ax: Matplotlib axes
+    :param estimates: Label -> ``(point, (low, high))``
+    :param xlabel: X label
+    :param title: Axes title
+    :return: ``ax``
+    """
+    labels = list(estimates)
+    for index, label in enumerate(labels):
+        point, (low, high) = estimates[label]
+        ax.plot([low, high], [index, index], linewidth=6, alpha=0.5, solid_capstyle="butt")
+        ax.plot([point], [index], "k|", markersize=14)
+    ax.set_yticks(range(len(labels)), labels)
+    ax.set_xlabel(xlabel)
+    ax.set_title(title)
+    return ax
+
+
+def plot_probability_of_improvement(
+    ax: Any, estimates: Mapping[str, tuple[float, tuple[float, float]]], title: str = ""
+) -> Any:
+    """
+    Probability of improvement ``P(X > Y)`` with intervals, and the 0.5 line (no difference).
+
+    :param ax: Matplotlib axes
+    :param estimates: Label (``"A vs B"``) -> ``(probability, (low, high))``
+    :param title: Axes title
+    :return: ``ax``
+    """
+    plot_intervals(ax, estimates, xlabel="P(X > Y)", title=title)
+    ax.axvline(0.5, color="grey", linestyle="--", linewidth=1)
+    ax.set_xlim(-0.02, 1.02)
+    return ax
+
+
+def plot_diagnostic(
+    ax: Any,
+    series: Mapping[str, Sequence[Curve]],
+    color_values: Mapping[str, float],
+    key: str,
+    color_name: str = "learning_rate",
+) -> Any:
+    """
+    A diagnostic over time (entropy, KL, clip fraction), one line per run, coloured by a hyperparameter
+    (log scale, e.g. the learning rate).
+
+    :param ax: Matplotlib axes
+    :param series: Label -> ``(timesteps, values)`` per run
+    :param color_values: Label -> the hyperparameter's value (for the colour)
+    :param key: The diagnostic's name (y label)
+    :param color_name: The hyperparameter's name (legend title)
+    :return: ``ax``
+    """
+    import matplotlib as mpl
+
+    finite = [value for value in color_values.values() if np.isfinite(value) and value > 0]
+    norm = (
+        mpl.colors.LogNorm(min(finite), max(finite) if max(finite) > min(finite) else min(finite) * 1.0001) if finite else None
+    )
+    cmap = mpl.colormaps["plasma"]
+    for label, runs in series.items():
+        value = color_values.get(label, float("nan"))
+        color = cmap(norm(value)) if norm is not None and np.isfinite(value) and value > 0 else "grey"
+        for index, (x, y) in enumerate(runs):
+            ax.plot(x, y, color=color, alpha=0.7, linewidth=1, label=label if index == 0 else None)
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel(key)
+    if series:
+        ax.legend(fontsize="x-small", title=color_name, title_fontsize="x-small")
+    return ax

@@ -1,0 +1,186 @@
+"""
+Ray executor (``pip install sb3-ppodice[ray]``): the same run function as the local runner
+(:func:`~sb3_ppodice.experiments.runner.execute_run`: one subprocess per run) executed as Ray tasks with
+``num_cpus`` per run and retries for lost workers. Connects to an existing cluster with ``address`` (or
+``RAY_ADDRESS``), else starts a local instance.
+
+Results land in the same folder layout: written directly when the sweep folder is on a filesystem shared by
+all nodes (default), or, with ``return_files=True``, written on the worker into a temporary folder and sent
+back to the driver as an archive.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import tarfile
+import tempfile
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from sb3_ppodice.experiments.runner import (
+    Progress,
+    SweepOutcome,
+    execute_run,
+    longest_first,
+    prepare_folder,
+    select_runs,
+    sweep_lock,
+    write_plan,
+)
+from sb3_ppodice.experiments.spec import RunSpec
+from sb3_ppodice.experiments.train import LOCK_NAME, PROGRESS_NAME, RESULT_NAME, atomic_write_json, read_json
+
+__all__ = ["ray_task", "run_sweep_ray"]
+
+
+def ray_task(run_data: Mapping[str, Any], folder: str | None, command_line: str) -> dict[str, Any]:
+    """
+    Body of a Ray task: run one run in a subprocess.
+
+    :param run_data: ``RunSpec.to_dict()``
+    :param folder: The run folder on a shared filesystem, or None to run in a temporary folder and return it
+    :param command_line: The sweep command
+    :return: ``{"result": result.json content, "archive": tar.gz bytes or None}``
+    """
+    run = RunSpec.from_dict(run_data)
+    if folder is not None:
+        return {"result": execute_run(run, Path(folder), command_line), "archive": None}
+    with tempfile.TemporaryDirectory(prefix="sb3-ppodice-") as tmp:
+        path = Path(tmp) / "run"
+        result = execute_run(run, path, command_line)
+        buffer = io.BytesIO()
+        with tarfile.open(fileobj=buffer, mode="w:gz") as archive:
+            for entry in sorted(path.rglob("*")):
+                if entry.name != LOCK_NAME and entry.is_file():
+                    archive.add(entry, arcname=str(entry.relative_to(path)))
+        return {"result": result, "archive": buffer.getvalue()}
+
+
+def _unpack(archive: bytes, run: RunSpec, folder: Path) -> None:
+    """Replace the run folder's content with the returned archive (under the folder's lock)."""
+    fd = prepare_folder(run, folder)
+    try:
+        with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
+            members = [m for m in tar.getmembers() if m.name != RESULT_NAME and not m.name.startswith(("/", ".."))]
+            tar.extractall(folder, members=members, filter="data")
+            result = tar.extractfile(RESULT_NAME)
+            if result is not None:  # result.json last, atomically
+                tmp = folder / f".{RESULT_NAME}.tmp"
+                tmp.write_bytes(result.read())
+                os.replace(tmp, folder / RESULT_NAME)
+    finally:
+        os.close(fd)
+
+
+def _timesteps(folder: Path) -> int:
+    """Timesteps done so far by a run on the shared filesystem (its ``progress.json``)."""
+    data = read_json(folder / PROGRESS_NAME)
+    return int(data["timesteps"]) if data else 0
+
+
+def _read_future(ray: Any, future: Any, run: RunSpec, folder: Path) -> dict[str, Any]:
+    """The run's result; a task that raised (e.g. its node was lost after all retries) becomes a failed result."""
+    try:
+        payload = ray.get(future)
+        if payload["archive"] is not None:
+            _unpack(payload["archive"], run, folder)
+        return dict(payload["result"])
+    except Exception as error:  # every future is read: a lost task is a failed run, with its error
+        folder.mkdir(parents=True, exist_ok=True)
+        result: dict[str, Any] = {"status": "failed", "error": f"Ray task failed: {type(error).__name__}: {error}"[:4000]}
+        result.update(run_id=run.run_id, end=time.time())
+        atomic_write_json(folder / RESULT_NAME, result)
+        return result
+
+
+def run_sweep_ray(
+    runs: list[RunSpec],
+    out_dir: Path,
+    address: str | None = None,
+    workers: int | None = None,
+    retry_failed: bool = False,
+    num_cpus: float = 1.0,
+    max_retries: int = 3,
+    return_files: bool = False,
+    progress: bool = True,
+    command_line: str = "",
+    plan: Mapping[str, Any] | None = None,
+) -> SweepOutcome:
+    """
+    Run a sweep as Ray tasks. Every future is read; a task that raises (e.g. its node was lost after all retries)
+    is recorded as a failed run with the error.
+
+    :param runs: From :func:`~sb3_ppodice.experiments.spec.expand`
+    :param out_dir: The sweep folder (on the driver; shared with the workers unless ``return_files``)
+    :param address: Ray cluster address (default: ``RAY_ADDRESS``, else a local instance); ignored when Ray is
+        already initialised in this process
+    :param workers: At most this many runs in flight (default: as many as the cluster's CPUs allow)
+    :param retry_failed: Rerun runs that failed before
+    :param num_cpus: CPUs reserved per run
+    :param max_retries: Retries of a task whose worker died
+    :param return_files: Send run folders back to the driver instead of writing to a shared filesystem
+    :param progress: Show progress on stderr
+    :param command_line: The sweep command
+    :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.runner.write_plan` (spec_text, command, settings)
+    :return: What was done
+    """
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("the Ray executor needs Ray: pip install 'sb3-ppodice[ray]'") from None
+    out_dir = Path(out_dir).resolve()
+    outcome = SweepOutcome()
+    with sweep_lock(out_dir):
+        if plan is not None:
+            write_plan(out_dir, runs, **plan)
+        to_run, outcome.skipped, outcome.kept_failed = select_runs(runs, out_dir, retry_failed)
+        started_here = not ray.is_initialized()
+        if started_here:
+            address = address or os.environ.get("RAY_ADDRESS")
+            init_kwargs: dict[str, Any] = {"address": address, "include_dashboard": False, "log_to_driver": False}
+            if address is None:
+                init_kwargs["num_cpus"] = workers or os.cpu_count() or 1
+            ray.init(**init_kwargs)
+        task = ray.remote(num_cpus=num_cpus, max_retries=max_retries)(ray_task)
+        pending = longest_first(to_run)
+        in_flight: dict[Any, RunSpec] = {}
+        limit = workers or len(pending) or 1
+        display = Progress(to_run) if progress else None
+        try:
+            while pending or in_flight:
+                while pending and len(in_flight) < limit:
+                    run = pending.pop(0)
+                    folder = None if return_files else str(out_dir / run.run_id)
+                    in_flight[task.remote(run.to_dict(), folder, command_line)] = run
+                ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
+                for future in ready:
+                    run = in_flight.pop(future)
+                    result = _read_future(ray, future, run, out_dir / run.run_id)
+                    (outcome.ok if result.get("status") == "ok" else outcome.failed).append(run.run_id)
+                    if result.get("status") != "ok":
+                        print(f"\n[sweep] FAILED {run.run_id}: {result.get('error')}", file=sys.stderr)
+                if display is not None:
+                    display.update(
+                        len(outcome.ok),
+                        len(outcome.failed),
+                        {
+                            r.run_id: (0 if return_files else _timesteps(out_dir / r.run_id), r.n_timesteps)
+                            for r in in_flight.values()
+                        },
+                        outcome.ok + outcome.failed,
+                        force=bool(ready),
+                    )
+        except KeyboardInterrupt:
+            outcome.interrupted = True
+            for future in in_flight:
+                ray.cancel(future, force=True)
+        finally:
+            if display is not None:
+                display.close()
+            if started_here:
+                ray.shutdown()
+    return outcome

@@ -1,0 +1,329 @@
+"""
+One training run: :func:`train_one` (in-process) and the subprocess entry point the runners start
+(``python -m sb3_ppodice.experiments.train FOLDER``), which writes ``result.json`` last and atomically.
+
+A run folder holds, in the order written: ``run.json`` (the :class:`RunSpec`), ``config.yml`` (the resolved
+configuration), ``command.txt``, ``versions.json``, ``status.json``, then while training ``monitor/*.monitor.csv``
+(flushed per episode), ``progress.csv`` (SB3's logger: ``train/*`` diagnostics), ``progress.json`` (timesteps, for
+the live display), ``evaluations.npz``, ``diagnostics.csv`` (when on and available), then ``model.zip``,
+``stdout.txt`` / ``stderr.txt`` (from the runner), and finally ``result.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import fcntl
+import json
+import os
+import platform
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_ppodice.experiments.spec import RunSpec
+
+__all__ = ["LOCK_NAME", "RESULT_NAME", "RUN_NAME", "FolderInUse", "atomic_write_json", "main", "read_json", "train_one"]
+
+RUN_NAME = "run.json"
+RESULT_NAME = "result.json"
+STATUS_NAME = "status.json"
+PROGRESS_NAME = "progress.json"
+LOCK_NAME = ".lock"
+ERROR_TAIL_CHARS = 4000
+_PROGRESS_PERIOD_S = 1.0
+
+
+class FolderInUse(RuntimeError):
+    """Another live process holds the run folder's lock."""
+
+
+def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
+    """
+    Write JSON atomically (temporary file in the same folder, fsync, rename): readers see the old or the new file.
+
+    :param path: Destination
+    :param data: JSON-serialisable mapping
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as handle:
+        json.dump(data, handle, indent=2, sort_keys=True, default=str)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    """
+    :param path: A JSON file
+    :return: Its content, or None if it is missing or unreadable (e.g. truncated)
+    """
+    try:
+        with open(path) as handle:
+            data = json.load(handle)
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, fd: int | None = None, wait: float = 0.0) -> Iterator[int]:
+    """
+    Hold the run folder's exclusive ``flock`` (released by the kernel when the holder dies).
+
+    :param folder: The run folder
+    :param fd: An already locked descriptor (inherited from the runner), or None to lock here
+    :param wait: Seconds to keep trying (the runner releases the lock just after starting the run)
+    :raises FolderInUse: If another live process holds it
+    """
+    if fd is None:
+        fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    os.close(fd)
+                    raise FolderInUse(f"{folder} is in use by another process (its lock is held)") from None
+                time.sleep(0.02)
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+def package_versions() -> dict[str, str]:
+    """:return: Versions of Python, the platform and the packages that shape a run"""
+    versions = {"python": platform.python_version(), "platform": platform.platform()}
+    from importlib import metadata
+
+    for name in ("sb3-ppodice", "stable-baselines3", "torch", "gymnasium", "numpy", "mujoco", "box2d-py", "box2d", "rl_zoo3"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            versions[name] = metadata.version(name)
+    return versions
+
+
+def _progress_callback(folder: Path, total: int) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressFile(BaseCallback):
+        """Write ``progress.json`` (timesteps done) at most once a second, for the runner's live display."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self._last = 0.0
+
+        def _write(self) -> None:
+            atomic_write_json(
+                folder / PROGRESS_NAME, {"timesteps": int(self.num_timesteps), "total": total, "time": time.time()}
+            )
+
+        def _on_step(self) -> bool:
+            now = time.monotonic()
+            if now - self._last >= _PROGRESS_PERIOD_S:
+                self._last = now
+                self._write()
+            return True
+
+        def _on_training_end(self) -> None:
+            self._write()
+
+    return ProgressFile()
+
+
+def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
+    """
+    Train one run into ``folder``: write the resolved config, command, package versions and a status file
+    first, then train with a deterministic evaluation callback, save the model.
+    Does not write ``result.json`` (the subprocess entry point and the runners do).
+
+    :param run: The run (frozen)
+    :param folder: Its folder (created)
+    :return: Summary: timesteps trained, seconds in ``learn()`` (training and evaluation), seconds in this
+        function, diagnostics note
+    """
+    import torch as th
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.logger import configure
+
+    from sb3_ppodice.experiments import integration
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    th.set_num_threads(1)
+    start = time.time()
+    atomic_write_json(folder / RUN_NAME, run.to_dict())
+    config = {"run_id": run.run_id, "algo": run.algo, "algo_class": run.algo_class, "env_id": run.env_id, "seed": run.seed}
+    config.update(n_timesteps=run.n_timesteps, hyperparams=run.hyperparams, source=run.hyperparams_source)
+    (folder / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False))
+    command = " ".join(sys.argv) if sys.argv and sys.argv[0] else "train_one (in-process)"
+    (folder / "command.txt").write_text(command + "\n" + os.environ.get("SB3_PPODICE_SWEEP_COMMAND", "") + "\n")
+    atomic_write_json(folder / "versions.json", package_versions())
+    atomic_write_json(folder / STATUS_NAME, {"status": "running", "pid": os.getpid(), "host": platform.node(), "start": start})
+
+    monitor_dir = folder / "monitor"
+    model, env, eval_env = integration.build_training(run.algo_class, run.env_id, run.hyperparams, run.seed, str(monitor_dir))
+    model.set_logger(configure(str(folder), ["csv"]))
+    n_envs = env.num_envs
+    callbacks = [
+        EvalCallback(
+            eval_env,
+            n_eval_episodes=run.evaluation.n_episodes,
+            eval_freq=max(1, run.evaluation.freq // n_envs),
+            log_path=str(folder),
+            deterministic=run.evaluation.deterministic,
+            verbose=0,
+            warn=False,
+        ),
+        _progress_callback(folder, run.n_timesteps),
+    ]
+    note = "diagnostics off"
+    if run.diagnostics:
+        diagnostics, note = integration.diagnostics_callback(folder)
+        if diagnostics is not None:
+            callbacks.append(diagnostics)
+    print(f"[train_one] {run.run_id}: {note}", flush=True)
+    learn_start = time.time()
+    model.learn(total_timesteps=run.n_timesteps, callback=CallbackList(callbacks))
+    learn_seconds = time.time() - learn_start
+    model.save(folder / "model.zip")
+    if hasattr(env, "save") and run.hyperparams.get("normalize"):
+        env.save(str(folder / "vecnormalize.pkl"))
+    env.close()
+    eval_env.close()
+    summary = {"timesteps": int(model.num_timesteps), "learn_seconds": learn_seconds, "train_seconds": time.time() - start}
+    return {**summary, "diagnostics": note}
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Subprocess entry point
+
+
+def _gone(pid: int | None) -> bool:
+    if pid is None:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def _die_with_parent(parent_pid: int, runner_pid: int | None = None) -> None:
+    """
+    Die when the parent (the runner, or its fork server) dies, even by SIGKILL: Linux ``PR_SET_PDEATHSIG``,
+    plus a watchdog thread (elsewhere, and as a second line of defence) that also watches the runner.
+    Checks once after arming (the parent may already be gone).
+    """
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid or _gone(runner_pid):
+        os._exit(3)
+
+    def watchdog() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid or _gone(runner_pid):
+                os._exit(3)
+
+    threading.Thread(target=watchdog, name="parent-watchdog", daemon=True).start()
+
+
+def run_child(folder: Path, parent_pid: int | None, lock_fd: int | None, runner_pid: int | None = None) -> int:
+    """
+    Body of the subprocess: lock the folder, train, write ``result.json`` (ok or failed with the error tail).
+
+    :param folder: The run folder (holding ``run.json``)
+    :param parent_pid: The parent's pid (die with it), or None
+    :param lock_fd: Inherited locked descriptor, or None to lock here
+    :param runner_pid: The runner's pid when it is not the parent (fork server): die with it too
+    :return: Exit code (0 ok, 1 failed, 2 folder in use)
+    """
+    if parent_pid is not None:
+        _die_with_parent(parent_pid, runner_pid)
+    start = time.time()
+    try:
+        with folder_lock(folder, lock_fd, wait=10.0 if lock_fd is None else 0.0):
+            data = read_json(folder / RUN_NAME)
+            if data is None:
+                raise FileNotFoundError(f"{folder / RUN_NAME} is missing or unreadable")
+            run = RunSpec.from_dict(data)
+            result: dict[str, Any]
+            try:
+                summary = train_one(run, folder)
+            except BaseException as error:
+                tail = traceback.format_exc()[-ERROR_TAIL_CHARS:]
+                print(tail, file=sys.stderr, flush=True)
+                result = {"status": "failed", "error": f"{type(error).__name__}: {error}", "error_tail": tail}
+                result.update(run_id=run.run_id, wall_time_s=time.time() - start, pid=os.getpid(), end=time.time())
+                atomic_write_json(folder / RESULT_NAME, result)
+                return 1
+            result = {"status": "ok", "error": None, "error_tail": "", **summary}
+            result.update(run_id=run.run_id, wall_time_s=time.time() - start, pid=os.getpid(), end=time.time())
+            atomic_write_json(folder / RESULT_NAME, result)
+            return 0
+    except FolderInUse as error:
+        print(error, file=sys.stderr, flush=True)
+        return 2
+
+
+def forked_main(folder: str, runner_pid: int, command_line: str) -> None:
+    """
+    Entry point of a run forked by the runner's fork server (see :mod:`sb3_ppodice.experiments._preload`):
+    own session (the runner kills its process group), stdout/stderr into the run folder, die with the fork
+    server and with the runner.
+
+    :param folder: The run folder
+    :param runner_pid: The runner's pid
+    :param command_line: The sweep command, recorded in ``command.txt``
+    """
+    os.setsid()
+    path = Path(folder)
+    for fd, name in ((1, "stdout.txt"), (2, "stderr.txt")):
+        handle = os.open(path / name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(handle, fd)
+        os.close(handle)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)
+    sys.stderr = open(2, "w", buffering=1, closefd=False)
+    os.environ["SB3_PPODICE_SWEEP_COMMAND"] = command_line
+    sys.argv = [f"<forked by the sweep runner {runner_pid}>", folder]
+    code = 1
+    try:
+        code = run_child(path, parent_pid=os.getppid(), lock_fd=None, runner_pid=runner_pid)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """
+    ``python -m sb3_ppodice.experiments.train FOLDER [--parent-pid PID] [--lock-fd FD]``
+
+    :param argv: Arguments (default: ``sys.argv[1:]``)
+    :return: Exit code
+    """
+    parser = argparse.ArgumentParser(description="Train one run of a sweep (started by the runner).")
+    parser.add_argument("folder", type=Path, help="run folder holding run.json")
+    parser.add_argument("--parent-pid", type=int, default=None, help="die when this process dies")
+    parser.add_argument("--lock-fd", type=int, default=None, help="inherited descriptor holding the folder lock")
+    args = parser.parse_args(argv)
+    return run_child(args.folder, args.parent_pid, args.lock_fd)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""Helpers for the experiments tests (not a test module): tiny sweep specs and an algorithm that crashes."""
+
+import os
+import signal
+from pathlib import Path
+
+import yaml
+from stable_baselines3 import PPO
+
+TESTS = Path(__file__).resolve().parent
+
+
+class CrashingPPO(PPO):
+    """PPO whose process dies by SIGKILL while building the model (stands for a segfault or an OOM kill)."""
+
+    def _setup_model(self) -> None:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def write_spec(folder: Path, name: str = "tiny", **changes) -> Path:
+    """A tiny CartPole sweep spec (zoo CartPole settings: 8 envs x 32 steps per rollout)."""
+    spec = {
+        "name": name,
+        "n_timesteps": 1024,
+        "envs": ["CartPole-v1"],
+        "seeds": [0, 1],
+        "evaluation": {"freq": 512, "n_episodes": 2},
+        "algorithms": {"ppo": {}, "ppodice": {}},
+    }
+    spec.update(changes)
+    path = folder / f"{name}.yml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def child_env(monkeypatch) -> None:
+    """Let run subprocesses import this module (for ``class: experiments_helpers.CrashingPPO``)."""
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")])))

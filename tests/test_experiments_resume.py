@@ -1,0 +1,102 @@
+"""SIGKILL the runner mid-sweep: no training process survives it; a rerun skips finished runs, completes the
+others, and the report counts each run once."""
+
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from experiments_helpers import write_spec
+
+from sb3_ppodice.experiments import cli
+from sb3_ppodice.experiments.report import build_report
+from sb3_ppodice.experiments.spec import expand, load_spec
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie waiting for its reaper does not count: it cannot write anymore)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+def _lock_is_free(folder: Path) -> bool:
+    fd = os.open(folder / ".lock", os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+
+
+def test_sigkill_runner_then_resume(tmp_path):
+    evaluation = {"freq": 4000, "n_episodes": 2}
+    spec_path = write_spec(tmp_path, seeds=[0, 1, 2, 3], n_timesteps=8000, evaluation=evaluation, algorithms={"ppo": {}})
+    runs = expand(load_spec(spec_path))
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "sb3_ppodice.experiments.cli", "sweep", "run", str(spec_path), "--out", str(out)]
+    runner = subprocess.Popen(
+        [*command, "--workers", "2", "--quiet", "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    deadline = time.monotonic() + 120
+    children: dict[str, int] = {}
+    while time.monotonic() < deadline and runner.poll() is None:
+        done = [run for run in runs if (out / run.run_id / "result.json").is_file()]
+        training = {
+            run.run_id: json.loads((out / run.run_id / "status.json").read_text())["pid"]
+            for run in runs
+            if (out / run.run_id / "status.json").is_file() and not (out / run.run_id / "result.json").is_file()
+        }
+        if done and training:
+            children = training
+            break
+        time.sleep(0.05)
+    assert (
+        children
+    ), f"never saw a finished run next to a running one: {runner.stderr.read().decode() if runner.stderr else ''}"
+    runner.send_signal(signal.SIGKILL)
+    runner.wait()
+    runner.stderr.close()
+
+    # no orphan survives: each child dies with its parent (PR_SET_PDEATHSIG) and releases its folder lock
+    deadline = time.monotonic() + 3  # PR_SET_PDEATHSIG is immediate; the watchdog polls every 0.5 s
+    while time.monotonic() < deadline and any(_alive(pid) for pid in children.values()):
+        time.sleep(0.05)
+    assert not [pid for pid in children.values() if _alive(pid)], "a training process survived the runner"
+    for run_id in children:
+        assert _lock_is_free(out / run_id)
+        assert not (out / run_id / "result.json").exists()  # unfinished, not marked failed
+
+    finished = {
+        run.run_id: (out / run.run_id / "result.json").read_text()
+        for run in runs
+        if (out / run.run_id / "result.json").is_file()
+    }
+    assert 1 <= len(finished) < len(runs)
+
+    # rerun: finished runs are not rerun, the unfinished and missing ones complete
+    assert cli.main(["sweep", "run", str(spec_path), "--out", str(out), "--workers", "2", "--quiet", "--no-report"]) == 0
+    for run_id, text in finished.items():
+        assert (out / run_id / "result.json").read_text() == text
+    for run in runs:
+        assert json.loads((out / run.run_id / "result.json").read_text())["status"] == "ok"
+        episodes = sum(len(path.read_text().splitlines()) - 2 for path in (out / run.run_id / "monitor").glob("*.monitor.csv"))
+        lengths = sum(
+            int(float(line.split(",")[1]))
+            for path in (out / run.run_id / "monitor").glob("*.monitor.csv")
+            for line in path.read_text().splitlines()[2:]
+        )
+        assert episodes > 0 and lengths <= run.n_timesteps + 32 * 8  # the rerun started from a clean folder
+
+    # the report counts each run once
+    files = build_report(out, n_resamples=200)
+    assert files.n_runs == len(runs) and files.status["ok"] == len(runs)
+    assert f"{len(runs)} planned runs (each counted once): {len(runs)} ok" in files.markdown.read_text()

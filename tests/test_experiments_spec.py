@@ -1,0 +1,169 @@
+"""Sweep specs: expansion, deterministic run ids, precedence, and bad specs rejected before anything runs."""
+
+import copy
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy import stats as sp_stats
+
+from sb3_ppodice.experiments import cli, integration
+from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, parse_spec, smallest_p_value
+
+REPO = Path(__file__).resolve().parent.parent
+
+BASE = {
+    "name": "unit",
+    "n_timesteps": 2048,
+    "envs": ["CartPole-v1"],
+    "seeds": [0, 1],
+    "evaluation": {"freq": 1024, "n_episodes": 2},
+    "algorithms": {
+        "ppo": {"grid": {"learning_rate": [1.0e-3, 3.0e-4], "batch_size": [64, 128]}},
+        "ppodice": {"hyperparams": {"n_disc_steps": 1}},
+    },
+}
+
+
+def spec(**changes):
+    data = copy.deepcopy(BASE)
+    data.update(changes)
+    return data
+
+
+def test_expand_counts_order_and_ids():
+    runs = expand(parse_spec(spec()))
+    assert len(runs) == 2 * 2 * 2 + 1 * 2  # ppo: 4 grid points x 2 seeds; ppodice: 1 x 2
+    ids = [run.run_id for run in runs]
+    assert len(set(ids)) == len(ids)
+    assert ids == [run.run_id for run in expand(parse_spec(spec()))]  # deterministic
+    first = runs[0]
+    assert first.run_id == f"ppo/CartPole-v1/{first.config_hash}/seed_0"
+    assert first.point == {"learning_rate": 1.0e-3, "batch_size": 64}
+    # seeds share a hash, grid points do not
+    assert runs[0].config_hash == runs[1].config_hash and runs[0].config_hash != runs[2].config_hash
+    assert len({run.config_hash for run in runs}) == 5
+
+
+def test_precedence_file_entry_then_fixed_then_grid_then_command_line():
+    sweep = parse_spec(spec())
+    runs = expand(sweep, parse_overrides(["ppo.n_epochs=3"], sweep))
+    ppo = runs[0].hyperparams
+    entry, _ = integration.load_entry("ppo", integration.ALGORITHMS["ppo"], "CartPole-v1", None)
+    assert ppo["gamma"] == entry["gamma"]  # from the selected file entry
+    assert ppo["learning_rate"] == 1.0e-3 and ppo["batch_size"] == 64  # the grid point replaces the entry's value
+    assert ppo["n_epochs"] == 3  # the command line wins over everything
+    assert ppo["n_timesteps"] == 2048  # the sweep's length, not the entry's
+    dice = next(run for run in runs if run.algo == "ppodice").hyperparams
+    assert dice["n_disc_steps"] == 1  # the spec's fixed hyperparameter
+    assert dice.get("n_epochs") != 3  # an override naming ppo leaves ppodice alone
+
+
+def test_hash_covers_resolved_config_and_package_version(monkeypatch):
+    base = expand(parse_spec(spec()))[0].config_hash
+    changed = copy.deepcopy(BASE)
+    changed["algorithms"]["ppo"]["hyperparams"] = {"gamma": 0.9}
+    assert expand(parse_spec(changed))[0].config_hash != base
+    monkeypatch.setattr(integration, "package_version", lambda: "999.0.0")
+    assert expand(parse_spec(spec()))[0].config_hash != base
+
+
+@pytest.mark.parametrize(
+    "changes, key, words",
+    [
+        ({"algorithms": {"ppo2": {}}}, "algorithms.ppo2", "unknown algorithm"),
+        ({"envs": ["CartPole-v9"]}, "envs[0]", "unknown env"),
+        ({"algorithms": {"ppo": {"grid": {"learning_rate": []}}}}, "algorithms.ppo.grid.learning_rate", "non-empty list"),
+        ({"algorithms": {"ppo": {"grid": {}}}}, "algorithms.ppo.grid", "empty grid"),
+        ({"seeds": [0, 1, 1]}, "seeds", "duplicate seeds [1]"),
+        (
+            {"algorithms": {"ppo": {"grid": {"learning_rate": [1.0e-3, "3e-4"]}}}},
+            "algorithms.ppo.grid.learning_rate[1]",
+            "3.0e-4",
+        ),
+        ({"n_timesteps": "1e6"}, "n_timesteps", "not a positive integer"),
+        ({"algorithms": {"ppo": {"hyperparams": {"batch_size": "64"}}}}, "algorithms.ppo.hyperparams.batch_size", "a number"),
+        ({"algorithms": {"ppo": {"hyperparams": {"batch_sise": 64}}}}, "algorithms.ppo.hyperparams.batch_sise", "batch_size"),
+        ({"seeds": [0, "1"]}, "seeds[1]", "not a non-negative integer"),
+        ({"evaluation": {"freq": 0}}, "evaluation.freq", "positive integer"),
+        ({"algorithms": {"td3": {}}}, "algorithms.td3", "Box"),
+        (
+            {"algorithms": {"ppo": {"grid": {"learning_rate": [1.0e-3, 1.0e-3]}}}},
+            "algorithms.ppo.grid.learning_rate[1]",
+            "duplicate",
+        ),
+        ({"algorithm": {}}, "algorithm", "did you mean 'algorithms'"),
+        ({"algorithms": {"ppo": {"class": "no_such_module.Algo"}}}, "algorithms.ppo.class", "cannot"),
+    ],
+)
+def test_bad_specs_are_rejected_naming_the_key(changes, key, words):
+    with pytest.raises(SpecError) as info:
+        parse_spec(spec(**changes))
+    assert info.value.key == key
+    assert words in str(info.value) and repr(key) in str(info.value)
+
+
+def test_bad_spec_file_runs_nothing_and_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump(spec(seeds=[3, 3])))
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(path), "--out", str(out)]) == 2
+    assert "'seeds'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_bad_override_is_rejected():
+    sweep = parse_spec(spec())
+    with pytest.raises(SpecError, match="learning_rate"):
+        parse_overrides(["learning_rate=fast"], sweep)
+    with pytest.raises(SpecError, match="not one of the sweep's algorithms"):
+        parse_overrides(["sac.gamma=0.9"], sweep)
+
+
+def test_smallest_p_value_matches_scipy_exact_test():
+    for n in (2, 3, 5):
+        a, b = np.arange(n) + 100.0, np.arange(n, dtype=float)
+        p = sp_stats.mannwhitneyu(a, b, alternative="two-sided", method="exact").pvalue
+        assert smallest_p_value(n, n) == pytest.approx(p)
+    assert smallest_p_value(3, 3) == pytest.approx(0.1)
+    assert smallest_p_value(5, 5) == pytest.approx(2 / math.comb(10, 5))
+
+
+def test_dry_run_prints_plan_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert (
+        cli.main(["sweep", "run", str(REPO / "sweeps" / "quick.yml"), "--dry-run", "--out", str(out), "--workers", "2"]) == 0
+    )
+    text = capsys.readouterr().out
+    assert "6 runs" in text and "core-hours" in text and "0.1" in text and "unreachable" in text
+    assert not out.exists()
+
+
+def test_shipped_stability_study_plans_180_runs(capsys):
+    sweep = load_spec(REPO / "sweeps" / "stability_study.yml")
+    runs = expand(sweep)
+    assert len(runs) == 180 and len({run.run_id for run in runs}) == 180
+    assert {run.algo for run in runs} == {"ppo", "ppodice", "td3"}
+    assert {run.env_id for run in runs} == {"HalfCheetah-v5", "Hopper-v5"}
+    assert all(run.n_timesteps == 1_000_000 for run in runs)
+    assert (
+        cli.main(["sweep", "run", str(REPO / "sweeps" / "stability_study.yml"), "--dry-run", "--out", "/nonexistent/x"]) == 0
+    )
+    text = capsys.readouterr().out
+    assert "180 runs" in text and "0.007937" in text
+
+
+def test_shipped_quick_sweep_is_ppodice_vs_ppo_three_seeds():
+    runs = expand(load_spec(REPO / "sweeps" / "quick.yml"))
+    assert {run.algo for run in runs} == {"ppo", "ppodice"} and {run.seed for run in runs} == {0, 1, 2}
+
+
+def test_run_spec_round_trips_as_plain_data():
+    import json
+
+    from sb3_ppodice.experiments.spec import RunSpec
+
+    run = expand(parse_spec(spec()))[0]
+    assert RunSpec.from_dict(json.loads(json.dumps(run.to_dict()))) == run
