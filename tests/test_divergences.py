@@ -63,3 +63,10 @@ def test_adaptive_lambda_is_quantile_of_abs_advantages():
 def test_leave_one_out_mean():
     x = th.tensor([1.0, 2.0, 6.0])
     th.testing.assert_close(leave_one_out_mean(x), th.tensor([4.0, 3.5, 1.5]))
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 64, 257])
+@pytest.mark.parametrize("q", [0.1, 0.5, 0.9, 1.0])
+def test_adaptive_lambda_equals_torch_quantile(n, q):
+    adv = th.randn(n, generator=th.Generator().manual_seed(n))
+    assert float(adaptive_lambda(adv, q)) == pytest.approx(float(th.quantile(adv.abs(), q)), rel=1e-6, abs=1e-7)

@@ -274,6 +274,8 @@ class DiscriminatorTrainer:
         else:
             self.optimizer = th.optim.Adam(discriminator.parameters(), lr=learning_rate, **optimizer_kwargs)
         self.params = list(discriminator.parameters())
+        self._inputs_of: DiscBatch | None = None
+        self._inputs = th.empty(0)
 
     def _flatten_parameters(self) -> tuple[nn.Parameter, th.Tensor]:
         params = [p for lin in self.disc.linears for p in (lin.weight, lin.bias)]
@@ -307,9 +309,13 @@ class DiscriminatorTrainer:
 
     # ----- the hand-written pass -----------------------------------------------------------------
     def _fast_inputs(self, batch: DiscBatch) -> th.Tensor:
+        # train_steps() then estimate() on the same batch: build the (parameter-free) inputs once
+        if self._inputs_of is batch:
+            return self._inputs
         with th.no_grad():
             features = self.disc.extract(batch.obs)
-        return features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
+        self._inputs_of, self._inputs = batch, features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
+        return self._inputs
 
     def _fast_forward(self, x: th.Tensor) -> list[th.Tensor]:
         """Activations ``[x, h_1, ..., h_L, out]`` of the MLP."""
@@ -332,7 +338,7 @@ class DiscriminatorTrainer:
         Back-propagate ``d_out`` (gradient w.r.t. the MLP output).
 
         :param into_grads: Write the weight gradients into the flat gradient buffer (and return nothing);
-            otherwise return the gradient w.r.t. the input.
+            otherwise return the gradient w.r.t. the input's action columns.
         """
         delta = d_out
         linears = self.disc.linears
@@ -342,9 +348,10 @@ class DiscriminatorTrainer:
                 th.sum(delta, dim=0, out=self._bias_grads[i])
                 if i == 0:
                     return None
-            d_prev = delta @ linears[i].weight
             if i == 0:
-                return d_prev
+                # only the action columns of the input matter to the regulariser
+                return delta @ linears[0].weight[:, -self.disc.rep_dim :]
+            d_prev = delta @ linears[i].weight
             delta = _activation_grad(self.disc.activation_fn, acts[i], d_prev)
         return None
 
@@ -415,9 +422,7 @@ class DiscriminatorTrainer:
                     if self.disc.q_head:
                         d_rep = d_g[:, None] * acts[-1]
                     else:
-                        d_in = self._fast_backward(acts, d_g[:, None], into_grads=False)
-                        assert d_in is not None
-                        d_rep = d_in[:, -self.disc.rep_dim :]
+                        d_rep = self._fast_backward(acts, d_g[:, None], into_grads=False)
             return DiscEstimate(estimate, g, d_g, d_rep)
         rep = batch.rep.detach().requires_grad_(need_rep_grad)
         with th.enable_grad() if need_rep_grad else th.no_grad():
