@@ -1,6 +1,6 @@
 """Train PPODICE on Pendulum-v1 next to PPO, then save, reload and evaluate it.
 
-    python examples/basic_usage.py --steps 50000
+python examples/basic_usage.py --steps 50000
 """
 
 import argparse

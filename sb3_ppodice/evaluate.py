@@ -12,7 +12,6 @@ from gymnasium's ``reward_threshold`` of the env (BipedalWalker-v3: 300, over 10
 """
 
 import argparse
-import importlib
 import json
 import sys
 from dataclasses import asdict, dataclass
@@ -24,6 +23,8 @@ import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_ppodice.common.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
+
 # Thresholds that differ from (or are missing in) gymnasium's registry
 SOLVED_THRESHOLDS: dict[str, float] = {
     "BipedalWalker-v3": 300.0,
@@ -34,17 +35,6 @@ SOLVED_THRESHOLDS: dict[str, float] = {
     "MountainCarContinuous-v0": 90.0,
     "sb3_ppodice/TwoGoal-v0": 9.0,
     "sb3_ppodice/TwoGoalDiscrete-v0": 9.0,
-}
-
-ALGORITHMS: dict[str, str] = {
-    "ppodice": "sb3_ppodice.PPODICE",
-    "ppo": "stable_baselines3.PPO",
-    "a2c": "stable_baselines3.A2C",
-    "td3": "stable_baselines3.TD3",
-    "sac": "stable_baselines3.SAC",
-    "ddpg": "stable_baselines3.DDPG",
-    "dqn": "stable_baselines3.DQN",
-    "reinforce": "sb3_ppodice.reinforce.REINFORCE",
 }
 
 
@@ -113,19 +103,23 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     return {k: v for k, v in info.items() if v is not None}
 
 
-def resolve_algorithm(name: str) -> type["BaseAlgorithm"]:
+def resolve_algorithm(name: str) -> type[BaseAlgorithm]:
     """
-    :param name: A short name (``ppodice``, ``ppo``, ``td3``, ...) or a dotted class path
+    :param name: A short name (a key of :data:`sb3_ppodice.common.config.ALGORITHMS`: ``ppodice``, ``ppo``,
+        ``td3``, ...) or a dotted class path
     :return: The algorithm class
     """
-    dotted = ALGORITHMS.get(name.lower(), name)
-    if "." not in dotted:
+    if name.lower() in ALGORITHMS:
+        return get_algorithm_class(name.lower())
+    if "." not in name:
         raise ValueError(f"Unknown algorithm {name!r}: use one of {sorted(ALGORITHMS)} or a dotted class path")
-    module, _, attr = dotted.rpartition(".")
     try:
-        return getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"Cannot import algorithm {name!r} ({dotted}): {exc}") from exc
+        algo_class = resolve_dotted_name(name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ValueError(f"Cannot import algorithm {name!r}: {exc}") from exc
+    if not (isinstance(algo_class, type) and issubclass(algo_class, BaseAlgorithm)):
+        raise ValueError(f"{name!r} is not a stable-baselines3 algorithm class")
+    return algo_class
 
 
 def solved_threshold(env_id: str) -> float | None:

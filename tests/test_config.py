@@ -241,10 +241,11 @@ def test_default_ppo_and_ppodice_bases_differ_and_the_paper_set_compares(path: P
         assert re.search(rf"sb3-ppodice-zoo train --algo {algo} --conf-set paper --env Hopper-v5", text), (path, algo)
 
 
-@pytest.mark.parametrize("conf_set, algo, path", [pytest.param(*f, id=f"{f[0]}-{f[1]}") for f in config.shipped_files()])
+@pytest.mark.parametrize(
+    "conf_set, algo, path",
+    [pytest.param(*f, id=f"{f[0]}-{f[1]}") for f in config.shipped_files() if "atari" in config.read_hyperparams_file(f[2])],
+)
 def test_files_with_an_atari_entry_say_which_env_ids(conf_set: str, algo: str, path: Path) -> None:
-    if "atari" not in config.read_hyperparams_file(path):
-        pytest.skip("no atari entry")
     header = path.read_text().split("\n\n", 1)[0]  # the comment block at the top of the file
     assert "NoFrameskip-v4" in header and "ALE/" in header and "AtariWrapper" in header, path
 

@@ -137,3 +137,12 @@ def test_mean_and_standard_error_on_a_common_grid():
     np.testing.assert_allclose(sem, [1.0, 1.0, 1.0])  # std(ddof=1) of (x, x + 2) = sqrt(2), / sqrt(2)
     _, _, count = mean_and_standard_error(curves, [0.0, 5.0, 10.0])
     np.testing.assert_array_equal(count, [3, 3, 2])  # the short curve is not extrapolated
+
+
+def test_mann_whitney_with_a_single_sample_per_group():
+    """One seed per configuration (e.g. a step-size study): defined, exact, and p = 1 for 1 vs 1."""
+    from sb3_ppodice.experiments.stats import mann_whitney
+
+    assert mann_whitney([1.0], [2.0]) == (0.0, 1.0)
+    u, p = mann_whitney([10.0], [1.0, 2.0, 3.0])
+    assert u == 3.0 and p == pytest.approx(0.5)  # as extreme as observed (largest or smallest of 4) in 2 of 4 arrangements

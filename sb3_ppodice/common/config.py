@@ -74,6 +74,7 @@ ALGORITHMS: dict[str, str] = {
     "sac": "stable_baselines3:SAC",
     "ddpg": "stable_baselines3:DDPG",
     "dqn": "stable_baselines3:DQN",
+    "reinforce": "sb3_ppodice.reinforce:REINFORCE",
 }
 
 #: Shipped hyperparameter sets: ``default`` are the top-level files, ``paper`` the paper's protocol.
@@ -330,6 +331,26 @@ def _constructor_types(cls: type, exclude: tuple[str, ...]) -> dict[str, Any]:
         if name in exclude or parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD):
             continue
         allowed[name] = hints.get(name, Any)
+    return allowed
+
+
+def _policy_keys(policy_class: type) -> dict[str, Any]:
+    """
+    The ``policy_kwargs`` keys a policy class accepts: its constructor's parameters and, when it forwards
+    ``**kwargs`` (e.g. ``SquashedGaussianActorCriticPolicy``), those of the base classes it forwards them to.
+
+    :param policy_class: The policy class
+    :return: Key -> expected type
+    """
+    allowed: dict[str, Any] = {}
+    for cls in policy_class.__mro__:
+        if cls is object or "__init__" not in vars(cls):
+            continue
+        for name, annotation in _constructor_types(cls, _SET_BY_ALGORITHM).items():
+            allowed.setdefault(name, annotation)
+        parameters = inspect.signature(cls.__init__).parameters.values()  # type: ignore[misc]
+        if not any(parameter.kind is parameter.VAR_KEYWORD for parameter in parameters):
+            break
     return allowed
 
 
@@ -629,7 +650,7 @@ def validate_entry(
         raise ConfigError(f"{n_timesteps!r} is not a whole number", key="n_timesteps", **where)
     policy_class = _policy_class(algo, entry.get("policy", "MlpPolicy"), where)
     if "policy_kwargs" in entry:
-        policy_keys = _constructor_types(policy_class, _SET_BY_ALGORITHM)
+        policy_keys = _policy_keys(policy_class)
         _check_mapping_keys("policy_kwargs", entry["policy_kwargs"], policy_keys, policy_class.__name__, where)
     if isinstance(entry.get("normalize"), dict):
         normalize_keys = _constructor_types(VecNormalize, ("venv",))
@@ -701,7 +722,7 @@ def resolve_hyperparams(
             resolved[key] = _resolve_class(key, value, bounds, where)
     if "policy_kwargs" in resolved:
         policy_class = _policy_class(algo, resolved.get("policy", "MlpPolicy"), where)
-        policy_keys = _constructor_types(policy_class, _SET_BY_ALGORITHM)
+        policy_keys = _policy_keys(policy_class)
         policy_kwargs = resolved["policy_kwargs"]
         for sub_key, sub_value in policy_kwargs.items():
             bounds = _class_bounds(policy_keys.get(sub_key, Any))

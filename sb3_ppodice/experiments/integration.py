@@ -19,6 +19,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_ppodice.common.config import ALGORITHMS as _LOADER_ALGORITHMS
+
 __all__ = [
     "ALGORITHMS",
     "BUILTIN_HYPERPARAMS",
@@ -38,16 +40,8 @@ __all__ = [
     "validate_hyperparams",
 ]
 
-#: Algorithm names usable in a sweep spec without ``class`` (the zoo's names), and their classes.
-ALGORITHMS: dict[str, str] = {
-    "ppodice": "sb3_ppodice.ppodice:PPODICE",
-    "ppo": "stable_baselines3:PPO",
-    "a2c": "stable_baselines3:A2C",
-    "td3": "stable_baselines3:TD3",
-    "sac": "stable_baselines3:SAC",
-    "ddpg": "stable_baselines3:DDPG",
-    "dqn": "stable_baselines3:DQN",
-}
+#: Algorithm names usable in a sweep spec without ``class`` (the zoo's names) and their classes: the loader's table.
+ALGORITHMS: dict[str, str] = _LOADER_ALGORITHMS
 
 #: Keys whose ``lin_<value>`` strings are linear schedules (as in rl-zoo3).
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
@@ -161,6 +155,7 @@ _RATES: dict[tuple[str, str], float] = {
     ("SAC", "classic"): 100.0,
     ("SAC", "mujoco"): 60.0,
     ("DQN", "classic"): 800.0,
+    ("REINFORCE", "classic"): 2500.0,
 }
 _STARTUP_SECONDS = 4.0  # interpreter + imports + env construction, per run
 
@@ -382,6 +377,8 @@ def resolve_run_hyperparams(hyperparams: Mapping[str, Any]) -> tuple[dict[str, A
                 raise ValueError(f"key {key!r}: {value!r} is neither a number nor lin_<number>")
             kwargs[key] = LinearSchedule(float(match[1]))
     _resolve_classes(kwargs)
+    if isinstance(kwargs.get("policy"), str) and "." in kwargs["policy"]:
+        kwargs["policy"] = resolve_dotted_name(kwargs["policy"])  # a policy class by dotted name (aliases have no dot)
     if isinstance(kwargs.get("policy_kwargs"), dict):
         _resolve_classes(kwargs["policy_kwargs"])
     if isinstance(kwargs.get("train_freq"), list):

@@ -372,6 +372,13 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
         f"intervals are percentile bootstrap 95 % CIs ({n_resamples} resamples, seed {seed}); tables are in tables/ "
         f"({', '.join(sorted({path.suffix for path in table_files.values()}))})."
     )
+    study_figures: list[Path] = []
+    is_study = settings.get("kind") == "stepsize_study"
+    if is_study:  # the study's section first; its many configurations get no generic per-configuration figures
+        from sb3_ppodice.experiments.study import add_report_section
+
+        study_figures, study_files = add_report_section(doc, tables, out_dir)
+        table_files.update(study_files)
     doc.heading("Answers")
     for line in analysis.answers(ranking, comparisons) if len(ranking) else ["No finished runs yet."]:
         doc.text(line)
@@ -467,7 +474,12 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
             "wall_time_s_mean",
         ],
     )
-    figures = _figures(tables, groups, best, comparisons, doc, out_dir / "figures", seed, n_resamples) if len(best) else []
+    figures = (
+        _figures(tables, groups, best, comparisons, doc, out_dir / "figures", seed, n_resamples)
+        if len(best) and not is_study
+        else []
+    )
+    figures += study_figures
 
     markdown_path = out_dir / "report.md"
     html_path = out_dir / "report.html"

@@ -31,6 +31,7 @@ import yaml
 from sb3_ppodice.experiments import integration
 
 __all__ = [
+    "KINDS",
     "EvalSpec",
     "RunSpec",
     "SpecError",
@@ -55,7 +56,11 @@ _TOP_LEVEL_KEYS = {
     "thresholds": "mapping env id -> return for time-to-threshold",
     "comparisons": "mapping with baseline (algorithm name) and metric",
     "bootstrap": "mapping with n_resamples and seed",
+    "kind": "sweep (default: algorithms x envs x grid x seeds) or stepsize_study (see the study block)",
+    "study": "for kind stepsize_study: step_sizes, seed, optimizers, parameterisations, envs, threshold, ...",
 }
+#: Spec kinds: a plain grid sweep, or the step-size study (:mod:`sb3_ppodice.experiments.study`).
+KINDS = ("sweep", "stepsize_study")
 _ALGO_KEYS = {
     "class": "dotted name of a BaseAlgorithm subclass (package.module:Class or package.module.Class)",
     "hyperparams_file": "path of a zoo-format YAML file (default: the shipped file)",
@@ -114,6 +119,8 @@ class SweepSpec:
     :param bootstrap: ``{"n_resamples": int, "seed": int}``
     :param description: Free text
     :param source: The file it came from
+    :param kind: ``"sweep"`` or ``"stepsize_study"``
+    :param study: The validated study block (kind ``stepsize_study``; drawn step sizes included), else empty
     """
 
     name: str
@@ -128,6 +135,8 @@ class SweepSpec:
     bootstrap: dict[str, int] = field(default_factory=lambda: {"n_resamples": 2000, "seed": 0})
     description: str = ""
     source: str | None = None
+    kind: str = "sweep"
+    study: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """:return: Plain data (JSON/YAML-serialisable)"""
@@ -152,6 +161,9 @@ class RunSpec:
     :param hyperparams_source: Where the entry came from (file and selected entry, or ``builtin``)
     :param package_version: sb3-ppodice version, part of the hash
     :param config_hash: Hash of everything above except ``sweep`` and ``seed``
+    :param stopping: Early stop of a step-size study run: ``{"threshold", "n_episodes", "max_iterations"}``
+        (return lower bound, iteration cap); empty: train for ``n_timesteps`` (not part of the hash when empty,
+        so plain sweeps keep their ids)
     """
 
     sweep: str
@@ -167,6 +179,7 @@ class RunSpec:
     hyperparams_source: str
     package_version: str
     config_hash: str = ""
+    stopping: dict[str, Any] = field(default_factory=dict)
 
     @property
     def run_id(self) -> str:
@@ -343,6 +356,7 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
     """
     spec = _mapping(data, "<top level>", source)
     _check_keys(spec, _TOP_LEVEL_KEYS, "", source)
+    spec, kind, study = _apply_kind(spec, source)
     for required in ("algorithms", "envs", "seeds", "n_timesteps"):
         if required not in spec:
             raise SpecError(required, f"missing; expected {_TOP_LEVEL_KEYS[required]}", source)
@@ -393,6 +407,10 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
         raise SpecError("diagnostics", f"{diagnostics!r} is not true/false", source)
 
     algorithms = _parse_algorithms(spec["algorithms"], source)
+    if kind == "stepsize_study":
+        from sb3_ppodice.experiments.study import check_study_algorithms
+
+        check_study_algorithms(algorithms, source)
 
     thresholds = _mapping(spec.get("thresholds") or {}, "thresholds", source)
     _check_keys(thresholds, envs, "thresholds.", source)
@@ -436,9 +454,40 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
         bootstrap=bootstrap,
         description=description,
         source=source,
+        kind=kind,
+        study=study,
     )
     _check_compatibility(sweep)
     return sweep
+
+
+def _apply_kind(spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any], str, dict[str, Any]]:
+    """
+    The spec's kind; for a step-size study, parse its ``study`` block and derive ``envs``, ``thresholds`` and
+    ``diagnostics`` from it (each an error if also given, naming the key).
+
+    :return: ``(spec, kind, study block)``, the spec completed for a study
+    """
+    kind = spec.get("kind", "sweep")
+    if kind not in KINDS:
+        raise SpecError("kind", f"{kind!r}; allowed: {list(KINDS)}", source)
+    if kind == "sweep":
+        if "study" in spec:
+            raise SpecError("study", "only allowed with kind: stepsize_study", source)
+        return spec, kind, {}
+    from sb3_ppodice.experiments.study import parse_study_block
+
+    if "study" not in spec:
+        raise SpecError("study", "missing: kind stepsize_study needs a study block", source)
+    for key, why in (("envs", "study.parameterisations and study.envs"), ("thresholds", "study.threshold")):
+        if key in spec:
+            raise SpecError(key, f"not allowed in a stepsize_study: it is derived from {why}", source)
+    if spec.get("diagnostics", True) is not True:
+        raise SpecError("diagnostics", "a stepsize_study records the entropy trace: diagnostics must be true", source)
+    study = parse_study_block(spec["study"], source)
+    envs = list(dict.fromkeys(study["envs"][name] for name in study["parameterisations"]))
+    completed = {**spec, "envs": envs, "diagnostics": True, "thresholds": {env_id: study["threshold"] for env_id in envs}}
+    return completed, kind, study
 
 
 def _check_compatibility(sweep: SweepSpec) -> None:
@@ -511,6 +560,8 @@ def config_hash(run: Mapping[str, Any]) -> str:
     :return: 10 hex digits of the SHA-256 of its canonical JSON, without ``sweep``, ``seed`` and the hash itself
     """
     payload = {key: value for key, value in run.items() if key not in ("sweep", "seed", "config_hash")}
+    if not payload.get("stopping"):
+        payload.pop("stopping", None)  # plain sweeps: the same ids as before the field existed
     return hashlib.sha256(_canonical(payload).encode()).hexdigest()[:10]
 
 
@@ -526,6 +577,10 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
     :return: The runs; ids are unique
     :raises SpecError: If a resolved configuration is invalid (naming the algorithm, env and key)
     """
+    if sweep.kind == "stepsize_study":
+        from sb3_ppodice.experiments.study import expand_study
+
+        return expand_study(sweep, overrides)
     version = integration.package_version()
     runs: list[RunSpec] = []
     for algo, entry in sweep.algorithms.items():
@@ -595,13 +650,19 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     :return: Text
     """
     lines = [f"Sweep {sweep.name!r}: {len(runs)} runs"]
-    n_configs = {
-        algo: max(1, math.prod(len(values) for values in entry["grid"].values())) for algo, entry in sweep.algorithms.items()
-    }
-    lines.append(
-        f"  {len(sweep.algorithms)} algorithms x {len(sweep.envs)} envs x configs {n_configs} x {len(sweep.seeds)} seeds "
-        f"{sweep.seeds}"
-    )
+    if sweep.kind == "stepsize_study":
+        from sb3_ppodice.experiments.study import study_plan_lines
+
+        lines.extend(study_plan_lines(sweep, runs))
+    else:
+        n_configs = {
+            algo: max(1, math.prod(len(values) for values in entry["grid"].values()))
+            for algo, entry in sweep.algorithms.items()
+        }
+        lines.append(
+            f"  {len(sweep.algorithms)} algorithms x {len(sweep.envs)} envs x configs {n_configs} x {len(sweep.seeds)} seeds "
+            f"{sweep.seeds}"
+        )
     lines.append(f"  {'algorithm':<10} {'env':<26} {'configs':>7} {'runs':>5} {'timesteps':>14} {'est. core-h':>11}")
     total_seconds = 0.0
     total_steps = 0

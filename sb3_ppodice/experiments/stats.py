@@ -241,9 +241,30 @@ def mann_whitney(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
         return float("nan"), float("nan")
+    if min(x.size, y.size) == 1:
+        return _mann_whitney_singleton(x, y)
     method: Any = sp_stats.PermutationMethod(n_resamples=np.inf) if x.size + y.size <= EXACT_MAX_N else "auto"
     result = sp_stats.mannwhitneyu(x, y, alternative="two-sided", method=method)
     return float(result.statistic), float(result.pvalue)
+
+
+def _mann_whitney_singleton(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Exact two-sided Mann-Whitney test when a group has one sample (scipy's permutation test needs two)."""
+    pooled = np.concatenate([x, y])
+
+    def u_of(first: np.ndarray, second: np.ndarray) -> float:
+        return float((first[:, None] > second[None, :]).sum() + 0.5 * (first[:, None] == second[None, :]).sum())
+
+    observed = u_of(x, y)
+    center = x.size * y.size / 2.0
+    # every way to choose which pooled sample forms the singleton group (all equally likely under H0)
+    singleton_first = x.size == 1
+    us = []
+    for i in range(pooled.size):
+        single, rest = pooled[i : i + 1], np.delete(pooled, i)
+        us.append(u_of(single, rest) if singleton_first else u_of(rest, single))
+    p = float(np.mean(np.abs(np.asarray(us) - center) >= abs(observed - center) - 1e-12))
+    return observed, min(p, 1.0)
 
 
 def welch_t(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:

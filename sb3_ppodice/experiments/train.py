@@ -5,8 +5,9 @@ One training run: :func:`train_one` (in-process) and the subprocess entry point 
 A run folder holds, in the order written: ``run.json`` (the :class:`RunSpec`), ``config.yml`` (the resolved
 configuration), ``command.txt``, ``versions.json``, ``status.json``, then while training ``monitor/*.monitor.csv``
 (flushed per episode), ``progress.csv`` (SB3's logger: ``train/*`` diagnostics), ``progress.json`` (timesteps, for
-the live display), ``evaluations.npz``, ``diagnostics.csv`` (when on and available), then ``model.zip``,
-``stdout.txt`` / ``stderr.txt`` (from the runner), and finally ``result.json``.
+the live display), ``evaluations.npz``, ``diagnostics.csv`` (when on and available), ``reward_lower_bound.csv``
+(step-size study runs), then ``model.zip``, ``stdout.txt`` / ``stderr.txt`` (from the runner), and finally
+``result.json``.
 """
 
 from __future__ import annotations
@@ -192,17 +193,84 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
         diagnostics, note = integration.diagnostics_callback(folder)
         if diagnostics is not None:
             callbacks.append(diagnostics)
+    stop_callbacks = _stopping_callbacks(run, folder)
+    callbacks.extend(stop_callbacks)
     print(f"[train_one] {run.run_id}: {note}", flush=True)
     learn_start = time.time()
     model.learn(total_timesteps=run.n_timesteps, callback=CallbackList(callbacks))
     learn_seconds = time.time() - learn_start
+    stopping = _stopping_summary(run, stop_callbacks, int(model.num_timesteps))
     model.save(folder / "model.zip")
     if hasattr(env, "save") and run.hyperparams.get("normalize"):
         env.save(str(folder / "vecnormalize.pkl"))
     env.close()
     eval_env.close()
-    summary = {"timesteps": int(model.num_timesteps), "learn_seconds": learn_seconds, "train_seconds": time.time() - start}
+    summary: dict[str, Any] = {
+        "timesteps": int(model.num_timesteps),
+        "learn_seconds": learn_seconds,
+        "train_seconds": time.time() - start,
+    }
+    if stopping is not None:
+        summary["stopping"] = stopping
     return {**summary, "diagnostics": note}
+
+
+def _iteration_cap_callback(max_iterations: int) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class IterationCap(BaseCallback):
+        """Stop at the first step of rollout ``max_iterations + 1``: at most ``max_iterations`` updates."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.started = 0
+            self.completed = 0
+
+        def _on_rollout_start(self) -> None:
+            self.started += 1
+
+        def _on_rollout_end(self) -> None:
+            self.completed += 1
+
+        def _on_step(self) -> bool:
+            return self.started <= max_iterations
+
+    return IterationCap()
+
+
+def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
+    """
+    A step-size study run's stopping rules (none for a plain sweep run): the return lower bound
+    (:class:`~sb3_ppodice.common.callbacks.StopTrainingOnRewardLowerBound`, its CSV in the run folder) and the
+    iteration cap, which also counts the iterations (rollouts) collected.
+    """
+    if not run.stopping:
+        return []
+    from sb3_ppodice.common.callbacks import StopTrainingOnRewardLowerBound
+
+    lower_bound = StopTrainingOnRewardLowerBound(
+        float(run.stopping["threshold"]),
+        int(run.stopping["n_episodes"]),
+        csv_path=str(folder / "reward_lower_bound.csv"),
+    )
+    cap = run.stopping.get("max_iterations")
+    return [lower_bound, _iteration_cap_callback(int(cap) if cap else 2**62)]
+
+
+def _stopping_summary(run: RunSpec, callbacks: list[Any], timesteps: int) -> dict[str, Any] | None:
+    """What the stopping rules saw, for ``result.json``: reached or not, where, and how long the run was."""
+    if not callbacks:
+        return None
+    lower_bound, cap = callbacks
+    return {
+        **run.stopping,
+        "reached": bool(lower_bound.reached),
+        "threshold_timestep": lower_bound.threshold_timestep,
+        "threshold_iteration": lower_bound.threshold_iteration,
+        "lower_bound": float(lower_bound.lower_bound),
+        "iterations": int(cap.completed),
+        "timesteps": timesteps,
+    }
 
 
 # --------------------------------------------------------------------------------------------------------------------
