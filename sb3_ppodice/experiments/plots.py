@@ -273,14 +273,7 @@ def plot_final_entropy(
     :param ylabel: Y label
     :return: ``ax``
     """
-    _points_and_medians(ax, series)
-    ax.set_xscale("log")
-    ax.set_xlabel("step size")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize="small")
-    if series:
-        ax.legend(fontsize="x-small")
-    return ax
+    return plot_final_return(ax, series, title=title, ylabel=ylabel)
 
 
 def plot_entropy_traces(
