@@ -150,6 +150,23 @@ def longest_first(runs: Sequence[RunSpec]) -> list[RunSpec]:
     return sorted(runs, key=lambda run: -costs[run.run_id])
 
 
+def _lock_file(folder: Path, name: str, busy: Exception) -> int:
+    """
+    Create ``folder`` and take an exclusive, non-blocking ``flock`` on ``folder / name``.
+
+    :param busy: Raised (from None) when a live process holds the lock
+    :return: The locked file descriptor
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder / name, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise busy from None
+    return fd
+
+
 @contextlib.contextmanager
 def sweep_lock(out_dir: Path) -> Iterator[None]:
     """
@@ -158,13 +175,11 @@ def sweep_lock(out_dir: Path) -> Iterator[None]:
     :param out_dir: The sweep folder (created)
     :raises SweepBusy: If another live runner holds it
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fd = os.open(out_dir / SWEEP_LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise SweepBusy(f"another runner is using {out_dir} (its .sweep.lock is held); wait for it or stop it") from None
+    fd = _lock_file(
+        out_dir,
+        SWEEP_LOCK_NAME,
+        SweepBusy(f"another runner is using {out_dir} (its .sweep.lock is held); wait for it or stop it"),
+    )
     try:
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
@@ -203,13 +218,9 @@ def prepare_folder(run: RunSpec, folder: Path) -> int:
     :return: The locked descriptor (to hand to the child, then close)
     :raises FolderInUse: If a live process holds the folder
     """
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise FolderInUse(f"{folder} is in use by another process (its lock is held); not touching it") from None
+    fd = _lock_file(
+        folder, LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held); not touching it")
+    )
     for entry in folder.iterdir():
         if entry.name == LOCK_NAME:
             continue
