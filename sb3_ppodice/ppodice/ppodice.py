@@ -307,7 +307,15 @@ class PPODICE(PPO):
         self.disc_optimizer = self.disc_trainer.optimizer
 
     def _disc_learning_rate(self) -> float:
-        progress = self._current_progress_remaining if self.disc_lr_schedule == "follow" else 1.0
+        """
+        c times the policy's learning rate at the current progress (``"follow"``) or at the start (``"constant"``).
+
+        SB3's ``_current_progress_remaining`` ends slightly below 0 whenever the total number of steps is not a
+        multiple of the rollout size, and a ``lin_`` schedule is then negative: gradient ascent for the
+        discriminator's last update, and ``th.optim.Adam`` refuses it when ``load()`` rebuilds the trainer.
+        Progress is therefore clamped to ``[0, 1]`` here (PPO's own optimizer keeps SB3's behaviour).
+        """
+        progress = min(max(self._current_progress_remaining, 0.0), 1.0) if self.disc_lr_schedule == "follow" else 1.0
         return self.disc_lr_factor * float(self.lr_schedule(progress))
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
