@@ -43,7 +43,7 @@ def _pair(action_space, activation=nn.ReLU, **kwargs):
 
 
 @pytest.mark.parametrize("action_space", [spaces.Box(-1, 1, (3,)), spaces.Discrete(4)])
-@pytest.mark.parametrize("activation", [nn.ReLU, nn.Tanh])
+@pytest.mark.parametrize("activation", [nn.ReLU, nn.Tanh, nn.LeakyReLU, nn.ELU])
 @pytest.mark.parametrize("divergence", ["kl", "chi2"])
 def test_fast_steps_equal_autograd_steps(action_space, activation, divergence):
     """Same init, same batches: the hand-written steps (ortho penalty, clipping, Adam) track autograd's."""

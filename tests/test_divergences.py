@@ -12,7 +12,6 @@ from sb3_ppodice.ppodice.divergences import (
     divergence_estimate,
     divergence_with_grads,
     kl_dv_estimate,
-    leave_one_out_mean,
     logmeanexp,
 )
 
@@ -58,11 +57,6 @@ def test_adaptive_lambda_is_quantile_of_abs_advantages():
     assert float(adaptive_lambda(adv, 0.9)) == pytest.approx(expected, rel=1e-6)
     assert float(adaptive_lambda(adv, 1.0)) == pytest.approx(3.0)
     assert not adaptive_lambda(adv.requires_grad_(), 0.5).requires_grad
-
-
-def test_leave_one_out_mean():
-    x = th.tensor([1.0, 2.0, 6.0])
-    th.testing.assert_close(leave_one_out_mean(x), th.tensor([4.0, 3.5, 1.5]))
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 64, 257])

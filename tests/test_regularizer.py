@@ -6,7 +6,7 @@ import torch as th
 from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice.discriminator import DiscBatch, action_representation
 from sb3_ppodice.ppodice.divergences import divergence_estimate
-from sb3_ppodice.ppodice.regularizer import regularizer_surrogate, sample_representation
+from sb3_ppodice.ppodice.regularizer import pathwise_surrogate, sample_representation
 
 
 @pytest.mark.parametrize("env_id, use_sde", [("Pendulum-v1", False), ("Pendulum-v1", True), ("CartPole-v1", False)])
@@ -26,9 +26,7 @@ def test_surrogate_gradient_is_the_divergence_gradient(env_id, divergence, use_s
     batch = DiscBatch(obs, th.cat([sample_0.rep.detach(), rep, sample_n.rep.detach()]), n, n)
     est = model.disc_trainer.estimate(batch, need_rep_grad=True)
     assert est.d_rep is not None
-    surrogate = regularizer_surrogate(sample_0, est.d_rep[:n], est.g[:n], est.d_g[:n], False) + regularizer_surrogate(
-        sample_n, est.d_rep[2 * n :], est.g[2 * n :], est.d_g[2 * n :], False
-    )
+    surrogate = pathwise_surrogate(sample_0, est.d_rep[:n]) + pathwise_surrogate(sample_n, est.d_rep[2 * n :])
     ours = th.autograd.grad(surrogate, params, allow_unused=True, retain_graph=True)
 
     g = model.discriminator(obs, th.cat([sample_0.rep, rep, sample_n.rep]))

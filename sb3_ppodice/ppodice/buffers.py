@@ -84,6 +84,17 @@ class _NextObservationMixin:
         """Number of truncated rows in the current rollout."""
         return len(self._truncations)
 
+    def prepare(self) -> None:
+        """
+        Flatten the rollout now, as the first ``get()`` does, and leave numpy's global random state where it was
+        (SB3's ``get()`` draws the minibatch permutation from it before flattening; PPO's draw must not move).
+        """
+        if self.generator_ready:  # type: ignore[attr-defined]
+            return
+        state = np.random.get_state()
+        next(self.get(batch_size=1))  # type: ignore[attr-defined]
+        np.random.set_state(state)
+
     def _shifted(self, obs: np.ndarray, last: np.ndarray, key: str | None) -> np.ndarray:
         """``obs`` shifted one row up, the last row replaced by ``last``, truncated rows patched."""
         nxt = np.empty_like(obs)

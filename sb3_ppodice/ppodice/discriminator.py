@@ -9,11 +9,12 @@ The PPO-DICE discriminator ``g_psi(s, a)`` and the code that trains it.
   ``CombinedExtractor``; the discriminator never shares weights with the policy.
 
 :class:`DiscriminatorTrainer` takes the discriminator steps. For MLP discriminators on a parameter-free
-features extractor (the common case: flat observations, ReLU or Tanh) it uses a hand-written forward and
+features extractor (the common case: flat observations; ReLU, Tanh, LeakyReLU or ELU) it uses a hand-written forward and
 backward pass on one stacked batch, which avoids autograd's per-op overhead; ``tests/test_discriminator.py``
 checks its gradients against autograd. Every other configuration takes the autograd path.
 """
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -26,7 +27,7 @@ from torch import nn
 
 from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads
 
-_FAST_ACTIVATIONS = (nn.ReLU, nn.Tanh)
+_FAST_ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.LeakyReLU, nn.ELU)
 
 
 def action_rep_dim(action_space: spaces.Space) -> int:
@@ -137,7 +138,7 @@ class Discriminator(nn.Module):
 
     @property
     def supports_fast_path(self) -> bool:
-        """Whether the hand-written forward/backward applies (parameter-free extractor, ReLU or Tanh)."""
+        """Whether the hand-written forward/backward applies (parameter-free extractor; ReLU, Tanh, LeakyReLU, ELU)."""
         no_extractor_params = not any(True for _ in self.features_extractor.parameters())
         return no_extractor_params and issubclass(self.activation_fn, _FAST_ACTIVATIONS)
 
@@ -192,11 +193,56 @@ class DiscEstimate(NamedTuple):
     d_rep: th.Tensor | None  # dD/drep on the stacked batch (pathwise / exact expectation), if requested
 
 
+class DiscHealth(NamedTuple):
+    """What the discriminator looks like on a batch it has not been trained on (see :meth:`DiscriminatorTrainer.health`)."""
+
+    estimate: float  # D_hat on the batch
+    active_fraction: float  # fraction of the MLP's hidden units active on at least one row
+    dead_layers: int  # hidden layers with no active unit: the output no longer depends on the input
+    constant: bool  # g is exactly the same on every row, so D_hat is exactly 0 and its gradient too
+
+    @property
+    def dead(self) -> bool:
+        """Whether the discriminator can no longer tell anything apart (the regulariser is off)."""
+        return self.dead_layers > 0 or self.constant
+
+
+#: A unit counts as active on a row when the derivative of its activation there is above this
+ACTIVE_THRESHOLD = 1e-4
+
+
+def _activate_(activation_fn: type[nn.Module], z: th.Tensor) -> th.Tensor:
+    """The activation in place, for the classes of the fast path at their default arguments."""
+    if issubclass(activation_fn, nn.ReLU):
+        return z.relu_()
+    if issubclass(activation_fn, nn.Tanh):
+        return z.tanh_()
+    if issubclass(activation_fn, nn.LeakyReLU):
+        return nn.functional.leaky_relu_(z)
+    return nn.functional.elu_(z)
+
+
 def _activation_grad(activation_fn: type[nn.Module], h: th.Tensor, grad: th.Tensor) -> th.Tensor:
-    """Gradient through the activation, from its output ``h`` (ReLU: ``h > 0``; Tanh: ``1 - h^2``)."""
+    """
+    Gradient through the activation, from its output ``h``: ReLU ``h > 0``; Tanh ``1 - h^2``; LeakyReLU
+    ``1`` or its slope 0.01; ELU (alpha 1) ``1`` or ``h + 1``.
+    """
     if issubclass(activation_fn, nn.ReLU):
         return th.ops.aten.threshold_backward(grad, h, 0.0)
-    return grad * (1.0 - h * h)
+    if issubclass(activation_fn, nn.Tanh):
+        return grad * (1.0 - h * h)
+    if issubclass(activation_fn, nn.LeakyReLU):
+        return th.where(h > 0, grad, 0.01 * grad)
+    return th.where(h > 0, grad, grad * (h + 1.0))
+
+
+def decay_(params: Sequence[th.Tensor], optimizer: th.optim.Adam, weight_decay: float) -> None:
+    """Decoupled weight decay, ``p <- (1 - lr * weight_decay) p`` before the Adam step (``torch.optim.AdamW``)."""
+    if weight_decay > 0:
+        factor = 1.0 - optimizer.param_groups[0]["lr"] * weight_decay
+        with th.no_grad():
+            for p in params:
+                p.mul_(factor)
 
 
 def adam_step_(param: th.Tensor, grad: th.Tensor, optimizer: th.optim.Adam) -> None:
@@ -246,6 +292,7 @@ class DiscriminatorTrainer:
     :param max_grad_norm: Gradient-norm clip for the discriminator
     :param use_fast_path: Use the hand-written pass when the discriminator supports it
     :param optimizer_kwargs: Extra Adam arguments (default: the authors' ``eps=1e-5``)
+    :param weight_decay: Decoupled weight decay (as ``torch.optim.AdamW``; the optimizer stays an ``Adam``)
     """
 
     def __init__(
@@ -258,12 +305,14 @@ class DiscriminatorTrainer:
         max_grad_norm: float,
         use_fast_path: bool = True,
         optimizer_kwargs: dict | None = None,
+        weight_decay: float = 0.0,
     ) -> None:
         self.disc = discriminator
         self.divergence = divergence
         self.gamma = gamma
         self.ortho_coef = ortho_coef
         self.max_grad_norm = max_grad_norm
+        self.weight_decay = weight_decay
         self.fast = use_fast_path and discriminator.supports_fast_path
         optimizer_kwargs = {"eps": 1e-5, **(optimizer_kwargs or {})}
         if self.fast:
@@ -321,11 +370,10 @@ class DiscriminatorTrainer:
         """Activations ``[x, h_1, ..., h_L, out]`` of the MLP."""
         acts = [x]
         last = len(self.disc.linears) - 1
-        relu = issubclass(self.disc.activation_fn, nn.ReLU)
         for i, lin in enumerate(self.disc.linears):
             z = th.addmm(lin.bias, acts[-1], lin.weight.T)
             if i < last:
-                z = z.relu_() if relu else z.tanh_()
+                z = _activate_(self.disc.activation_fn, z)
             acts.append(z)
         return acts
 
@@ -373,6 +421,7 @@ class DiscriminatorTrainer:
             # clip_grad_norm_ semantics: scale by max_norm / (norm + 1e-6) when that is below 1
             norm = th.linalg.vector_norm(self.flat_grad)
             self.flat_grad.mul_(th.clamp(self.max_grad_norm / (norm + 1e-6), max=1.0))
+            decay_([self.flat], self.optimizer, self.weight_decay)
             adam_step_(self.flat, self.flat_grad, self.optimizer)
         return -estimate
 
@@ -384,6 +433,7 @@ class DiscriminatorTrainer:
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         th.nn.utils.clip_grad_norm_(self.params, self.max_grad_norm)
+        decay_(self.params, self.optimizer, self.weight_decay)
         self.optimizer.step()
         return loss.detach()
 
@@ -403,6 +453,52 @@ class DiscriminatorTrainer:
             for _ in range(n_steps):
                 loss = self._autograd_step(batch)
         return float(loss)
+
+    def outputs(self, obs: PyTorchObs, rep: th.Tensor) -> th.Tensor:
+        """
+        ``g(s, a)`` at the current ``psi``, without gradients (e.g. at the redrawn actions of the swap baseline).
+
+        :param obs: Observations
+        :param rep: Action representations
+        :return: Shape ``(n,)``
+        """
+        with th.no_grad():
+            if not self.fast:
+                return self.disc(obs, rep)
+            features = self.disc.extract(obs)
+            x = features if self.disc.q_head else th.cat([features, rep], dim=1)
+            return self._fast_outputs(self._fast_forward(x), rep)
+
+    def health(self, batch: DiscBatch) -> DiscHealth:
+        """
+        Diagnose the discriminator on ``batch``: the estimate, and which hidden units are alive.
+
+        A hidden unit is active when the derivative of its activation exceeds :data:`ACTIVE_THRESHOLD` on at
+        least one row (ReLU: a positive output; Tanh: not saturated). Takes no step and draws no noise.
+
+        :param batch: Typically a fresh rollout before any step on it, where ``theta = theta_old`` and the true
+            divergence is 0
+        """
+        with th.no_grad():
+            features = self.disc.extract(batch.obs)
+            x = features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
+            active, total, dead_layers = 0, 0, 0
+            for module in self.disc.net:
+                if isinstance(module, nn.Linear):
+                    x = module(x)
+                    continue
+                with th.enable_grad():
+                    z = x.detach().requires_grad_(True)
+                    h = module(z)
+                    (slope,) = th.autograd.grad(h.sum(), z)
+                alive = (slope.abs() > ACTIVE_THRESHOLD).any(dim=0)
+                active += int(alive.sum())
+                total += alive.numel()
+                dead_layers += int(not bool(alive.any()))
+                x = h.detach()
+            g = (x * batch.rep).sum(dim=1) if self.disc.q_head else x.squeeze(1)
+            estimate = divergence_estimate(self.divergence, *self._split(g, batch.n0, batch.n), self.gamma)
+        return DiscHealth(float(estimate), active / max(total, 1), dead_layers, bool(g.max() == g.min()))
 
     def estimate(self, batch: DiscBatch, need_rep_grad: bool) -> DiscEstimate:
         """

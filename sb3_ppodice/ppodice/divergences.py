@@ -142,14 +142,71 @@ def adaptive_lambda(advantages: th.Tensor, quantile: float = 0.9) -> th.Tensor:
     return values[low] + (position - low) * (values[high] - values[low])
 
 
-def leave_one_out_mean(x: th.Tensor) -> th.Tensor:
+def logsumexp_without_each(x: th.Tensor) -> th.Tensor:
     """
-    ``b_i = (sum_j x_j - x_i) / (n - 1)``: an unbiased per-sample baseline for score-function gradients.
+    ``log(sum_{j != i} e^{x_j})`` for every ``i``, in O(n) and without cancellation: for every row but the
+    largest, ``S - e^{x_i} >= e^{max x}``, so ``log S + log1p(-w_i)`` is accurate; the largest is summed directly.
 
-    :param x: Shape ``(n,)`` with ``n >= 2``
-    :return: Shape ``(n,)``
+    :param x: Shape ``(n,)``
+    :return: Shape ``(n,)`` (``-inf`` where nothing is left, e.g. ``n = 1``)
     """
-    n = x.numel()
-    if n < 2:
-        return th.zeros_like(x)
-    return (x.sum() - x) / (n - 1)
+    log_s = th.logsumexp(x, dim=0)
+    out = log_s + th.log1p(-th.exp(x - log_s).clamp(max=1.0))
+    top = int(th.argmax(x))
+    rest = th.cat([x[:top], x[top + 1 :]])
+    out[top] = th.logsumexp(rest, dim=0) if rest.numel() else -math.inf
+    return out
+
+
+class SwapCoefficients(NamedTuple):
+    """Per-row score-function coefficients of the estimate for the ``a0`` and the ``a'`` block."""
+
+    coef0: th.Tensor
+    coef_next: th.Tensor
+
+
+def swap_coefficients(
+    kind: str,
+    g0: th.Tensor,
+    g: th.Tensor,
+    g_next: th.Tensor,
+    g0_swap: th.Tensor,
+    g_next_swap: th.Tensor,
+    gamma: float,
+) -> SwapCoefficients:
+    """
+    Score-function coefficients for ``grad_theta E_{a0, a' ~ pi_theta}[D_hat]`` with a swap baseline.
+
+    Row ``i``'s coefficient is ``D_hat(a) - D_hat(a_{-i}, a~_i)``: the change of the *whole* estimate when that
+    row's sampled action is replaced by an independent redraw ``a~_i`` from the same distribution. The
+    baseline does not depend on ``a_i``, so ``sum_i coef_i * grad log pi(a_i|s_i)`` is an unbiased gradient
+    even though the Donsker-Varadhan log-mean-exp couples the rows (treating its softmax weights as constants
+    is not: ``ALGORITHM.md``).
+
+    * ``a0`` block (both divergences): ``(1 - gamma) * (g0_i - g0~_i) / n0``.
+    * ``a'`` block, KL: ``log(S - e^{r_i} + e^{r~_i}) - log S`` with ``S = sum_j e^{r_j}``, in O(n) and float64
+      (:func:`logsumexp_without_each`: no cancellation when one row dominates).
+    * ``a'`` block, chi-square (separable): ``-(phi*(r_i) - phi*(r~_i)) / n``, ``phi*(y) = y + y^2 / 4``.
+
+    :param kind: ``"kl"`` or ``"chi2"``
+    :param g0: ``g(s0, a0)``, shape ``(n0,)``
+    :param g: ``g(s, a)`` on the stored pairs, shape ``(n,)``
+    :param g_next: ``g(s', a')``, shape ``(n,)``
+    :param g0_swap: ``g(s0, a0~)`` at the redrawn actions, shape ``(n0,)``
+    :param g_next_swap: ``g(s', a'~)`` at the redrawn actions, shape ``(n,)``
+    :param gamma: Discount factor
+    :return: :class:`SwapCoefficients` (detached, in the dtype of ``g``)
+    """
+    with th.no_grad():
+        coef0 = (1.0 - gamma) * (g0 - g0_swap) / g0.numel()
+        r = g - gamma * g_next
+        r_swap = g - gamma * g_next_swap
+        if kind == "kl":
+            r64 = r.double()
+            log_s = th.logsumexp(r64, dim=0)
+            coef_next = (th.logaddexp(logsumexp_without_each(r64), r_swap.double()) - log_s).to(g.dtype)
+        elif kind == "chi2":
+            coef_next = -((r + 0.25 * r * r) - (r_swap + 0.25 * r_swap * r_swap)) / r.numel()
+        else:
+            raise ValueError(f"Unknown divergence {kind!r}, expected one of {DIVERGENCES}")
+    return SwapCoefficients(coef0, coef_next)

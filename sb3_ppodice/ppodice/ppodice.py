@@ -1,5 +1,6 @@
 """PPO-DICE: PPO with an off-policy divergence regulariser on state-action visitation distributions."""
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, TypeVar
 
@@ -21,9 +22,15 @@ from torch.nn import functional as F
 
 from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer, action_representation
-from sb3_ppodice.ppodice.divergences import DIVERGENCES, adaptive_lambda
+from sb3_ppodice.ppodice.divergences import DIVERGENCES, adaptive_lambda, swap_coefficients
 from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
-from sb3_ppodice.ppodice.regularizer import PolicySample, regularizer_surrogate, sample_representation, uses_score_function
+from sb3_ppodice.ppodice.regularizer import (
+    PolicySample,
+    pathwise_surrogate,
+    sample_representation,
+    score_function_surrogate,
+    uses_score_function,
+)
 
 SelfPPODICE = TypeVar("SelfPPODICE", bound="PPODICE")
 
@@ -62,6 +69,7 @@ def _check_dice_params(
     disc_ortho_coef: float,
     disc_max_grad_norm: float,
     initial_states: str,
+    disc_weight_decay: float = 0.0,
 ) -> None:
     """Raise ``ValueError`` naming the parameter and the allowed values (SB3's own checks are asserts)."""
     if divergence not in DIVERGENCES:
@@ -89,6 +97,8 @@ def _check_dice_params(
         raise ValueError(f"disc_ortho_coef={disc_ortho_coef!r} must be a float >= 0")
     if isinstance(disc_max_grad_norm, bool) or not isinstance(disc_max_grad_norm, (int, float)) or not disc_max_grad_norm > 0:
         raise ValueError(f"disc_max_grad_norm={disc_max_grad_norm!r} must be a float > 0")
+    if isinstance(disc_weight_decay, bool) or not isinstance(disc_weight_decay, (int, float)) or not disc_weight_decay >= 0:
+        raise ValueError(f"disc_weight_decay={disc_weight_decay!r} must be a float >= 0")
     if initial_states not in INITIAL_STATES:
         raise ValueError(f"initial_states={initial_states!r} is not supported: use one of {INITIAL_STATES}")
 
@@ -137,6 +147,7 @@ class PPODICE(PPO):
     :param disc_activation_fn: Activation of the discriminator MLP
     :param disc_ortho_coef: Weight of the orthogonality penalty ``sum ||W W^T o (1 - I)||_F^2`` on its weights
     :param disc_max_grad_norm: Gradient-norm clip for the discriminator
+    :param disc_weight_decay: Decoupled weight decay on the discriminator's weights (as ``torch.optim.AdamW``)
     :param initial_states: ``"rollout"`` (each rollout state serves as an initial state, as the authors ran)
         or ``"episode_starts"`` (a FIFO of episode-start observations kept across rollouts)
     :param disc_features_extractor_class: The discriminator's own features extractor (default: flatten,
@@ -191,6 +202,7 @@ class PPODICE(PPO):
         disc_activation_fn: type[nn.Module] = nn.ReLU,
         disc_ortho_coef: float = 1e-4,
         disc_max_grad_norm: float = 0.5,
+        disc_weight_decay: float = 0.0,
         initial_states: str = "rollout",
         disc_features_extractor_class: type[nn.Module] | None = None,
         disc_features_extractor_kwargs: dict[str, Any] | None = None,
@@ -209,6 +221,7 @@ class PPODICE(PPO):
             disc_ortho_coef,
             disc_max_grad_norm,
             initial_states,
+            disc_weight_decay,
         )
         if (
             isinstance(initial_states_capacity, bool)
@@ -259,6 +272,7 @@ class PPODICE(PPO):
         self.disc_activation_fn = disc_activation_fn
         self.disc_ortho_coef = float(disc_ortho_coef)
         self.disc_max_grad_norm = float(disc_max_grad_norm)
+        self.disc_weight_decay = float(disc_weight_decay)
         self.initial_states = initial_states
         self.disc_features_extractor_class = disc_features_extractor_class
         self.disc_features_extractor_kwargs = disc_features_extractor_kwargs
@@ -303,8 +317,10 @@ class PPODICE(PPO):
             gamma=self.gamma,
             ortho_coef=self.disc_ortho_coef,
             max_grad_norm=self.disc_max_grad_norm,
+            weight_decay=self.disc_weight_decay,
         )
         self.disc_optimizer = self.disc_trainer.optimizer
+        self._warned_dead_discriminator = False
 
     def _disc_learning_rate(self) -> float:
         """
@@ -467,8 +483,8 @@ class PPODICE(PPO):
             return rollout_obs
         return self.rollout_buffer.sample_initial_states(self._dice_np_rng, n)
 
-    def _rollout_divergence(self) -> float:
-        """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
+    def _rollout_batch(self) -> DiscBatch:
+        """The whole rollout as one discriminator batch, with ``a0`` and ``a'`` drawn from the current policy."""
         buf = self.rollout_buffer
         with th.no_grad():
             obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
@@ -481,8 +497,32 @@ class PPODICE(PPO):
             rep0 = self._sample(obs0).rep
             rep_next = self._sample(next_obs).rep
             n0 = rep0.shape[0]
-            batch = DiscBatch(_cat_obs([obs0, obs, next_obs]), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
-            return float(self.disc_trainer.estimate(batch, need_rep_grad=False).estimate)
+            return DiscBatch(_cat_obs([obs0, obs, next_obs]), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
+
+    def _rollout_divergence(self) -> float:
+        """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
+        return float(self.disc_trainer.estimate(self._rollout_batch(), need_rep_grad=False).estimate)
+
+    def _check_discriminator_health(self) -> None:
+        """
+        Before the update, on the fresh rollout (``theta = theta_old``, true divergence 0): the held-out
+        estimate, the active units, and one warning when the discriminator is dead.
+        """
+        self.rollout_buffer.prepare()
+        health = self.disc_trainer.health(self._rollout_batch())
+        self.logger.record("train/divergence_heldout", health.estimate)
+        self.logger.record("train/disc_active_fraction", health.active_fraction)
+        if health.dead and not self._warned_dead_discriminator:
+            self._warned_dead_discriminator = True
+            why = f"{health.dead_layers} hidden layer(s) without an active unit" if health.dead_layers else "a constant output"
+            warnings.warn(
+                f"PPODICE: the discriminator is dead at timestep {self.num_timesteps} ({why} on the rollout): the "
+                "divergence estimate is constant and the regulariser no longer acts. Watch train/disc_active_fraction "
+                "and train/divergence_heldout; a smaller disc_lr_factor or n_disc_steps, or another disc_activation_fn, "
+                "may keep it alive.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
 
     def train(self) -> None:
         """
@@ -499,6 +539,8 @@ class PPODICE(PPO):
         disc_lr = self._disc_learning_rate()
         self.disc_trainer.set_learning_rate(disc_lr)
         score_function = uses_score_function(self.action_space)
+        # PPODICE: the discriminator's health on the fresh rollout, before any step on it
+        self._check_discriminator_health()
         fixed_lambda = None if self.dice_lambda == "adaptive" else float(self.dice_lambda)
         # Compute current clip range
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
@@ -668,20 +710,24 @@ class PPODICE(PPO):
         logs.regularizer_losses.append(float(lam) * divergence)
         if not need_grad:
             return None
-        d_rep = est.d_rep
-        surrogate = regularizer_surrogate(
-            sample_0,
-            d_rep[:n0] if d_rep is not None else None,
-            est.g[:n0],
-            est.d_g[:n0],
-            score_function,
-        ) + regularizer_surrogate(
-            sample_next,
-            d_rep[n0 + n :] if d_rep is not None else None,
-            est.g[n0 + n :],
-            est.d_g[n0 + n :],
-            score_function,
-        )
+        if score_function:
+            # Multi*: score function with the swap baseline (each row's action replaced by its redraw)
+            assert sample_0.redraw is not None and sample_next.redraw is not None
+            coefs = swap_coefficients(
+                self.divergence,
+                est.g[:n0],
+                est.g[n0 : n0 + n],
+                est.g[n0 + n :],
+                self.disc_trainer.outputs(obs_0, sample_0.redraw),
+                self.disc_trainer.outputs(rollout_data.next_observations, sample_next.redraw),
+                self.gamma,
+            )
+            surrogate = score_function_surrogate(sample_0, coefs.coef0) + score_function_surrogate(
+                sample_next, coefs.coef_next
+            )
+        else:
+            assert est.d_rep is not None
+            surrogate = pathwise_surrogate(sample_0, est.d_rep[:n0]) + pathwise_surrogate(sample_next, est.d_rep[n0 + n :])
         return lam * surrogate
 
     def learn(

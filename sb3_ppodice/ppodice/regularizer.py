@@ -7,7 +7,9 @@ surrogate whose gradient is ``dD/dtheta``.
   SB3's ``sample()`` shares one noise matrix across rows; we sample the per-state marginal
   ``distribution.distribution`` instead (``ALGORITHM.md``).
 * Discrete: the representation is the probability vector, so ``E_{a ~ pi}[g(s, a)]`` is exact.
-* MultiDiscrete / MultiBinary: score-function estimator with a leave-one-out baseline.
+* MultiDiscrete / MultiBinary: score-function estimator; each row's baseline is the estimate with that row's action
+  replaced by an independent redraw (:func:`~sb3_ppodice.ppodice.divergences.swap_coefficients`), which keeps it
+  unbiased although the Donsker-Varadhan log-mean-exp couples the rows.
 
 The noise comes from a private ``torch.Generator``: the global torch stream, and so PPO's own sampling, is
 untouched, which is what makes ``dice_lambda=0.0`` bit-identical to PPO.
@@ -27,14 +29,13 @@ from stable_baselines3.common.distributions import (
 )
 from torch import nn
 
-from sb3_ppodice.ppodice.divergences import leave_one_out_mean
-
 
 class PolicySample(NamedTuple):
     """Actions drawn from the current policy, as the discriminator reads them."""
 
     rep: th.Tensor  # carries the graph to theta for pathwise (Box) and exact (Discrete) gradients
     log_prob: th.Tensor | None  # log pi(a|s) with graph, for the score-function estimator (Multi*)
+    redraw: th.Tensor | None = None  # an independent second draw per row (Multi*), for the swap baseline
 
 
 def uses_score_function(action_space: spaces.Space) -> bool:
@@ -57,15 +58,18 @@ def sample_representation(distribution: Distribution, generator: th.Generator) -
         return PolicySample(distribution.distribution.probs, None)
     if isinstance(distribution, MultiCategoricalDistribution):
         cats = distribution.distribution
-        picks = [th.multinomial(c.probs.detach(), 1, generator=generator).squeeze(1) for c in cats]
-        rep = th.cat([nn.functional.one_hot(p, c.probs.shape[-1]).float() for p, c in zip(picks, cats)], dim=1)
-        log_prob = th.stack([c.log_prob(p) for p, c in zip(picks, cats)], dim=1).sum(dim=1)
-        return PolicySample(rep, log_prob)
+        picks = [th.multinomial(c.probs.detach(), 2, replacement=True, generator=generator) for c in cats]
+
+        def one_hot(column: int) -> th.Tensor:
+            return th.cat([nn.functional.one_hot(p[:, column], c.probs.shape[-1]).float() for p, c in zip(picks, cats)], 1)
+
+        log_prob = th.stack([c.log_prob(p[:, 0]) for p, c in zip(picks, cats)], dim=1).sum(dim=1)
+        return PolicySample(one_hot(0), log_prob, one_hot(1))
     if isinstance(distribution, BernoulliDistribution):
         bern = distribution.distribution
         probs = bern.probs.detach()
-        sample = (th.rand(probs.shape, generator=generator, device=probs.device) < probs).float()
-        return PolicySample(sample, bern.log_prob(sample).sum(dim=1))
+        draws = (th.rand((2, *probs.shape), generator=generator, device=probs.device) < probs).float()
+        return PolicySample(draws[0], bern.log_prob(draws[0]).sum(dim=1), draws[1])
     # Gaussian families: DiagGaussian, SquashedDiagGaussian, StateDependentNoise (per-state marginal)
     normal = distribution.distribution
     assert isinstance(normal, th.distributions.Normal), f"Unsupported action distribution {type(distribution).__name__}"
@@ -80,22 +84,24 @@ def sample_representation(distribution: Distribution, generator: th.Generator) -
     return PolicySample(action.reshape(action.shape[0], -1), None)
 
 
-def regularizer_surrogate(
-    sample: PolicySample, d_rep: th.Tensor | None, g: th.Tensor, d_g: th.Tensor, score_function: bool
-) -> th.Tensor:
+def pathwise_surrogate(sample: PolicySample, d_rep: th.Tensor) -> th.Tensor:
     """
-    A scalar whose gradient with respect to ``theta`` is the gradient of the divergence estimate through
-    this block of sampled actions (its value is not the estimate).
+    A scalar whose gradient with respect to ``theta`` is the gradient of the divergence estimate through this
+    block of sampled actions (Box: reparameterised; Discrete: exact expectation). Its value is not the estimate.
 
-    :param sample: The block's sampled actions
-    :param d_rep: ``dD/drep`` on the block (pathwise / exact cases)
-    :param g: Discriminator outputs on the block (score-function case)
-    :param d_g: ``dD/dg`` on the block (score-function case)
-    :param score_function: Use the score-function estimator with a leave-one-out baseline
+    :param sample: The block's sampled actions (``rep`` carries the graph)
+    :param d_rep: ``dD/drep`` on the block
     """
-    if score_function:
-        assert sample.log_prob is not None
-        coef = d_g * (g - leave_one_out_mean(g))
-        return (coef.detach() * sample.log_prob).sum()
-    assert d_rep is not None
     return (d_rep.detach() * sample.rep).sum()
+
+
+def score_function_surrogate(sample: PolicySample, coef: th.Tensor) -> th.Tensor:
+    """
+    ``sum_i coef_i * log pi(a_i|s_i)``: an unbiased estimate of the gradient of ``E_a[D_hat]`` through this block
+    when ``coef`` are the swap coefficients (:func:`~sb3_ppodice.ppodice.divergences.swap_coefficients`).
+
+    :param sample: The block's sampled actions (``log_prob`` carries the graph)
+    :param coef: Per-row coefficients
+    """
+    assert sample.log_prob is not None
+    return (coef.detach() * sample.log_prob).sum()

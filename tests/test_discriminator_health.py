@@ -1,0 +1,105 @@
+"""Discriminator health: the held-out estimate, the active units, and one warning when it is dead (issue 10)."""
+
+import csv
+import warnings
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.logger import configure
+from torch import nn
+
+from sb3_ppodice import PPODICE
+from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer
+
+OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
+SMALL = dict(n_steps=64, batch_size=64, n_epochs=1, seed=0)
+
+
+def _trainer(activation: type[nn.Module] = nn.ReLU) -> DiscriminatorTrainer:
+    disc = Discriminator(OBS, spaces.Box(-1, 1, (2,)), [4, 4], activation_fn=activation)
+    return DiscriminatorTrainer(disc, 1e-3, "kl", 0.9, 0.0, 0.5)
+
+
+def _batch(n: int = 5) -> DiscBatch:
+    gen = th.Generator().manual_seed(0)
+    return DiscBatch(th.randn(3 * n, 3, generator=gen), th.randn(3 * n, 2, generator=gen), n, n)
+
+
+def test_active_fraction_by_hand() -> None:
+    trainer = _trainer()
+    first, second, _ = trainer.disc.linears
+    with th.no_grad():
+        first.weight.zero_()
+        first.bias.copy_(th.tensor([1.0, -1.0, 1.0, -1.0]))  # units 0 and 2 always on, 1 and 3 always off
+        second.weight.zero_()
+        second.bias.copy_(th.tensor([1.0, 1.0, 1.0, -1.0]))  # 3 of 4 on
+    health = trainer.health(_batch())
+    assert health.active_fraction == pytest.approx(5 / 8)
+    assert health.dead_layers == 0
+    assert health.constant and health.dead  # no input reaches the output: g is the same everywhere
+    # g = c everywhere: (1 - gamma) c - log mean exp(c - gamma c) = 0
+    assert abs(health.estimate) < 1e-6
+
+
+def test_one_dead_layer_is_reported() -> None:
+    trainer = _trainer()
+    with th.no_grad():
+        trainer.disc.linears[1].bias.fill_(-1e3)  # the second hidden layer never fires
+    health = trainer.health(_batch())
+    assert health.dead_layers == 1 and health.dead
+    assert health.active_fraction <= 0.5
+
+
+def test_a_fresh_discriminator_is_alive_and_health_takes_no_step() -> None:
+    for activation in (nn.ReLU, nn.Tanh, nn.ELU):
+        trainer = _trainer(activation)
+        before = [p.detach().clone() for p in trainer.disc.parameters()]
+        health = trainer.health(_batch(50))
+        assert not health.dead and health.active_fraction > 0.5
+        assert all(th.equal(a, b) for a, b in zip(before, trainer.disc.parameters()))
+        # the same estimate as the trainer's own
+        assert health.estimate == pytest.approx(float(trainer.estimate(_batch(50), need_rep_grad=False).estimate), rel=1e-5)
+
+
+def test_dead_discriminator_warns_once(tmp_path) -> None:
+    model = PPODICE("MlpPolicy", "CartPole-v1", **SMALL)
+    with th.no_grad():
+        model.discriminator.linears[0].bias.fill_(-1e3)  # the fast path reads these very tensors
+    with pytest.warns(RuntimeWarning, match="discriminator is dead") as record:
+        model.learn(3 * 64)
+    assert sum("discriminator is dead" in str(w.message) for w in record) == 1
+    assert model.logger.name_to_value["train/disc_active_fraction"] <= 0.5
+
+
+def test_healthy_discriminator_does_not_warn(tmp_path) -> None:
+    model = PPODICE("MlpPolicy", "CartPole-v1", **SMALL)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        model.learn(3 * 64)
+    with open(tmp_path / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    heldout = [float(r["train/divergence_heldout"]) for r in rows if r.get("train/divergence_heldout")]
+    active = [float(r["train/disc_active_fraction"]) for r in rows if r.get("train/disc_active_fraction")]
+    assert len(heldout) == len(active) == 2  # SB3 dumps train/* one rollout late: 3 updates, 2 rows
+    assert all(np.isfinite(heldout)) and all(0 < a <= 1 for a in active)
+
+
+def test_heldout_is_measured_before_the_update() -> None:
+    """At theta = theta_old with a fresh discriminator (no step yet) it equals health() on the same rollout."""
+    model = PPODICE("MlpPolicy", "CartPole-v1", **SMALL)
+    seen: list[float] = []
+    original = model.disc_trainer.train_steps
+
+    def spy(batch, n_steps):
+        if not seen:
+            seen.append(model.logger.name_to_value["train/divergence_heldout"])
+            seen.append(float(model.disc_trainer.health(model._rollout_batch()).estimate))
+        return original(batch, n_steps)
+
+    model.disc_trainer.train_steps = spy  # type: ignore[method-assign]
+    model.learn(64)
+    # the same discriminator (no step yet) on the same rollout: equal up to the resampled a0 and a'
+    assert seen[0] == pytest.approx(seen[1], abs=0.05)
