@@ -1,6 +1,7 @@
 """YAML hyperparameters: every shipped entry loads, validates and builds its model; selection; errors; schedules."""
 
 import importlib.util
+import inspect
 import re
 import shutil
 import subprocess
@@ -204,6 +205,7 @@ def test_paper_files_share_one_ppo_recipe() -> None:
         assert ppo[env]["policy_kwargs"]["optimizer_kwargs"] == {"eps": 1.0e-5}, env
 
 
+DICE_ONLY_KEYS = ("divergence", "dice_lambda", "lambda_quantile", "n_disc_steps", "initial_states")
 PAPER_ENTRIES_IN_DEFAULT_PPODICE = (
     "HalfCheetah-v5",
     "Hopper-v5",
@@ -218,10 +220,25 @@ PAPER_ENTRIES_IN_DEFAULT_PPODICE = (
 
 @pytest.mark.parametrize("env", PAPER_ENTRIES_IN_DEFAULT_PPODICE)
 def test_default_ppodice_paper_entries_are_the_papers(env: str) -> None:
-    """ppodice.yml's MuJoCo and Atari entries claim the authors' protocol: they are paper/ppodice.yml's, key for key."""
+    """
+    ppodice.yml's MuJoCo and Atari entries claim the authors' PPO protocol: their PPO keys are paper/ppodice.yml's,
+    key for key; their PPO-DICE keys are our constructor defaults, the paper file's the paper's stated values.
+    """
     default = config.read_hyperparams_file(config.hyperparams_path("ppodice"))
     paper = config.read_hyperparams_file(config.hyperparams_path("ppodice", "paper"))
-    assert default[env] == paper[env]
+    dice_keys = {key for key in default[env] if key.startswith("disc_") or key in DICE_ONLY_KEYS}
+    assert {k: v for k, v in default[env].items() if k not in dice_keys} == {
+        k: v for k, v in paper[env].items() if k not in dice_keys
+    }
+    signature = inspect.signature(PPODICE.__init__).parameters
+    for key in dice_keys:
+        default_value = signature[key].default
+        expected = f"torch.nn.{default_value.__name__}" if isinstance(default_value, type) else default_value
+        if key == "disc_net_arch":
+            expected = [64, 64]  # None in the signature means [64, 64]
+        assert default[env][key] == expected, key
+    assert paper[env]["n_disc_steps"] == 5 and paper[env]["disc_lr_factor"] == 10.0
+    assert paper[env]["disc_activation_fn"] == "torch.nn.ReLU"
 
 
 @pytest.mark.parametrize(

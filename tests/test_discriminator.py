@@ -130,3 +130,25 @@ def test_action_representation():
     th.testing.assert_close(rep, th.tensor([[0.0, 1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 1.0, 0.0, 0.0]]))
     rep = action_representation(spaces.Discrete(3), th.tensor([[2.0], [0.0]]))
     th.testing.assert_close(rep, th.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
+
+
+@pytest.mark.parametrize("use_fast_path", [True, False])
+def test_weight_decay_equals_adamw(use_fast_path):
+    """disc_weight_decay: the same trajectory as torch.optim.AdamW on the same loss (both paths)."""
+    th.manual_seed(0)
+    disc = Discriminator(OBS, spaces.Box(-1, 1, (3,)), [16, 12]).double()
+    disc.extract = lambda obs: obs
+    reference = copy.deepcopy(disc)
+    trainer = DiscriminatorTrainer(disc, 1e-2, "kl", 0.9, 0.0, 1e9, use_fast_path=use_fast_path, weight_decay=0.3)
+    adamw = th.optim.AdamW(reference.parameters(), lr=1e-2, eps=1e-5, weight_decay=0.3)
+    for seed in range(3):
+        batch = _batch(spaces.Box(-1, 1, (3,)), seed=seed)
+        trainer.train_steps(batch, 2)
+        for _ in range(2):
+            g = reference(batch.obs, batch.rep)
+            loss = -divergence_estimate("kl", g[: batch.n0], g[batch.n0 : batch.n0 + batch.n], g[batch.n0 + batch.n :], 0.9)
+            adamw.zero_grad()
+            loss.backward()
+            adamw.step()
+    for a, b in zip(disc.parameters(), reference.parameters()):
+        th.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)

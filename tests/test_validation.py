@@ -26,6 +26,8 @@ class _Subclass(DiceRolloutBuffer):
         ({"lambda_quantile": 0.0}, r"lambda_quantile.*\(0, 1\]"),
         ({"lambda_quantile": 1.5}, "lambda_quantile"),
         ({"disc_lr_factor": 0}, "disc_lr_factor"),
+        ({"disc_lr_factor": "fast"}, "disc_lr_factor"),
+        ({"disc_weight_decay": -1.0}, "disc_weight_decay"),
         ({"disc_lr_schedule": "linear"}, "disc_lr_schedule.*follow"),
         ({"initial_states": "reset"}, "initial_states.*episode_starts"),
         ({"disc_net_arch": [64, -1]}, "disc_net_arch"),

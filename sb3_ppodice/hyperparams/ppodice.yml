@@ -3,9 +3,10 @@
 #
 # Where the paper ran PPO-DICE (MuJoCo, Atari) an entry starts from the paper's PPO recipe (the authors'
 # script, in SB3 terms; see paper/ppodice.yml); elsewhere from the zoo's PPO entry for that env (as in ppo.yml).
-# The PPO-DICE keys are explicit, at the paper's values (the `default` block's anchor), in every entry.
-# None of these has been tuned for PPO-DICE here yet.
-# The MuJoCo v5 and `atari` entries are the paper's (identical to paper/ppodice.yml; a test checks it).
+# The PPO-DICE keys are explicit, at our defaults (the `default` block's anchor), in every entry; they were chosen
+# by a measured comparison on CartPole-v1 and Hopper-v5 (docs/defaults.md), no entry was tuned per env.
+# The MuJoCo v5 and `atari` entries have the paper's PPO recipe (the same PPO keys as paper/ppodice.yml, a test
+# checks it); paper/ppodice.yml also keeps the paper's stated PPO-DICE values (K = 5, c = 10, ReLU).
 #
 # PPO vs PPO-DICE on MuJoCo: the default files start from DIFFERENT PPO bases. `--algo ppo` uses ppo.yml (the
 # zoo's v4 recipes: e.g. Hopper 512 steps, 256-256 ReLU, tuned learning rates), `--algo ppodice` uses
@@ -19,25 +20,26 @@
 # clipping itself. ale-py's `ALE/*-v5` ids (e.g. ALE/Pong-v5) build frameskip=4 and sticky actions (p=0.25) into
 # the env, so AtariWrapper would skip 4 more frames (16 per action): not the paper's setting.
 
-# source: paper values for the PPO-DICE keys (paper Sec. 7, Algorithm 1; see ALGORITHM.md) on the zoo's
-# untuned PPO `default`
+# source: our PPO-DICE defaults (chosen by measurement, docs/defaults.md; the paper's stated values are in
+# paper/ppodice.yml) on the zoo's untuned PPO `default`
 default: &dice-paper
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   divergence: kl  # Donsker-Varadhan KL, the paper's choice
   dice_lambda: adaptive  # per minibatch, the lambda_quantile of |A_hat|
   lambda_quantile: 0.9
-  n_disc_steps: 5  # K (the authors' MuJoCo script ran K = 1)
-  disc_lr_factor: 10.0  # c (the authors' code defaults to 1)
+  n_disc_steps: 5  # K, the paper's (the authors' MuJoCo script ran K = 1)
+  disc_lr_factor: auto  # c = 0.15 / (lr * n_epochs * K): the paper's c = 10 on its MuJoCo recipe (docs/defaults.md)
   disc_lr_schedule: follow  # c * the policy's current learning rate (the authors kept it constant)
   disc_net_arch: [64, 64]
-  disc_activation_fn: torch.nn.ReLU
+  disc_activation_fn: torch.nn.LeakyReLU  # ReLU units die (docs/defaults.md); the paper's code used ReLU
   disc_ortho_coef: 1.0e-4
   disc_max_grad_norm: 0.5
+  disc_weight_decay: 0.0
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
 
-# source: paper Atari table and the authors' Atari script (PPO part in SB3 terms) + the PPO-DICE keys, as
-# paper/ppodice.yml `atari` (identical, a test checks it)
+# source: paper Atari table and the authors' Atari script (PPO part in SB3 terms), as paper/ppodice.yml `atari`
+# (the same PPO keys, a test checks it) + our PPO-DICE defaults
 atari:
   <<: *dice-paper
   env_wrapper:
@@ -162,8 +164,8 @@ LunarLanderContinuous-v3:
 
 # === MuJoCo v5: the paper's PPO recipe (the authors' MuJoCo script, SB3 terms) + the PPO-DICE keys ===
 
-# source: the authors' MuJoCo script (Kostrikov's defaults, paper protocol) + the PPO-DICE keys, copied from
-# paper/ppodice.yml `default` (identical, a test checks it); paper ran v2
+# source: the authors' MuJoCo script (Kostrikov's defaults, paper protocol), copied from paper/ppodice.yml
+# `default` (the same PPO keys, a test checks it) + our PPO-DICE defaults; paper ran v2
 HalfCheetah-v5: &paper-mujoco
   <<: *dice-paper
   normalize: true

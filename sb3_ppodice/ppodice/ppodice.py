@@ -38,6 +38,11 @@ SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, sp
 LAMBDA_MODES = ("adaptive",)
 DISC_LR_SCHEDULES = ("follow", "constant")
 INITIAL_STATES = ("rollout", "episode_starts")
+DISC_LR_FACTOR_MODES = ("auto",)
+#: ``disc_lr_factor="auto"``: the discriminator's learning-rate budget per rollout sample, ``c * lr(1) * n_epochs *
+#: n_disc_steps`` (each sample is visited ``n_epochs * n_disc_steps`` times per update). 0.15 is its value on the
+#: paper's MuJoCo recipe (c = 10, lr 3e-4, 10 epochs, K = 5), where "auto" therefore gives c = 10 exactly.
+AUTO_DISC_LR_BUDGET = 0.15
 # Saved hyperparameters that mark a PPODICE zip (a PPO zip has none of them)
 _DICE_ATTRIBUTES = ("divergence", "dice_lambda", "n_disc_steps", "disc_lr_factor")
 
@@ -52,6 +57,21 @@ class _DiceLogs:
     regularizer_losses: list[float] = field(default_factory=list)
 
 
+def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int) -> float:
+    """
+    ``disc_lr_factor="auto"``: the c that gives each rollout sample the discriminator learning-rate budget
+    :data:`AUTO_DISC_LR_BUDGET` per update (``c * lr(1) * n_epochs * n_disc_steps``); 10 on the paper's MuJoCo recipe.
+
+    :param initial_learning_rate: The policy's learning rate at the start of training
+    :param n_epochs: PPO epochs per update
+    :param n_disc_steps: K
+    :return: c
+    """
+    if not initial_learning_rate > 0:
+        raise ValueError(f"disc_lr_factor='auto' needs a positive initial learning rate, got {initial_learning_rate!r}")
+    return AUTO_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
+
+
 def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
     if isinstance(blocks[0], dict):
         return {key: th.cat([b[key] for b in blocks], dim=0) for key in blocks[0]}  # type: ignore[index]
@@ -63,7 +83,7 @@ def _check_dice_params(
     dice_lambda: float | str,
     lambda_quantile: float,
     n_disc_steps: int,
-    disc_lr_factor: float,
+    disc_lr_factor: float | str,
     disc_lr_schedule: str,
     disc_net_arch: list[int] | None,
     disc_ortho_coef: float,
@@ -85,8 +105,11 @@ def _check_dice_params(
         raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
     if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
         raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
-    if isinstance(disc_lr_factor, bool) or not isinstance(disc_lr_factor, (int, float)) or not disc_lr_factor > 0:
-        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be a float > 0")
+    if isinstance(disc_lr_factor, str):
+        if disc_lr_factor not in DISC_LR_FACTOR_MODES:
+            raise ValueError(f"disc_lr_factor={disc_lr_factor!r} is not supported: use 'auto' or a float > 0")
+    elif isinstance(disc_lr_factor, bool) or not isinstance(disc_lr_factor, (int, float)) or not disc_lr_factor > 0:
+        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be 'auto' or a float > 0")
     if disc_lr_schedule not in DISC_LR_SCHEDULES:
         raise ValueError(f"disc_lr_schedule={disc_lr_schedule!r} is not supported: use one of {DISC_LR_SCHEDULES}")
     if disc_net_arch is not None and (
@@ -140,11 +163,13 @@ class PPODICE(PPO):
         discriminator still trains and logs the divergence ("PPO + divergence monitor")
     :param lambda_quantile: Quantile in ``(0, 1]`` for the adaptive lambda (paper: 0.9)
     :param n_disc_steps: K, discriminator steps per policy step (paper: 5)
-    :param disc_lr_factor: c, discriminator learning rate = c * the policy's learning rate (paper: 10)
+    :param disc_lr_factor: c, discriminator learning rate = c * the policy's learning rate (paper: 10), or
+        ``"auto"``: the c that gives each rollout sample the same learning-rate budget per update as the paper's
+        MuJoCo setting, ``c = 0.15 / (lr(1) * n_epochs * n_disc_steps)`` (10 there; 1.5 on the zoo's CartPole)
     :param disc_lr_schedule: ``"follow"`` the policy's schedule or keep c * the initial rate ``"constant"``
         (what the authors ran)
     :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``)
-    :param disc_activation_fn: Activation of the discriminator MLP
+    :param disc_activation_fn: Activation of the discriminator MLP (default LeakyReLU: ReLU units die, see the README)
     :param disc_ortho_coef: Weight of the orthogonality penalty ``sum ||W W^T o (1 - I)||_F^2`` on its weights
     :param disc_max_grad_norm: Gradient-norm clip for the discriminator
     :param disc_weight_decay: Decoupled weight decay on the discriminator's weights (as ``torch.optim.AdamW``)
@@ -196,10 +221,10 @@ class PPODICE(PPO):
         dice_lambda: float | str = "adaptive",
         lambda_quantile: float = 0.9,
         n_disc_steps: int = 5,
-        disc_lr_factor: float = 10.0,
+        disc_lr_factor: float | str = "auto",
         disc_lr_schedule: str = "follow",
         disc_net_arch: list[int] | None = None,
-        disc_activation_fn: type[nn.Module] = nn.ReLU,
+        disc_activation_fn: type[nn.Module] = nn.LeakyReLU,
         disc_ortho_coef: float = 1e-4,
         disc_max_grad_norm: float = 0.5,
         disc_weight_decay: float = 0.0,
@@ -266,7 +291,7 @@ class PPODICE(PPO):
         self.dice_lambda = float(dice_lambda) if not isinstance(dice_lambda, str) else dice_lambda
         self.lambda_quantile = float(lambda_quantile)
         self.n_disc_steps = int(n_disc_steps)
-        self.disc_lr_factor = float(disc_lr_factor)
+        self.disc_lr_factor = disc_lr_factor if isinstance(disc_lr_factor, str) else float(disc_lr_factor)
         self.disc_lr_schedule = disc_lr_schedule
         self.disc_net_arch = list(disc_net_arch) if disc_net_arch is not None else [64, 64]
         self.disc_activation_fn = disc_activation_fn
@@ -297,6 +322,9 @@ class PPODICE(PPO):
         seed = self.seed if self.seed is not None else int(np.random.SeedSequence().entropy % (2**63))  # type: ignore[operator]
         self._dice_generator = th.Generator(device=self.device)
         self._dice_generator.manual_seed(seed)
+        # The health check draws its a0 and a' from a stream of its own, so that measuring changes no update.
+        self._health_generator = th.Generator(device=self.device)
+        self._health_generator.manual_seed(seed + 1)
         self._dice_np_rng = np.random.default_rng(seed)
         fork_devices = [self.device.index or 0] if self.device.type == "cuda" else []
         with th.random.fork_rng(devices=fork_devices):
@@ -332,7 +360,16 @@ class PPODICE(PPO):
         Progress is therefore clamped to ``[0, 1]`` here (PPO's own optimizer keeps SB3's behaviour).
         """
         progress = min(max(self._current_progress_remaining, 0.0), 1.0) if self.disc_lr_schedule == "follow" else 1.0
-        return self.disc_lr_factor * float(self.lr_schedule(progress))
+        return self.disc_lr_factor_value * float(self.lr_schedule(progress))
+
+    @property
+    def disc_lr_factor_value(self) -> float:
+        """c as used: ``disc_lr_factor``, or for ``"auto"`` ``AUTO_DISC_LR_BUDGET / (lr(1) * n_epochs * n_disc_steps)``."""
+        if self.disc_lr_factor == "auto":
+            initial = float(self.lr_schedule(1.0))
+            # a zero schedule (rl-zoo3's enjoy loads with lr_schedule = 0): the discriminator does not move either
+            return auto_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps) if initial > 0 else 0.0
+        return float(self.disc_lr_factor)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -345,6 +382,7 @@ class PPODICE(PPO):
             "disc_optimizer",
             "disc_trainer",
             "_dice_generator",
+            "_health_generator",
             "_dice_np_rng",
         ]
 
@@ -474,17 +512,21 @@ class PPODICE(PPO):
         entropy = distribution.entropy()
         return values, log_prob, entropy, sample_representation(distribution, self._dice_generator)
 
-    def _sample(self, obs: PyTorchObs) -> PolicySample:
+    def _sample(self, obs: PyTorchObs, generator: th.Generator | None = None) -> PolicySample:
         distribution: Distribution = self.policy.get_distribution(obs)
-        return sample_representation(distribution, self._dice_generator)
+        return sample_representation(distribution, self._dice_generator if generator is None else generator)
 
     def _initial_observations(self, rollout_obs: PyTorchObs, n: int) -> PyTorchObs:
         if self.initial_states == "rollout" or self.rollout_buffer.n_initial_states == 0:
             return rollout_obs
         return self.rollout_buffer.sample_initial_states(self._dice_np_rng, n)
 
-    def _rollout_batch(self) -> DiscBatch:
-        """The whole rollout as one discriminator batch, with ``a0`` and ``a'`` drawn from the current policy."""
+    def _rollout_batch(self, generator: th.Generator | None = None) -> DiscBatch:
+        """
+        The whole rollout as one discriminator batch, with ``a0`` and ``a'`` drawn from the current policy.
+
+        :param generator: The noise for the draws (default: the regulariser's stream)
+        """
         buf = self.rollout_buffer
         with th.no_grad():
             obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
@@ -494,8 +536,8 @@ class PPODICE(PPO):
                 obs0 = buf.all_initial_states()
             else:
                 obs0 = obs
-            rep0 = self._sample(obs0).rep
-            rep_next = self._sample(next_obs).rep
+            rep0 = self._sample(obs0, generator).rep
+            rep_next = self._sample(next_obs, generator).rep
             n0 = rep0.shape[0]
             return DiscBatch(_cat_obs([obs0, obs, next_obs]), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
 
@@ -509,7 +551,7 @@ class PPODICE(PPO):
         estimate, the active units, and one warning when the discriminator is dead.
         """
         self.rollout_buffer.prepare()
-        health = self.disc_trainer.health(self._rollout_batch())
+        health = self.disc_trainer.health(self._rollout_batch(self._health_generator))
         self.logger.record("train/divergence_heldout", health.estimate)
         self.logger.record("train/disc_active_fraction", health.active_fraction)
         if health.dead and not self._warned_dead_discriminator:
