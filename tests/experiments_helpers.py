@@ -17,6 +17,13 @@ class CrashingPPO(PPO):
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+class FailingPPO(PPO):
+    """PPO whose first update raises: a failure no plan-time check can see (the values are all valid)."""
+
+    def train(self) -> None:
+        raise ValueError("FailingPPO: boom in the first update")
+
+
 def write_spec(folder: Path, name: str = "tiny", **changes) -> Path:
     """A tiny CartPole sweep spec (zoo CartPole settings: 8 envs x 32 steps per rollout)."""
     spec = {

@@ -3,6 +3,8 @@ failed runs are kept unless --retry-failed."""
 
 import json
 
+import pytest
+
 from experiments_helpers import child_env, write_spec
 
 from sb3_ppodice.experiments import cli
@@ -13,7 +15,8 @@ def test_failing_and_crashing_runs(tmp_path, monkeypatch, capsys):
     child_env(monkeypatch)
     algorithms = {
         "ppo": {},
-        "ppodice": {"grid": {"lambda_quantile": [0.9, 7.0]}},  # 7.0 passes the type check, PPODICE rejects it
+        "ppodice": {},
+        "failing": {"class": "experiments_helpers.FailingPPO"},  # valid values, raises in its first update
         "crasher": {"class": "experiments_helpers.CrashingPPO"},  # dies by SIGKILL
     }
     spec_path = write_spec(tmp_path, seeds=[0], n_timesteps=512, algorithms=algorithms)
@@ -23,8 +26,9 @@ def test_failing_and_crashing_runs(tmp_path, monkeypatch, capsys):
     results = {run.run_id: json.loads((out / run.run_id / "result.json").read_text()) for run in expand(load_spec(spec_path))}
     status = {run_id: result["status"] for run_id, result in results.items()}
     assert sorted(status.values()) == ["failed", "failed", "ok", "ok"]
-    bad = next(result for run_id, result in results.items() if run_id.startswith("ppodice") and result["status"] == "failed")
-    assert "ValueError" in bad["error"] and "lambda_quantile" in bad["error"] and "Traceback" in bad["error_tail"]
+    bad = next(result for run_id, result in results.items() if run_id.startswith("failing"))
+    assert bad["status"] == "failed"
+    assert "ValueError" in bad["error"] and "boom in the first update" in bad["error"] and "Traceback" in bad["error_tail"]
     crashed = next(result for run_id, result in results.items() if run_id.startswith("crasher"))
     assert crashed["status"] == "failed" and "SIGKILL" in crashed["error"]
     printed = capsys.readouterr().out
@@ -42,3 +46,26 @@ def test_failing_and_crashing_runs(tmp_path, monkeypatch, capsys):
     for run_id, result in results.items():
         after = (out / run_id / "result.json").read_text()
         assert (after == before[run_id]) == (result["status"] == "ok")
+
+
+@pytest.mark.parametrize("command", ["--dry-run", None])
+def test_a_bad_value_fails_at_plan_time_before_any_folder(tmp_path, capsys, command):
+    """The algorithm's own value checks run when the plan is made: exit 2, nothing written, the value named."""
+    spec_path = write_spec(tmp_path, algorithms={"ppo": {}, "ppodice": {"hyperparams": {"n_disc_steps": 0}}})
+    out = tmp_path / "out"
+    argv = ["sweep", "run", str(spec_path), "--out", str(out), "--workers", "1"] + ([command] if command else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "algorithms.ppodice" in err and "n_disc_steps=0 must be an integer >= 1" in err
+    assert not out.exists()
+
+
+def test_order_seed_runs_every_algorithm_s_first_seed_first(tmp_path):
+    spec_path = write_spec(tmp_path, n_timesteps=256, evaluation={"freq": 256, "n_episodes": 1})
+    out = tmp_path / "out"
+    argv = ["sweep", "run", str(spec_path), "--out", str(out), "--workers", "1", "--quiet", "--no-report", "--order", "seed"]
+    assert cli.main(argv) == 0
+    runs = expand(load_spec(spec_path))  # plan order: ppo s0, ppo s1, ppodice s0, ppodice s1
+    started = sorted(runs, key=lambda run: json.loads((out / run.run_id / "status.json").read_text())["start"])
+    # seed first, then longest first (a PPODICE step costs more than a PPO step)
+    assert [(run.algo, run.seed) for run in started] == [("ppodice", 0), ("ppo", 0), ("ppodice", 1), ("ppo", 1)]

@@ -37,7 +37,14 @@ def test_tiny_sweep_end_to_end(tmp_path, capsys):
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html  # self-contained
     figures = sorted((out / "figures").glob("*.png"))
-    assert {path.name.split("_")[0] for path in figures} == {"curves", "heatmap", "boxplot", "intervals", "diagnostics"}
+    assert {path.name.split("_")[0] for path in figures} == {
+        "curves",
+        "heatmap",
+        "boxplot",
+        "intervals",
+        "diagnostics",
+        "ppodice",
+    }
     for path in figures:
         assert path.read_bytes().startswith(PNG) and path.stat().st_size > 5000
     # tidy tables: one row per run, long-format curves

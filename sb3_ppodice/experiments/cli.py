@@ -79,7 +79,14 @@ def _sweep_run(args: argparse.Namespace) -> int:
             )
         else:
             outcome = runner.run_sweep(
-                runs, out_dir, workers, args.retry_failed, progress=not args.quiet, command_line=command, plan=plan
+                runs,
+                out_dir,
+                workers,
+                args.retry_failed,
+                progress=not args.quiet,
+                command_line=command,
+                plan=plan,
+                seed_first=args.order == "seed",
             )
     except (runner.SweepBusy, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
@@ -138,6 +145,12 @@ def add_sweep_commands(subparsers: Any) -> None:
     run.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before (default: keep them, exit 1)")
     run.add_argument(
         "--set", action="append", metavar="[ALGO.]KEY=VALUE", help="override a hyperparameter (highest precedence)"
+    )
+    run.add_argument(
+        "--order",
+        choices=("cost", "seed"),
+        default="cost",
+        help="local run order: longest first, or seed first (every algorithm and env gets a seed before the next one)",
     )
     run.add_argument("--no-report", action="store_true", help="do not build the report at the end")
     run.add_argument("--quiet", action="store_true", help="no live progress display")

@@ -28,7 +28,18 @@ from sb3_ppodice.experiments.train import RESULT_NAME, read_json
 
 __all__ = ["Tables", "collect", "load_plan", "read_eval_curve", "read_monitor_curve", "run_metrics", "save_tables"]
 
-_DIAGNOSTIC_KEYS = ("train/entropy_loss", "train/approx_kl", "train/clip_fraction", "train/std", "train/loss")
+_DIAGNOSTIC_KEYS = (
+    "train/entropy_loss",
+    "train/approx_kl",
+    "train/clip_fraction",
+    "train/std",
+    "train/loss",
+    # PPODICE's own
+    "train/divergence",
+    "train/divergence_heldout",
+    "train/disc_active_fraction",
+    "train/dice_lambda",
+)
 _NOT_DIAGNOSTICS = ("iteration", "n_updates")
 _TIMESTEP_COLUMNS = ("time/total_timesteps", "timesteps", "timestep", "num_timesteps", "total_timesteps")
 

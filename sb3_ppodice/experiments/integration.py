@@ -414,7 +414,7 @@ def _make_env(
 
 
 def build_training(
-    class_name: str, env_id: str, hyperparams: Mapping[str, Any], seed: int, monitor_dir: str
+    class_name: str, env_id: str, hyperparams: Mapping[str, Any], seed: int, monitor_dir: str | None
 ) -> tuple[Any, Any, Any]:
     """
     Build the model, its training env (``Monitor`` files in ``monitor_dir``, flushed per episode) and an
@@ -443,6 +443,37 @@ def build_training(
         kwargs["action_noise"] = noise_classes[settings["noise_type"]](mean=np.zeros(n_actions), sigma=sigma)
     model = algorithm_class(class_name)(env=env, seed=seed, verbose=0, device="cpu", **kwargs)
     return model, env, eval_env
+
+
+def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -> None:
+    """
+    Construct the algorithm on the env, as a run would, without building its networks
+    (``_init_setup_model=False``) and without training: its own checks of every value (e.g. PPODICE's
+    ``n_disc_steps >= 1``) then fail at plan time instead of in every run. Classes whose constructor takes no
+    ``_init_setup_model`` are not constructed (building them could be arbitrarily costly).
+
+    :param class_name: Dotted algorithm class
+    :param env_id: Env id
+    :param hyperparams: The run's entry
+    :raises ValueError: Naming what the algorithm refused
+    """
+    import warnings
+
+    cls = algorithm_class(class_name)
+    if "_init_setup_model" not in inspect.signature(cls.__init__).parameters:
+        return
+    kwargs, settings = resolve_run_hyperparams(hyperparams)
+    env = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            env = _make_env(env_id, settings, 0, None, kwargs.get("gamma"), eval_env=False)
+            cls(env=env, seed=0, verbose=0, device="cpu", _init_setup_model=False, **kwargs)
+    except (ValueError, AssertionError, TypeError, KeyError) as error:
+        raise ValueError(f"{type(error).__name__}: {error}") from None
+    finally:
+        if env is not None:
+            env.close()
 
 
 def diagnostics_callback(folder: Path) -> tuple[Any | None, str]:

@@ -15,6 +15,8 @@ from numpy.typing import ArrayLike
 from sb3_ppodice.experiments.metrics import curve_on_grid
 
 __all__ = [
+    "format_timesteps",
+    "label_colors",
     "mean_and_standard_error",
     "plot_boxplot",
     "plot_diagnostic",
@@ -52,7 +54,12 @@ def mean_and_standard_error(curves: Sequence[Curve], grid: ArrayLike) -> tuple[n
 
 
 def plot_learning_curves(
-    ax: Any, curves: Mapping[str, Sequence[Curve]], n_points: int = 100, title: str = "", ylabel: str = "return"
+    ax: Any,
+    curves: Mapping[str, Sequence[Curve]],
+    n_points: int = 100,
+    title: str = "",
+    ylabel: str = "return",
+    styles: Mapping[str, tuple[Any, str]] | None = None,
 ) -> Any:
     """
     Learning curves: per label, mean +- standard error across seeds on a common timestep grid.
@@ -62,15 +69,18 @@ def plot_learning_curves(
     :param n_points: Grid points (from 0 to the largest timestep)
     :param title: Axes title
     :param ylabel: Y label
+    :param styles: Label -> ``(colour, line style)`` (default: matplotlib's cycle)
     :return: ``ax``
     """
     ends = [float(np.max(x)) for runs in curves.values() for x, _ in runs if np.size(x)]
     grid = np.linspace(0.0, max(ends) if ends else 1.0, n_points)
     for label, runs in curves.items():
         mean, sem, _ = mean_and_standard_error(runs, grid)
-        (line,) = ax.plot(grid, mean, label=f"{label} (n={len(runs)})")
+        color, style = (styles or {}).get(label, (None, "-"))
+        (line,) = ax.plot(grid, mean, label=f"{label} (n={len(runs)})", color=color, linestyle=style)
         ax.fill_between(grid, mean - sem, mean + sem, alpha=0.25, color=line.get_color(), linewidth=0)
     ax.set_xlabel("timesteps")
+    format_timesteps(ax)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     if curves:
@@ -314,38 +324,89 @@ def plot_entropy_traces(
     return ax
 
 
-def plot_diagnostic(
-    ax: Any,
-    series: Mapping[str, Sequence[Curve]],
-    color_values: Mapping[str, float],
-    key: str,
-    color_name: str = "learning_rate",
-) -> Any:
+def format_timesteps(ax: Any) -> Any:
     """
-    A diagnostic over time (entropy, KL, clip fraction), one line per run, coloured by a hyperparameter
-    (log scale, e.g. the learning rate).
+    Timestep ticks as ``0, 50k, 100k, 1M, 1.5M`` with at most 5 of them (plain numbers run into each other).
 
     :param ax: Matplotlib axes
-    :param series: Label -> ``(timesteps, values)`` per run
-    :param color_values: Label -> the hyperparameter's value (for the colour)
-    :param key: The diagnostic's name (y label)
-    :param color_name: The hyperparameter's name (legend title)
     :return: ``ax``
+    """
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    def label(value: float, _: Any) -> str:
+        if abs(value) >= 1e6:
+            return f"{value / 1e6:g}M"
+        if abs(value) >= 1e3:
+            return f"{value / 1e3:g}k"
+        return f"{value:g}"
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+    ax.xaxis.set_major_formatter(FuncFormatter(label))
+    return ax
+
+
+def label_colors(labels: Sequence[str], group_of: Mapping[str, str] | None = None) -> dict[str, tuple[Any, str]]:
+    """
+    One colour per group (e.g. the algorithm) and, within a group, one line style per label, so that every
+    label can be told apart and a group keeps its colour across figures.
+
+    :param labels: The labels to draw
+    :param group_of: Label -> group (default: each label is its own group)
+    :return: Label -> ``(colour, line style)``
     """
     import matplotlib as mpl
 
-    finite = [value for value in color_values.values() if np.isfinite(value) and value > 0]
-    norm = (
-        mpl.colors.LogNorm(min(finite), max(finite) if max(finite) > min(finite) else min(finite) * 1.0001) if finite else None
-    )
-    cmap = mpl.colormaps["plasma"]
+    palette = mpl.colormaps["tab10"].colors  # type: ignore[attr-defined]
+    styles = ("-", "--", ":", "-.")
+    groups: list[str] = []
+    seen: dict[str, int] = {}
+    result: dict[str, tuple[Any, str]] = {}
+    for label in labels:
+        group = (group_of or {}).get(label, label)
+        if group not in groups:
+            groups.append(group)
+        index = seen.get(group, 0)
+        seen[group] = index + 1
+        result[label] = (palette[groups.index(group) % len(palette)], styles[index % len(styles)])
+    return result
+
+
+def plot_diagnostic(
+    ax: Any,
+    series: Mapping[str, Sequence[Curve]],
+    styles: Mapping[str, tuple[Any, str]],
+    key: str,
+    symlog: bool = False,
+) -> Any:
+    """
+    A diagnostic over time (entropy, KL, clip fraction, PPODICE's divergences), one thin line per run and the
+    median over runs in bold, one colour per label (see :func:`label_colors`).
+
+    :param ax: Matplotlib axes
+    :param series: Label -> ``(timesteps, values)`` per run
+    :param styles: Label -> ``(colour, line style)``
+    :param key: The diagnostic's name (y label)
+    :param symlog: Symmetric log y axis (divergence estimates span many orders of magnitude)
+    :return: ``ax``
+    """
     for label, runs in series.items():
-        value = color_values.get(label, float("nan"))
-        color = cmap(norm(value)) if norm is not None and np.isfinite(value) and value > 0 else "grey"
-        for index, (x, y) in enumerate(runs):
-            ax.plot(x, y, color=color, alpha=0.7, linewidth=1, label=label if index == 0 else None)
+        color, style = styles.get(label, ("grey", "-"))
+        for x, y in runs:
+            ax.plot(x, y, color=color, linestyle=style, alpha=0.25, linewidth=0.7)
+        ends = [float(np.max(x)) for x, _ in runs if np.size(x)]
+        if ends:
+            grid = np.linspace(0.0, max(ends), 60)
+            values = np.array([curve_on_grid(x, y, grid) for x, y in runs])
+            values = np.where(np.isfinite(values), values, np.nan)
+            defined = np.isfinite(values).any(axis=0)
+            median = np.full(grid.shape, np.nan)
+            median[defined] = np.nanmedian(values[:, defined], axis=0)
+            ax.plot(grid, median, color=color, linestyle=style, linewidth=1.8, label=label)
     ax.set_xlabel("timesteps")
-    ax.set_ylabel(key)
+    ax.set_ylabel(key, fontsize="small")
+    if symlog:
+        ax.set_yscale("symlog", linthresh=1e-3)
+    format_timesteps(ax)
     if series:
-        ax.legend(fontsize="x-small", title=color_name, title_fontsize="x-small")
+        ax.legend(fontsize="x-small")
     return ax

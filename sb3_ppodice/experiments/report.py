@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +28,14 @@ _DIAGNOSTICS = (
     (("diag/entropy", "train/entropy_loss"), "entropy (callback) / entropy loss (SB3)"),
     (("diag/kl_mean", "train/approx_kl"), "KL(old || new) (callback) / approx. KL (SB3)"),
     (("diag/clip_fraction", "train/clip_fraction"), "clip fraction"),
+)
+# PPODICE's own panel: (key, y label, symmetric log scale)
+_PPODICE_DIAGNOSTICS = (
+    ("train/divergence", "divergence after the update", True),
+    ("train/divergence_heldout", "held-out divergence (truth 0)", True),
+    ("train/dice_lambda", "lambda", False),
+    ("diag/discretized_entropy", "discretised entropy", False),
+    ("train/disc_active_fraction", "discriminator units active", False),
 )
 
 
@@ -59,6 +67,64 @@ def _cell(value: Any) -> str:
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 
+#: Readable table headers for the harness's column names (others: underscores become spaces)
+HEADERS = {
+    "env_id": "env",
+    "algo": "algorithm",
+    "config_hash": "config hash",
+    "n_ok": "runs ok",
+    "n_runs": "runs",
+    "n_failed": "runs failed",
+    "eval_mean": "final eval: mean",
+    "eval_std": "std",
+    "eval_sem": "s.e.",
+    "eval_cv": "CV",
+    "eval_cv_flag": "CV unreliable",
+    "eval_iqm": "IQM",
+    "eval_iqm_low": "IQM 95% low",
+    "eval_iqm_high": "IQM 95% high",
+    "train_mean": "final train reward: mean",
+    "train_iqm": "train IQM",
+    "t80_median": "T80 (median)",
+    "threshold_reached": "runs reaching threshold",
+    "time_to_threshold_median": "time to threshold (median)",
+    "difference": "IQM difference",
+    "difference_low": "diff. 95% low",
+    "difference_high": "diff. 95% high",
+    "cohens_d": "Cohen's d",
+    "hedges_g": "Hedges' g",
+    "probability_of_improvement": "P(improvement)",
+    "mann_whitney_u": "Mann-Whitney U",
+    "mann_whitney_p": "MW p",
+    "mann_whitney_p_holm": "MW p (Holm)",
+    "welch_t": "Welch t",
+    "welch_p": "Welch p",
+    "welch_p_holm": "Welch p (Holm)",
+    "n_a": "n",
+    "n_b": "n baseline",
+    "smallest_possible_p": "smallest possible p",
+    "smoothness_std_mean": "smoothness (std)",
+    "smoothness_detrended_mean": "smoothness (detrended)",
+    "wall_time_s_mean": "wall time (s)",
+    "run_id": "run",
+}
+
+
+def header(column: str) -> str:
+    """:return: The readable header of a table column (``hp.<key>`` stays the hyperparameter's name)"""
+    if column.startswith("hp."):
+        return column[3:]
+    return HEADERS.get(column, column.replace("_", " "))
+
+
+def _inline_html(text: str) -> str:
+    """Escape, then render the markdown the report's texts use: ``**bold**``, ``_italic_`` and ```code```."""
+    text = html.escape(text)
+    text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
+    text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
+    return re.sub(r"(?<![\w/])_(?=\S)(.+?)(?<=\S)_(?![\w/])", r"<i>\1</i>", text)
+
+
 def markdown_table(frame: pd.DataFrame, columns: list[str] | None = None) -> str:
     """
     :param frame: A table
@@ -68,7 +134,7 @@ def markdown_table(frame: pd.DataFrame, columns: list[str] | None = None) -> str
     columns = [column for column in (columns or list(frame.columns)) if column in frame.columns]
     if frame.empty or not columns:
         return "_(none)_"
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines = ["| " + " | ".join(header(column) for column in columns) + " |", "|" + "---|" * len(columns)]
     for _, row in frame[columns].iterrows():
         lines.append("| " + " | ".join(_cell(row[column]) for column in columns) + " |")
     return "\n".join(lines)
@@ -110,15 +176,13 @@ class _Document:
         body = []
         for kind, payload in self.blocks:
             if kind == "heading":
-                body.append(f"<h{payload[0]}>{html.escape(payload[1])}</h{payload[0]}>")
+                body.append(f"<h{payload[0]}>{_inline_html(payload[1])}</h{payload[0]}>")
             elif kind == "text":
-                text = html.escape(payload)
-                while "**" in text:  # the only markdown used in texts
-                    text = text.replace("**", "<b>", 1).replace("**", "</b>", 1)
-                body.append(f"<p>{text}</p>")
+                body.append(f"<p>{_inline_html(payload)}</p>")
             elif kind == "table":
                 frame, columns = payload
                 shown = frame[[c for c in (columns or list(frame.columns)) if c in frame.columns]] if len(frame) else frame
+                shown = shown.rename(columns=header)
                 body.append(
                     shown.to_html(index=False, na_rep="n/a", float_format=_cell, border=0)
                     if len(frame)
@@ -198,12 +262,12 @@ class _Figures:
             fig, axes = self.plt.subplots(1, 2, figsize=(11, 3.8))
             for ax, source, title in zip(axes, ("train", "eval"), ("training episodes (Monitor)", "deterministic evaluation")):
                 curves = {
-                    f"{row.algo} ({row.config})": _curves(
+                    self._label(row.algo, row.config): _curves(
                         self.tables.curves, self.runs, source, env_id, row.algo, row.config_hash
                     )
                     for row in chosen.itertuples()
                 }
-                plots.plot_learning_curves(ax, curves, title=f"{env_id}: {title}")
+                plots.plot_learning_curves(ax, curves, title=f"{env_id}: {title}", styles=self._styles(env_id))
             caption = f"{env_id}: best configuration per algorithm, mean +- standard error across seeds"
             self.save(fig, f"curves_{_slug(env_id)}", caption)
 
@@ -266,6 +330,25 @@ class _Figures:
             caption = f"{env_id}: IQM with 95 % CI (best configurations) and probability of improvement"
             self.save(fig, f"intervals_{_slug(env_id)}", caption)
 
+    def _styles(self, env_id: str) -> dict[str, tuple[Any, str]]:
+        """One colour per algorithm, one line style per configuration of it (the same in every figure)."""
+        chosen = self.groups[self.groups["env_id"] == env_id].sort_values(["algo", "config_hash"])
+        labels = [self._label(row.algo, row.config) for row in chosen.itertuples()]
+        return plots.label_colors(labels, {self._label(r.algo, r.config): r.algo for r in chosen.itertuples()})
+
+    @staticmethod
+    def _label(algo: str, config: str) -> str:
+        return f"{algo} ({config})" if config and config != "defaults" else algo
+
+    def _series(self, part: pd.DataFrame, env_id: str, key: str) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+        series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for (algo, config_hash), group in part[part["key"] == key].groupby(["algo", "config_hash"], sort=True):
+            info = self.groups[(self.groups.algo == algo) & (self.groups.env_id == env_id)]
+            info = info[info.config_hash == config_hash]
+            label = self._label(algo, info["config"].iloc[0]) if len(info) else f"{algo} {config_hash}"
+            series[label] = [(g["timestep"].to_numpy(float), g["value"].to_numpy(float)) for _, g in group.groupby("run_id")]
+        return series
+
     def diagnostics(self) -> None:
         diagnostics = self.tables.diagnostics
         if not len(diagnostics):
@@ -275,25 +358,23 @@ class _Figures:
             part = diagnostics[diagnostics["env_id"] == env_id]
             present = set(part["key"])
             keys = [
-                (next(k for k in options if k in present), name) for options, name in _DIAGNOSTICS if present & set(options)
+                (next(k for k in options if k in present), name, False)
+                for options, name in _DIAGNOSTICS
+                if present & set(options)
             ]
-            if not keys:
-                continue
-            fig, axes = self.plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.5), squeeze=False)
-            for ax, (key, name) in zip(axes[0], keys):
-                series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-                colors: dict[str, float] = {}
-                for (algo, config_hash), group in part[part["key"] == key].groupby(["algo", "config_hash"], sort=True):
-                    info = self.groups[(self.groups.algo == algo) & (self.groups.env_id == env_id)]
-                    info = info[info.config_hash == config_hash]
-                    label = f"{algo} ({info['config'].iloc[0]})" if len(info) else f"{algo} {config_hash}"
-                    series[label] = [
-                        (g["timestep"].to_numpy(float), g["value"].to_numpy(float)) for _, g in group.groupby("run_id")
-                    ]
-                    colors[label] = _learning_rate(self.runs, algo, env_id, config_hash)
-                plots.plot_diagnostic(ax, series, colors, name)
-                ax.set_title(f"{env_id}: {key}", fontsize="small")
-            self.save(fig, f"diagnostics_{_slug(env_id)}", f"{env_id}: diagnostics per update, coloured by learning rate")
+            dice = [entry for entry in _PPODICE_DIAGNOSTICS if entry[0] in present]
+            styles = self._styles(env_id)
+            for panel, name, caption in (
+                (keys, "diagnostics", "policy diagnostics per update (thin: runs, bold: median)"),
+                (dice, "ppodice", "PPODICE's discriminator per update (thin: runs, bold: median)"),
+            ):
+                if not panel:
+                    continue
+                fig, axes = self.plt.subplots(1, len(panel), figsize=(3.3 * len(panel), 3.0), squeeze=False)
+                for ax, (key, label, symlog) in zip(axes[0], panel):
+                    plots.plot_diagnostic(ax, self._series(part, env_id, key), styles, label, symlog=symlog)
+                    ax.set_title(key, fontsize="x-small")
+                self.save(fig, f"{name}_{_slug(env_id)}", f"{env_id}: {caption}")
 
 
 def _figures(
@@ -313,20 +394,6 @@ def _figures(
     figures.intervals(comparisons, seed, n_resamples)
     figures.diagnostics()
     return figures.written
-
-
-def _learning_rate(runs: pd.DataFrame, algo: str, env_id: str, config_hash: str) -> float:
-    """The configuration's initial learning rate (``lin_x`` -> x), for colours; NaN if not a number."""
-    rows = runs[(runs["algo"] == algo) & (runs["env_id"] == env_id) & (runs["config_hash"] == config_hash)]
-    if rows.empty:
-        return float("nan")
-    value = json.loads(rows["hyperparams"].iloc[0]).get("learning_rate")
-    if isinstance(value, str) and value.startswith("lin_"):
-        value = value[4:]
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return float("nan")
 
 
 def _slug(text: str) -> str:

@@ -136,18 +136,23 @@ def select_runs(runs: Sequence[RunSpec], out_dir: Path, retry_failed: bool) -> t
     return to_run, skipped, kept
 
 
-def longest_first(runs: Sequence[RunSpec]) -> list[RunSpec]:
+def longest_first(runs: Sequence[RunSpec], seed_first: bool = False) -> list[RunSpec]:
     """
     Order runs by estimated cost, longest first (stable): with a fixed number of workers this shortens the
     sweep (no long run left alone at the end).
 
     :param runs: Runs to start
+    :param seed_first: Order by seed first (in the order the seeds first appear), then by cost: every
+        algorithm and env gets a seed before any gets the next one
     :return: The same runs, reordered
     """
     from sb3_ppodice.experiments.integration import estimate_seconds
 
     costs = {run.run_id: estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs}
-    return sorted(runs, key=lambda run: -costs[run.run_id])
+    seed_rank: dict[int, int] = {}
+    for run in runs:
+        seed_rank.setdefault(run.seed, len(seed_rank))
+    return sorted(runs, key=lambda run: (seed_rank[run.seed] if seed_first else 0, -costs[run.run_id]))
 
 
 def _lock_file(folder: Path, name: str, busy: Exception) -> int:
@@ -477,6 +482,7 @@ def run_sweep(
     on_result: Callable[[RunSpec, dict[str, Any]], None] | None = None,
     plan: Mapping[str, Any] | None = None,
     launcher: str | None = None,
+    seed_first: bool = False,
 ) -> SweepOutcome:
     """
     Run a sweep locally: each run in its own subprocess, at most ``workers`` at a time. Subprocesses are
@@ -492,6 +498,7 @@ def run_sweep(
     :param plan: Keyword arguments of :func:`write_plan` (spec_text, command, settings), written under the lock
     :param launcher: ``"forkserver"`` (default on Linux: runs forked from a pre-warmed process) or ``"exec"``
         (a fresh interpreter per run)
+    :param seed_first: Start every algorithm and env's first seed before any second one (see :func:`longest_first`)
     :return: What was done; ``exit_code`` is non-zero when any run failed
     """
     workers = workers or os.cpu_count() or 1
@@ -503,7 +510,7 @@ def run_sweep(
         if plan is not None:
             write_plan(out_dir, runs, **plan)
         to_run, outcome.skipped, outcome.kept_failed = select_runs(runs, out_dir, retry_failed)
-        pending = longest_first(to_run)
+        pending = longest_first(to_run, seed_first)
         running: dict[str, _Child] = {}
         display = Progress(to_run) if progress else None
         try:

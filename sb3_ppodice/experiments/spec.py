@@ -597,6 +597,7 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
                 hyperparams["n_timesteps"] = sweep.n_timesteps[env_id]
                 try:
                     hyperparams = integration.validate_hyperparams(algo, entry["class"], hyperparams, env_id)
+                    integration.check_values(entry["class"], env_id, hyperparams)
                 except ValueError as error:
                     raise SpecError(
                         f"algorithms.{algo}", f"on {env_id}, grid point {point or 'defaults'}: {error}", sweep.source

@@ -78,6 +78,13 @@ def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
     return th.cat(blocks, dim=0)  # type: ignore[arg-type]
 
 
+def _check_float(name: str, value: Any, strictly_positive: bool) -> None:
+    """Raise ``ValueError`` unless ``value`` is a number ``> 0`` (``strictly_positive``) or ``>= 0``."""
+    number = not isinstance(value, bool) and isinstance(value, (int, float))
+    if not number or not (value > 0 if strictly_positive else value >= 0):
+        raise ValueError(f"{name}={value!r} must be a float {'>' if strictly_positive else '>='} 0")
+
+
 def _check_dice_params(
     divergence: str,
     dice_lambda: float | str,
@@ -116,12 +123,9 @@ def _check_dice_params(
         not isinstance(disc_net_arch, (list, tuple)) or not all(isinstance(w, int) and w > 0 for w in disc_net_arch)
     ):
         raise ValueError(f"disc_net_arch={disc_net_arch!r} must be a list of positive integers")
-    if isinstance(disc_ortho_coef, bool) or not isinstance(disc_ortho_coef, (int, float)) or disc_ortho_coef < 0:
-        raise ValueError(f"disc_ortho_coef={disc_ortho_coef!r} must be a float >= 0")
-    if isinstance(disc_max_grad_norm, bool) or not isinstance(disc_max_grad_norm, (int, float)) or not disc_max_grad_norm > 0:
-        raise ValueError(f"disc_max_grad_norm={disc_max_grad_norm!r} must be a float > 0")
-    if isinstance(disc_weight_decay, bool) or not isinstance(disc_weight_decay, (int, float)) or not disc_weight_decay >= 0:
-        raise ValueError(f"disc_weight_decay={disc_weight_decay!r} must be a float >= 0")
+    _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
+    _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
+    _check_float("disc_weight_decay", disc_weight_decay, strictly_positive=False)
     if initial_states not in INITIAL_STATES:
         raise ValueError(f"initial_states={initial_states!r} is not supported: use one of {INITIAL_STATES}")
 

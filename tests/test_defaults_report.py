@@ -1,0 +1,33 @@
+"""docs/defaults.md's tables are exactly what benchmarks/defaults_report.py rebuilds from the committed run folders."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "benchmarks" / "defaults_report.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("defaults_report", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_committed_tables_match_a_regeneration() -> None:
+    module = _script()
+    for sweep in module.SWEEPS.values():
+        if not (REPO / "benchmarks" / "results" / sweep / "plan.json").is_file():
+            pytest.fail(f"benchmarks/results/{sweep} is not committed")
+    assert module.main(["--check"]) == 0
+
+
+def test_the_check_can_fail(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    module = _script()
+    doc = tmp_path / "defaults.md"
+    doc.write_text(f"x\n{module.BEGIN}\n| a stale table |\n{module.END}\n")
+    monkeypatch.setattr(module, "DOC", doc)
+    assert module.main(["--check"]) == 1
