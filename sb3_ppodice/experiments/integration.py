@@ -460,7 +460,7 @@ def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -
     import warnings
 
     cls = algorithm_class(class_name)
-    if "_init_setup_model" not in inspect.signature(cls.__init__).parameters:
+    if "_init_setup_model" not in inspect.signature(cls).parameters:
         return
     kwargs, settings = resolve_run_hyperparams(hyperparams)
     env = None
