@@ -483,14 +483,24 @@ def resolve_dotted_name(name: str) -> Any:
     """
     Import an object from its dotted name, e.g. ``torch.nn.ReLU`` or ``stable_baselines3.common.torch_layers.NatureCNN``.
 
-    :param name: ``package.module.Attribute`` (attributes may be nested)
+    :param name: ``package.module.Attribute`` (attributes may be nested) or ``package.module:Attribute``
     :return: The object
+    :raises ImportError: If nothing of that name can be imported
     """
+    module_name, colon, attribute = name.partition(":")
+    if colon:
+        try:
+            obj: Any = importlib.import_module(module_name)
+            for part in attribute.split("."):
+                obj = getattr(obj, part)
+            return obj
+        except (ImportError, AttributeError, ValueError) as error:
+            raise ImportError(f"cannot import {name!r}: {error}") from None
     parts = name.split(".")
     for split in range(len(parts) - 1, 0, -1):
         module_name = ".".join(parts[:split])
         try:
-            obj: Any = importlib.import_module(module_name)
+            obj = importlib.import_module(module_name)
         except ImportError:
             continue
         try:

@@ -1,7 +1,7 @@
 """
 The harness's only coupling to the rest of the package and to SB3: algorithm registry, hyperparameter loading
-(the zoo-format YAML loader :mod:`sb3_ppodice.common.config` when present, else a small built-in table), model
-and env construction with the zoo's semantics, the diagnostics callback, cost estimates.
+(through the zoo-format YAML loader :mod:`sb3_ppodice.common.config`), model and env construction with the zoo's
+semantics, the diagnostics callback, cost estimates.
 
 Everything that might be rewired when a sibling module changes its API lives here, in small functions.
 """
@@ -19,11 +19,12 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_ppodice.common import config
 from sb3_ppodice.common.config import ALGORITHMS as _LOADER_ALGORITHMS
+from sb3_ppodice.common.config import LinearSchedule, resolve_dotted_name
 
 __all__ = [
     "ALGORITHMS",
-    "BUILTIN_HYPERPARAMS",
     "INT_KEYS",
     "SCHEDULE_KEYS",
     "LinearSchedule",
@@ -86,60 +87,6 @@ _SET_BY_HARNESS = ("self", "env", "seed", "verbose", "device", "tensorboard_log"
 _BOX_ONLY = ("TD3", "SAC", "DDPG")
 _DISCRETE_ONLY = ("DQN",)
 
-#: Fallback when :mod:`sb3_ppodice.common.config` is absent: rl-zoo3 2.9.2's tuned classic-control entries.
-BUILTIN_HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
-    "ppo": {
-        "default": {"policy": "MlpPolicy", "n_timesteps": 1_000_000},
-        # source: rl-zoo3 2.9.2 hyperparams/ppo.yml CartPole-v1
-        "CartPole-v1": {
-            "policy": "MlpPolicy",
-            "n_envs": 8,
-            "n_timesteps": 100_000,
-            "n_steps": 32,
-            "batch_size": 256,
-            "gae_lambda": 0.8,
-            "gamma": 0.98,
-            "n_epochs": 20,
-            "ent_coef": 0.0,
-            "learning_rate": "lin_1.0e-3",
-            "clip_range": "lin_0.2",
-        },
-        # source: rl-zoo3 2.9.2 hyperparams/ppo.yml Pendulum-v1
-        "Pendulum-v1": {
-            "policy": "MlpPolicy",
-            "n_envs": 4,
-            "n_timesteps": 100_000,
-            "n_steps": 1024,
-            "gae_lambda": 0.95,
-            "gamma": 0.9,
-            "n_epochs": 10,
-            "ent_coef": 0.0,
-            "learning_rate": 1.0e-3,
-            "clip_range": 0.2,
-            "use_sde": True,
-            "sde_sample_freq": 4,
-        },
-    },
-    # source: rl-zoo3 2.9.2 hyperparams/td3.yml default and Pendulum-v1
-    "td3": {
-        "default": {"policy": "MlpPolicy", "n_timesteps": 1_000_000, "noise_type": "normal", "noise_std": 0.1},
-        "Pendulum-v1": {
-            "policy": "MlpPolicy",
-            "n_timesteps": 20_000,
-            "gamma": 0.98,
-            "buffer_size": 200_000,
-            "learning_starts": 10_000,
-            "noise_type": "normal",
-            "noise_std": 0.1,
-            "gradient_steps": 1,
-            "train_freq": 1,
-            "learning_rate": 1.0e-3,
-            "policy_kwargs": {"net_arch": [400, 300]},
-        },
-    },
-}
-BUILTIN_HYPERPARAMS["ppodice"] = copy.deepcopy(BUILTIN_HYPERPARAMS["ppo"])  # PPO's settings, PPODICE's defaults
-
 # Steps per second of one run on one core of a 2-core laptop (ECOSYSTEM.md and our measurements), for estimates.
 _RATES: dict[tuple[str, str], float] = {
     ("PPO", "classic"): 2500.0,
@@ -160,58 +107,11 @@ _RATES: dict[tuple[str, str], float] = {
 _STARTUP_SECONDS = 4.0  # interpreter + imports + env construction, per run
 
 
-class LinearSchedule:
-    """
-    Linear schedule from ``initial_value`` (progress remaining 1) to 0, as rl-zoo3's ``lin_<value>``. Picklable.
-
-    :param initial_value: Value at the start of training
-    """
-
-    def __init__(self, initial_value: float):
-        self.initial_value = float(initial_value)
-
-    def __call__(self, progress_remaining: float) -> float:
-        return progress_remaining * self.initial_value
-
-    def __repr__(self) -> str:
-        return f"lin_{self.initial_value}"
-
-
-def _config_module() -> Any | None:
-    """:return: :mod:`sb3_ppodice.common.config` when it exists (the zoo-format loader), else None"""
-    try:
-        return importlib.import_module("sb3_ppodice.common.config")
-    except ImportError:
-        return None
-
-
 def package_version() -> str:
     """:return: sb3-ppodice's version (part of every run's hash)"""
     from sb3_ppodice import __version__
 
     return __version__
-
-
-def resolve_dotted_name(name: str) -> Any:
-    """
-    :param name: ``package.module:Name`` or ``package.module.Name``
-    :return: The object, imported with :mod:`importlib` (never ``eval``)
-    :raises ValueError: If it cannot be imported
-    """
-    module_name, sep, attr = name.partition(":")
-    if not sep:
-        module_name, _, attr = name.rpartition(".")
-    if not module_name or not attr:
-        raise ValueError(f"{name!r} is not a dotted name such as 'torch.nn.ReLU'")
-    try:
-        obj: Any = importlib.import_module(module_name)
-    except ImportError as error:
-        raise ValueError(f"cannot import {module_name!r} for {name!r}: {error}") from None
-    for part in attr.split("."):
-        if not hasattr(obj, part):
-            raise ValueError(f"{module_name!r} has no attribute {attr!r}")
-        obj = getattr(obj, part)
-    return obj
 
 
 @functools.cache
@@ -223,7 +123,10 @@ def algorithm_class(class_name: str) -> type:
     """
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-    cls = resolve_dotted_name(class_name)
+    try:
+        cls = resolve_dotted_name(class_name)
+    except ImportError as error:
+        raise ValueError(str(error)) from None
     if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
         raise ValueError(f"{class_name!r} is not a stable_baselines3 BaseAlgorithm subclass")
     return cls
@@ -304,18 +207,14 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
     :param path: A zoo-format file (default: the shipped file, else the built-in table)
     :return: ``(entry, source)``, source saying which file and entry were selected
     """
-    config = _config_module()
-    if config is not None:
-        file = Path(path) if path is not None else config.hyperparams_path(algo) if algo in config.ALGORITHMS else None
-        if file is not None and file.is_file():
-            entries = config.read_hyperparams_file(file)
-            selected = config.select_entry(entries, env_id, file)
-            return copy.deepcopy(dict(entries[selected])), f"{file} [{selected}]"
-    elif path is not None:
-        raise ValueError(f"hyperparams_file {path!r} needs sb3_ppodice.common.config (the zoo-format loader)")
-    table = BUILTIN_HYPERPARAMS.get(algo, {"default": {"policy": "MlpPolicy"}})
-    selected = env_id if env_id in table else "default"
-    return copy.deepcopy(table[selected]), f"builtin [{algo}: {selected}]"
+    file = Path(path) if path is not None else config.hyperparams_path(algo) if algo in config.ALGORITHMS else None
+    if file is not None and file.is_file():
+        entries = config.read_hyperparams_file(file)
+        selected = config.select_entry(entries, env_id, file)
+        return copy.deepcopy(dict(entries[selected])), f"{file} [{selected}]"
+    if path is not None:
+        raise ValueError(f"hyperparams_file {path!r} is not a file")
+    return {"policy": "MlpPolicy"}, f"builtin [{algo}: default]"
 
 
 def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, Any], env_id: str) -> dict[str, Any]:
@@ -334,8 +233,7 @@ def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, A
         if hyperparams.get(key) is not None:
             raise ValueError(f"key {key!r}: not supported by the sweep harness (no env wrappers or zoo callbacks)")
     hyperparams = {"policy": "MlpPolicy", **hyperparams}
-    config = _config_module()
-    if config is not None and ALGORITHMS.get(algo) == class_name and algo in getattr(config, "ALGORITHMS", {}):
+    if ALGORITHMS.get(algo) == class_name and algo in config.ALGORITHMS:
         config.validate_entry(algo, hyperparams, env=env_id)
     result = copy.deepcopy(dict(hyperparams))
     for key in INT_KEYS:
@@ -469,34 +367,26 @@ def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -
             warnings.simplefilter("ignore")
             env = _make_env(env_id, settings, 0, None, kwargs.get("gamma"), eval_env=False)
             cls(env=env, seed=0, verbose=0, device="cpu", _init_setup_model=False, **kwargs)
-    except (ValueError, AssertionError, TypeError, KeyError) as error:
+    except (ValueError, AssertionError, TypeError, KeyError, ImportError) as error:
         raise ValueError(f"{type(error).__name__}: {error}") from None
     finally:
         if env is not None:
             env.close()
 
 
-def diagnostics_callback(folder: Path) -> tuple[Any | None, str]:
+def diagnostics_callback(folder: Path) -> tuple[Any, str]:
     """
-    The policy diagnostics callback writing its CSV into the run folder, if the package provides one.
+    The policy diagnostics callback, writing its CSV into the run folder.
 
     :param folder: The run folder
-    :return: ``(callback or None, note)``; the note says what was attached or why nothing was
+    :return: ``(callback, note)``
     """
-    try:
-        module = importlib.import_module("sb3_ppodice.common.callbacks")
-        callback_class = module.PolicyDiagnosticsCallback
-    except (ImportError, AttributeError) as error:
-        return None, f"diagnostics requested but unavailable ({error}); SB3's train/* values are in progress.csv"
-    parameters = inspect.signature(callback_class.__init__).parameters
-    path = folder / "diagnostics.csv"
-    for name in ("csv_path", "log_path", "path", "csv_file", "filename"):
-        if name in parameters:
-            return callback_class(**{name: str(path)}), f"PolicyDiagnosticsCallback({name}={path.name})"
-    for name in ("log_dir", "folder", "output_dir"):
-        if name in parameters:
-            return callback_class(**{name: str(folder)}), f"PolicyDiagnosticsCallback({name}=<run folder>)"
-    return callback_class(), "PolicyDiagnosticsCallback() (no CSV argument found: values in progress.csv)"
+    from sb3_ppodice.common.callbacks import PolicyDiagnosticsCallback
+
+    return (
+        PolicyDiagnosticsCallback(csv_path=str(folder / "diagnostics.csv")),
+        "PolicyDiagnosticsCallback(csv_path=diagnostics.csv)",
+    )
 
 
 def _env_family(env_id: str) -> str:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import json
 import os
 import shutil
 import signal
@@ -565,10 +564,3 @@ def sweep_status(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, int]:
     for run in runs:
         counts[classify(out_dir / run.run_id)] += 1
     return counts
-
-
-def dumps_outcome(outcome: SweepOutcome) -> str:
-    """:return: The outcome as JSON text"""
-    return json.dumps(
-        {"ok": outcome.ok, "failed": outcome.failed, "skipped": outcome.skipped, "kept_failed": outcome.kept_failed}
-    )

@@ -706,8 +706,3 @@ def _duration(seconds: float) -> str:
     if seconds < 5400:
         return f"{seconds / 60:.0f} min"
     return f"{seconds / 3600:.1f} h"
-
-
-def describe_allowed() -> str:
-    """:return: The allowed top-level keys with their meaning (for ``--help``)"""
-    return "\n".join(f"  {key}: {meaning}" for key, meaning in _TOP_LEVEL_KEYS.items())

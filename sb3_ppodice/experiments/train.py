@@ -191,8 +191,7 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     note = "diagnostics off"
     if run.diagnostics:
         diagnostics, note = integration.diagnostics_callback(folder)
-        if diagnostics is not None:
-            callbacks.append(diagnostics)
+        callbacks.append(diagnostics)
     stop_callbacks = _stopping_callbacks(run, folder)
     callbacks.extend(stop_callbacks)
     print(f"[train_one] {run.run_id}: {note}", flush=True)
