@@ -13,7 +13,8 @@ evaluation: {freq: 10000, n_episodes: 5, deterministic: true}
 diagnostics: true
 algorithms:
   ppo: {}
-  ppodice: {}
+  ppodice:  # the first remedy tried: LeakyReLU units and auto c (pinned: the defaults moved on, see docs/defaults.md)
+    hyperparams: {disc_lr_factor: auto, disc_activation_fn: torch.nn.LeakyReLU}
   ppodice_paper:
     class: sb3_ppodice.PPODICE
     hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml

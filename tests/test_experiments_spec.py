@@ -167,3 +167,18 @@ def test_run_spec_round_trips_as_plain_data():
 
     run = expand(parse_spec(spec()))[0]
     assert RunSpec.from_dict(json.loads(json.dumps(run.to_dict()))) == run
+
+
+def test_run_ids_do_not_depend_on_where_the_package_is_installed(tmp_path):
+    """The shipped files enter the hash by their package-relative name, however the spec reaches them."""
+    from sb3_ppodice.experiments import integration
+
+    _, shipped = integration.load_entry("ppo", integration.ALGORITHMS["ppo"], "CartPole-v1", None)
+    assert shipped == "sb3_ppodice/hyperparams/ppo.yml [CartPole-v1]"
+    package = Path(integration.__file__).resolve().parents[1]
+    roundabout = package / "hyperparams" / ".." / "hyperparams" / "paper" / "ppo.yml"
+    _, paper = integration.load_entry("ppo", integration.ALGORITHMS["ppo"], "Hopper-v5", str(roundabout))
+    assert paper == "sb3_ppodice/hyperparams/paper/ppo.yml [Hopper-v5]"
+    own = tmp_path / "mine.yml"
+    own.write_text("CartPole-v1:\n  policy: MlpPolicy\n")
+    assert integration.load_entry("ppo", integration.ALGORITHMS["ppo"], "CartPole-v1", str(own))[1] == f"{own} [CartPole-v1]"

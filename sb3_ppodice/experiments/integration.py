@@ -196,6 +196,21 @@ def incompatibility(class_name: str, env_id: str) -> str | None:
     return None
 
 
+def portable_path(path: Path) -> str:
+    """
+    A file's name as it enters run ids: relative to the package for the shipped files, so that a run's id does not
+    depend on where sb3-ppodice is installed (a resumed sweep on another checkout finds its runs).
+
+    :param path: A hyperparameter file
+    :return: ``sb3_ppodice/...`` for a file inside the package, else the path as given
+    """
+    package = Path(__file__).resolve().parents[1]
+    try:
+        return (Path(package.name) / path.resolve().relative_to(package)).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tuple[dict[str, Any], str]:
     """
     The selected hyperparameter entry for ``algo`` on ``env_id`` (zoo semantics: exact id, else ``atari``, else
@@ -211,7 +226,7 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
     if file is not None and file.is_file():
         entries = config.read_hyperparams_file(file)
         selected = config.select_entry(entries, env_id, file)
-        return copy.deepcopy(dict(entries[selected])), f"{file} [{selected}]"
+        return copy.deepcopy(dict(entries[selected])), f"{portable_path(file)} [{selected}]"
     if path is not None:
         raise ValueError(f"hyperparams_file {path!r} is not a file")
     return {"policy": "MlpPolicy"}, f"builtin [{algo}: default]"
