@@ -2,8 +2,12 @@
 # 6 algorithms x 5 seeds x 100k steps. Results: benchmarks/results/defaults_cartpole, read in docs/defaults.md.
 #   sb3-ppodice sweep run sweeps/defaults_cartpole.yml --out benchmarks/results/defaults_cartpole --workers 2
 # PPO part: the selected CartPole-v1 entry of hyperparams/ppo.yml / ppodice.yml (the zoo's tuned PPO values).
-# ppodice: our defaults (disc_lr_factor auto = 1.5 here, LeakyReLU discriminator). The others override them:
-# the paper's stated values, the authors' code as it ran, and the two halves of our remedy alone (ablations).
+# Every candidate pins its PPO-DICE values, so the runs mean the same whatever the defaults are:
+#   ppodice_relu_auto  our defaults (K 5, disc_lr_factor auto = 1.5 here, ReLU)
+#   ppodice_paper      the paper's stated values (K 5, c 10)
+#   ppodice_authors    the authors' code as it ran (K 1, c 1, constant discriminator learning rate)
+#   ppodice            the remedy tried first (auto c with LeakyReLU units)
+#   ppodice_leaky_c10  LeakyReLU alone (ablation)
 name: defaults_cartpole
 description: PPODICE defaults by evidence, CartPole-v1, zoo settings, 5 seeds
 n_timesteps: 100000
@@ -13,7 +17,7 @@ evaluation: {freq: 10000, n_episodes: 5, deterministic: true}
 diagnostics: true
 algorithms:
   ppo: {}
-  ppodice:  # the first remedy tried: LeakyReLU units and auto c (pinned: the defaults moved on, see docs/defaults.md)
+  ppodice:
     hyperparams: {disc_lr_factor: auto, disc_activation_fn: torch.nn.LeakyReLU}
   ppodice_paper:
     class: sb3_ppodice.PPODICE
@@ -26,11 +30,11 @@ algorithms:
   ppodice_leaky_c10:
     class: sb3_ppodice.PPODICE
     hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml
-    hyperparams: {disc_lr_factor: 10.0}
+    hyperparams: {disc_lr_factor: 10.0, disc_activation_fn: torch.nn.LeakyReLU}
   ppodice_relu_auto:
     class: sb3_ppodice.PPODICE
     hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml
-    hyperparams: {disc_activation_fn: torch.nn.ReLU}
+    hyperparams: {disc_lr_factor: auto, disc_activation_fn: torch.nn.ReLU}
 comparisons:
   baseline: ppo
   metric: final_eval_return

@@ -1,11 +1,13 @@
 # Issue 11, the published comparison: PPO vs PPODICE on MuJoCo v5, 5 seeds at 1M steps, the paper's shared recipe.
-# 4 algorithms x 2 envs x 5 seeds = 40 runs, about 10 h on 2 cores: run it in the background over several sittings,
+# 3 algorithms x 2 envs x 5 seeds = 30 runs, about 8 h on 2 cores: run it in the background over several sittings,
 # seed first so that a stopped sweep holds comparable sets of seeds (finished runs are kept, unfinished ones rerun):
 #   sb3-ppodice sweep run sweeps/mujoco_v5.yml --out benchmarks/results/mujoco_v5 --workers 2 --order seed
-# PPO part: hyperparams/paper/{ppo,ppodice}.yml (the same PPO recipe for both: lr 3e-4 linearly decayed, 2048 x 1
-# env, 10 epochs, minibatch 64, clip 0.2, GAE 0.95, gamma 0.99, entropy 0, vf_coef 0.25, VecNormalize).
-# ppodice: our defaults (docs/defaults.md: disc_lr_factor auto = 10 here, LeakyReLU); ppodice_paper: the paper's
-# stated values (ReLU); ppodice_authors: the authors' code as it ran (K 1, c 1, constant discriminator lr, ReLU).
+# PPO part: the paper's shared recipe (lr 3e-4 linearly decayed, 2048 x 1 env, 10 epochs, minibatch 64, clip 0.2,
+# GAE 0.95, gamma 0.99, entropy 0, vf_coef 0.25, VecNormalize): hyperparams/paper/ppo.yml for PPO, the MuJoCo
+# entries of hyperparams/ppodice.yml (the same PPO keys, a test checks it) for PPODICE.
+# ppodice: our defaults. On this recipe they are the paper's stated values (K 5, disc_lr_factor auto = 10.0 exactly,
+# ReLU; docs/defaults.md), so the paper's values are not run separately. ppodice_authors: the authors' code as it
+# ran (K 1, c 1, constant discriminator learning rate).
 name: mujoco_v5
 description: PPO vs PPODICE on MuJoCo v5, paper recipe, 5 seeds, 1M steps
 n_timesteps: !!float 1e6
@@ -15,12 +17,7 @@ evaluation: {freq: 10000, n_episodes: 10, deterministic: true}
 diagnostics: true
 algorithms:
   ppo: {hyperparams_file: ../sb3_ppodice/hyperparams/paper/ppo.yml}
-  ppodice:
-    hyperparams_file: ../sb3_ppodice/hyperparams/paper/ppodice.yml
-    hyperparams: {disc_lr_factor: auto, disc_activation_fn: torch.nn.LeakyReLU}
-  ppodice_paper:
-    class: sb3_ppodice.PPODICE
-    hyperparams_file: ../sb3_ppodice/hyperparams/paper/ppodice.yml
+  ppodice: {}
   ppodice_authors:
     class: sb3_ppodice.PPODICE
     hyperparams_file: ../sb3_ppodice/hyperparams/paper/ppodice.yml

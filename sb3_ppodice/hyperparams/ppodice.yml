@@ -6,7 +6,8 @@
 # The PPO-DICE keys are explicit, at our defaults (the `default` block's anchor), in every entry; they were chosen
 # by a measured comparison on CartPole-v1 and Hopper-v5 (docs/defaults.md), no entry was tuned per env.
 # The MuJoCo v5 and `atari` entries have the paper's PPO recipe (the same PPO keys as paper/ppodice.yml, a test
-# checks it); paper/ppodice.yml also keeps the paper's stated PPO-DICE values (K = 5, c = 10, ReLU).
+# checks it); paper/ppodice.yml keeps the paper's stated PPO-DICE values (K = 5, c = 10): on the paper's MuJoCo
+# recipe our defaults (disc_lr_factor auto = 10) are the same values.
 #
 # PPO vs PPO-DICE on MuJoCo: the default files start from DIFFERENT PPO bases. `--algo ppo` uses ppo.yml (the
 # zoo's v4 recipes: e.g. Hopper 512 steps, 256-256 ReLU, tuned learning rates), `--algo ppodice` uses
@@ -32,7 +33,7 @@ default: &dice-paper
   disc_lr_factor: auto  # c = 0.15 / (lr * n_epochs * K): the paper's c = 10 on its MuJoCo recipe (docs/defaults.md)
   disc_lr_schedule: follow  # c * the policy's current learning rate (the authors kept it constant)
   disc_net_arch: [64, 64]
-  disc_activation_fn: torch.nn.LeakyReLU  # ReLU units die (docs/defaults.md); the paper's code used ReLU
+  disc_activation_fn: torch.nn.ReLU
   disc_ortho_coef: 1.0e-4
   disc_max_grad_norm: 0.5
   disc_weight_decay: 0.0

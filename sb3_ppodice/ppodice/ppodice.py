@@ -69,7 +69,9 @@ def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_step
     """
     if not initial_learning_rate > 0:
         raise ValueError(f"disc_lr_factor='auto' needs a positive initial learning rate, got {initial_learning_rate!r}")
-    return AUTO_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
+    # 12 significant digits: the paper's recipe gives exactly 10.0 (not 9.999999999999998), so our defaults there
+    # are the paper's values bit for bit
+    return float(f"{AUTO_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps):.12g}")
 
 
 def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
@@ -173,7 +175,7 @@ class PPODICE(PPO):
     :param disc_lr_schedule: ``"follow"`` the policy's schedule or keep c * the initial rate ``"constant"``
         (what the authors ran)
     :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``)
-    :param disc_activation_fn: Activation of the discriminator MLP (default LeakyReLU: ReLU units die, see the README)
+    :param disc_activation_fn: Activation of the discriminator MLP
     :param disc_ortho_coef: Weight of the orthogonality penalty ``sum ||W W^T o (1 - I)||_F^2`` on its weights
     :param disc_max_grad_norm: Gradient-norm clip for the discriminator
     :param disc_weight_decay: Decoupled weight decay on the discriminator's weights (as ``torch.optim.AdamW``)
@@ -228,7 +230,7 @@ class PPODICE(PPO):
         disc_lr_factor: float | str = "auto",
         disc_lr_schedule: str = "follow",
         disc_net_arch: list[int] | None = None,
-        disc_activation_fn: type[nn.Module] = nn.LeakyReLU,
+        disc_activation_fn: type[nn.Module] = nn.ReLU,
         disc_ortho_coef: float = 1e-4,
         disc_max_grad_norm: float = 0.5,
         disc_weight_decay: float = 0.0,
