@@ -17,7 +17,7 @@ fi
 if ! python -c "import sb3_ppodice.experiments" 2>/dev/null; then
   python -m pip install -q --upgrade pip
   python -m pip install -q torch==2.13.0          # before anything that depends on torch
-  python -m pip install -q -e ".[parquet,plots]"
+  python -m pip install -q -e .                    # pandas, pyarrow, matplotlib come with it
 fi
 WORKERS=${WORKERS:-$(nproc 2>/dev/null || echo 2)}
 sb3-ppodice sweep run sweeps/quick.yml --workers "$WORKERS"

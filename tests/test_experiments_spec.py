@@ -10,7 +10,8 @@ import yaml
 from scipy import stats as sp_stats
 
 from sb3_ppodice.experiments import cli, integration
-from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, parse_spec, smallest_p_value
+from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, parse_spec
+from sb3_ppodice.experiments.stats import smallest_p_value
 
 REPO = Path(__file__).resolve().parent.parent
 

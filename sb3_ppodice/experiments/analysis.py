@@ -18,14 +18,23 @@ import numpy as np
 import pandas as pd
 
 from sb3_ppodice.experiments import stats
-from sb3_ppodice.experiments.spec import smallest_p_value
+from sb3_ppodice.experiments.stats import smallest_p_value
 
-__all__ = ["answers", "best_configs", "comparison_table", "group_table", "normalized_aggregate", "reliability_ranking"]
+__all__ = [
+    "answers",
+    "best_configs",
+    "comparison_table",
+    "group_rng",
+    "group_table",
+    "normalized_aggregate",
+    "reliability_ranking",
+    "run_values",
+]
 
 GROUP_KEYS = ["algo", "env_id", "config_hash"]
 
 
-def _rng(seed: int, *key: Any) -> np.random.Generator:
+def group_rng(seed: int, *key: Any) -> np.random.Generator:
     """A generator fixed by the sweep's bootstrap seed and the group's identity (independent of table order)."""
     return np.random.default_rng([seed, zlib.crc32("/".join(map(str, key)).encode())])
 
@@ -51,7 +60,7 @@ def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> p
             summary = stats.seed_summary(values)
             row.update({f"{prefix}_{name}": summary[name] for name in ("mean", "std", "sem", "cv", "cv_flag")})
             point, (low, high) = stats.bootstrap_ci(
-                values, stats.iqm, n_resamples, rng=_rng(seed, algo, env_id, config_hash, metric)
+                values, stats.iqm, n_resamples, rng=group_rng(seed, algo, env_id, config_hash, metric)
             )
             row.update({f"{prefix}_iqm": point, f"{prefix}_iqm_low": low, f"{prefix}_iqm_high": high})
         for metric in (
@@ -102,7 +111,7 @@ def best_configs(groups: pd.DataFrame, metric: str = "final_eval_return") -> pd.
     return eligible.groupby(["env_id", "algo"], sort=True).head(1).drop(columns="_std").reset_index(drop=True)
 
 
-def _values(runs: pd.DataFrame, algo: str, env_id: str, config_hash: str, metric: str) -> np.ndarray:
+def run_values(runs: pd.DataFrame, algo: str, env_id: str, config_hash: str, metric: str) -> np.ndarray:
     mask = (
         (runs["algo"] == algo) & (runs["env_id"] == env_id) & (runs["config_hash"] == config_hash) & (runs["status"] == "ok")
     )
@@ -134,10 +143,10 @@ def comparison_table(
         base = chosen[chosen["algo"] == baseline]
         if base.empty:
             continue
-        b = _values(runs, baseline, env_id, base["config_hash"].iloc[0], metric)
+        b = run_values(runs, baseline, env_id, base["config_hash"].iloc[0], metric)
         for _, other in chosen[chosen["algo"] != baseline].iterrows():
-            a = _values(runs, other["algo"], env_id, other["config_hash"], metric)
-            result = stats.compare(a, b, n_resamples=n_resamples, rng=_rng(seed, "compare", env_id, other["algo"]))
+            a = run_values(runs, other["algo"], env_id, other["config_hash"], metric)
+            result = stats.compare(a, b, n_resamples=n_resamples, rng=group_rng(seed, "compare", env_id, other["algo"]))
             row = {
                 "env_id": env_id,
                 "algo": other["algo"],
@@ -210,12 +219,14 @@ def normalized_aggregate(runs: pd.DataFrame, best: pd.DataFrame, n_resamples: in
     """
     rows = []
     for algo, chosen in best.groupby("algo", sort=True):
-        strata = [_values(runs, algo, row.env_id, row.config_hash, "normalized_final_eval") for row in chosen.itertuples()]
+        strata = [run_values(runs, algo, row.env_id, row.config_hash, "normalized_final_eval") for row in chosen.itertuples()]
         strata = [values[np.isfinite(values)] for values in strata]
         strata = [values for values in strata if values.size]
         if not strata:
             continue
-        point, (low, high) = stats.stratified_bootstrap_ci(strata, stats.iqm, n_resamples, rng=_rng(seed, "aggregate", algo))
+        point, (low, high) = stats.stratified_bootstrap_ci(
+            strata, stats.iqm, n_resamples, rng=group_rng(seed, "aggregate", algo)
+        )
         rows.append({"algo": algo, "n_envs": len(strata), "normalized_iqm": point, "low": low, "high": high})
     return pd.DataFrame(rows)
 

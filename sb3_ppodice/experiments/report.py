@@ -300,7 +300,7 @@ class _Figures:
         for env_id in self.envs:
             part = self.groups[self.groups["env_id"] == env_id]
             values = {
-                f"{row.algo}\n{row.config}": analysis._values(
+                f"{row.algo}\n{row.config}": analysis.run_values(
                     self.runs, row.algo, env_id, row.config_hash, "final_eval_return"
                 )
                 for row in part.itertuples()
@@ -318,11 +318,11 @@ class _Figures:
             estimates = {row.algo: (row.eval_iqm, (row.eval_iqm_low, row.eval_iqm_high)) for row in chosen.itertuples()}
             improvement = {}
             for row in comparisons[comparisons["env_id"] == env_id].itertuples() if len(comparisons) else []:
-                a = analysis._values(self.runs, row.algo, env_id, self.best_hash(env_id, row.algo), "final_eval_return")
-                b = analysis._values(
+                a = analysis.run_values(self.runs, row.algo, env_id, self.best_hash(env_id, row.algo), "final_eval_return")
+                b = analysis.run_values(
                     self.runs, row.baseline, env_id, self.best_hash(env_id, row.baseline), "final_eval_return"
                 )
-                rng = analysis._rng(seed, "poi", env_id, row.algo)
+                rng = analysis.group_rng(seed, "poi", env_id, row.algo)
                 improvement[f"{row.algo} > {row.baseline}"] = stats.probability_of_improvement_ci(a, b, n_resamples, rng=rng)
             fig, axes = self.plt.subplots(1, 2, figsize=(11, 1.5 + 0.5 * max(len(estimates), len(improvement), 1)))
             plots.plot_intervals(axes[0], estimates, xlabel="IQM of final evaluation return (95 % bootstrap CI)", title=env_id)

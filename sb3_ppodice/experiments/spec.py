@@ -29,6 +29,7 @@ from typing import Any
 import yaml
 
 from sb3_ppodice.experiments import integration
+from sb3_ppodice.experiments.stats import smallest_p_value
 
 __all__ = [
     "KINDS",
@@ -41,7 +42,6 @@ __all__ = [
     "parse_overrides",
     "parse_spec",
     "plan_summary",
-    "smallest_p_value",
 ]
 
 _TOP_LEVEL_KEYS = {
@@ -625,18 +625,6 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
 
 # --------------------------------------------------------------------------------------------------------------------
 # Dry run
-
-
-def smallest_p_value(n1: int, n2: int) -> float:
-    """
-    Smallest two-sided p-value an exact Mann-Whitney U test can return with ``n1`` and ``n2`` samples
-    (complete separation): ``2 / C(n1 + n2, n1)``, capped at 1.
-
-    :param n1: Samples in the first group
-    :param n2: Samples in the second group
-    :return: The p-value
-    """
-    return min(1.0, 2.0 / math.comb(n1 + n2, n1))
 
 
 def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finished: int = 0, failed: int = 0) -> str:

@@ -33,6 +33,7 @@ __all__ = [
     "probability_of_improvement",
     "probability_of_improvement_ci",
     "seed_summary",
+    "smallest_p_value",
     "stratified_bootstrap_ci",
     "welch_t",
 ]
@@ -387,3 +388,15 @@ def censored_median(times: ArrayLike, observed: ArrayLike) -> tuple[float, bool]
     ordered = np.sort(np.where(seen, t, np.inf))
     median = float(np.median(ordered))
     return (median, True) if math.isfinite(median) else (float("nan"), False)
+
+
+def smallest_p_value(n1: int, n2: int) -> float:
+    """
+    Smallest two-sided p-value an exact Mann-Whitney U test can return with ``n1`` and ``n2`` samples
+    (complete separation): ``2 / C(n1 + n2, n1)``, capped at 1.
+
+    :param n1: Samples in the first group
+    :param n2: Samples in the second group
+    :return: The p-value
+    """
+    return min(1.0, 2.0 / math.comb(n1 + n2, n1))

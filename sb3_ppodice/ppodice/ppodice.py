@@ -158,8 +158,10 @@ class PPODICE(PPO):
 
     Per epoch and minibatch (paper Algorithm 1): draw ``a0 ~ pi_theta(.|s0)`` and ``a' ~ pi_theta(.|s')``, take
     ``n_disc_steps`` discriminator steps on ``-D_hat``, then one policy step on
-    ``PPO loss + lambda * D_hat(theta)``. Defaults follow the paper; the authors' code as it ran used
-    ``n_disc_steps=1``, ``disc_lr_factor=1`` and ``disc_lr_schedule="constant"`` (see the README).
+    ``PPO loss + lambda * D_hat(theta)``. Defaults follow the paper but for c: ``disc_lr_factor="auto"`` is the
+    paper's 10 on its MuJoCo recipe and scales with the recipe elsewhere (``docs/defaults.md``). The paper's stated
+    values are ``disc_lr_factor=10.0``; the authors' code as it ran used ``n_disc_steps=1``, ``disc_lr_factor=1``
+    and ``disc_lr_schedule="constant"`` (see the README).
 
     All PPO parameters are accepted unchanged (see :class:`stable_baselines3.PPO`); the new ones:
 
