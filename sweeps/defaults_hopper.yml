@@ -2,7 +2,7 @@
 # 4 algorithms x 3 seeds x 300k steps. Results: benchmarks/results/defaults_hopper, read in docs/defaults.md.
 #   sb3-ppodice sweep run sweeps/defaults_hopper.yml --out benchmarks/results/defaults_hopper --workers 2
 # PPO part: hyperparams/paper/{ppo,ppodice}.yml (the same PPO recipe for both). On this recipe our defaults
-# (disc_lr_factor auto = 10.0 exactly, ReLU) are the paper's stated values, so ppodice_paper is also "our defaults";
+# (disc_lr_factor auto = 10 up to the last bit, ReLU) are the paper's stated values, so ppodice_paper stands for them;
 # ppodice is the remedy tried first (auto c with LeakyReLU units), ppodice_authors the authors' code as it ran.
 name: defaults_hopper
 description: PPODICE defaults by evidence, Hopper-v5, paper recipe, 3 seeds

@@ -5,7 +5,7 @@
 # PPO part: the paper's shared recipe (lr 3e-4 linearly decayed, 2048 x 1 env, 10 epochs, minibatch 64, clip 0.2,
 # GAE 0.95, gamma 0.99, entropy 0, vf_coef 0.25, VecNormalize): hyperparams/paper/ppo.yml for PPO, the MuJoCo
 # entries of hyperparams/ppodice.yml (the same PPO keys, a test checks it) for PPODICE.
-# ppodice: our defaults. On this recipe they are the paper's stated values (K 5, disc_lr_factor auto = 10.0 exactly,
+# ppodice: our defaults. On this recipe they are the paper's stated values (K 5, disc_lr_factor auto = 10 up to the last bit,
 # ReLU; docs/defaults.md), so the paper's values are not run separately. ppodice_authors: the authors' code as it
 # ran (K 1, c 1, constant discriminator learning rate).
 name: mujoco_v5

@@ -8,7 +8,7 @@ from sb3_ppodice.ppodice.ppodice import AUTO_DISC_LR_BUDGET, auto_disc_lr_factor
 
 
 def test_auto_is_the_papers_c_on_the_papers_recipe() -> None:
-    assert auto_disc_lr_factor(3e-4, 10, 5) == 10.0  # exactly: our defaults are the paper's values on its recipe
+    assert auto_disc_lr_factor(3e-4, 10, 5) == pytest.approx(10.0, rel=1e-15)  # the paper's c on its recipe
     assert auto_disc_lr_factor(1e-3, 20, 5) == pytest.approx(1.5, rel=1e-12)  # the zoo's CartPole
     assert auto_disc_lr_factor(1e-3, 20, 5) * 1e-3 * 20 * 5 == pytest.approx(AUTO_DISC_LR_BUDGET)
     with pytest.raises(ValueError, match="positive initial learning rate"):

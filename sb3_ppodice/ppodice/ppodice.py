@@ -41,7 +41,8 @@ INITIAL_STATES = ("rollout", "episode_starts")
 DISC_LR_FACTOR_MODES = ("auto",)
 #: ``disc_lr_factor="auto"``: the discriminator's learning-rate budget per rollout sample, ``c * lr(1) * n_epochs *
 #: n_disc_steps`` (each sample is visited ``n_epochs * n_disc_steps`` times per update). 0.15 is its value on the
-#: paper's MuJoCo recipe (c = 10, lr 3e-4, 10 epochs, K = 5), where "auto" therefore gives c = 10 exactly.
+#: paper's MuJoCo recipe (c = 10, lr 3e-4, 10 epochs, K = 5), where "auto" therefore gives c = 10 (up to
+#: floating-point rounding: 9.999999999999998).
 AUTO_DISC_LR_BUDGET = 0.15
 # Saved hyperparameters that mark a PPODICE zip (a PPO zip has none of them)
 _DICE_ATTRIBUTES = ("divergence", "dice_lambda", "n_disc_steps", "disc_lr_factor")
@@ -69,9 +70,7 @@ def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_step
     """
     if not initial_learning_rate > 0:
         raise ValueError(f"disc_lr_factor='auto' needs a positive initial learning rate, got {initial_learning_rate!r}")
-    # 12 significant digits: the paper's recipe gives exactly 10.0 (not 9.999999999999998), so our defaults there
-    # are the paper's values bit for bit
-    return float(f"{AUTO_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps):.12g}")
+    return AUTO_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
 
 
 def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
