@@ -5,6 +5,7 @@ import json
 
 import pandas as pd
 from experiments_helpers import write_spec
+from stable_baselines3 import PPO
 
 from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.collect import collect
@@ -64,3 +65,22 @@ def test_tiny_sweep_end_to_end(tmp_path, capsys):
     assert "0 ok, 0 failed, 6 already finished (skipped)" in capsys.readouterr().out
     assert before == {run.run_id: (out / run.run_id / "result.json").read_text() for run in runs}
     assert len(collect(out).runs) == 6
+
+
+def test_zoo_env_wrapper_and_callback_keys_are_honoured(tmp_path):
+    """The zoo's env_wrapper and callback keys mean in a sweep what they mean through the zoo (common/config.py)."""
+    hyperparams = {
+        "env_wrapper": ["gymnasium.wrappers.TimeAwareObservation"],  # CartPole's 4 observations + the time step
+        "callback": [{"stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes": {"max_episodes": 3}}],
+    }
+    algorithms = {"ppo": {"hyperparams": hyperparams}}
+    spec_path = write_spec(
+        tmp_path, seeds=[0], n_timesteps=20_000, evaluation={"freq": 256, "n_episodes": 1}, algorithms=algorithms
+    )
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(spec_path), "--out", str(out), "--workers", "1", "--quiet", "--no-report"]) == 0
+    (run,) = expand(load_spec(spec_path))
+    folder = out / run.run_id
+    assert PPO.load(folder / "model.zip", device="cpu").observation_space.shape == (5,)  # the wrapper was applied
+    result = json.loads((folder / "result.json").read_text())
+    assert result["status"] == "ok" and result["timesteps"] < run.n_timesteps  # the callback stopped training

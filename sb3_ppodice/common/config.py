@@ -49,11 +49,13 @@ __all__ = [
     "ConfigError",
     "LinearSchedule",
     "ZooSettings",
+    "action_noise",
     "algorithm_keys",
     "get_algorithm_class",
     "hyperparams_path",
     "is_atari",
     "load_hyperparams",
+    "make_callbacks",
     "make_model",
     "make_vec_env_from_hyperparams",
     "read_hyperparams_file",
@@ -300,15 +302,30 @@ def select_entry(hyperparams_dict: Mapping[str, Any], env_id: str, path: str | P
 # Types
 
 
-def get_algorithm_class(algo: str) -> type[BaseAlgorithm]:
+def get_algorithm_class(algo: str | type) -> type[BaseAlgorithm]:
     """
-    :param algo: Algorithm name (a key of :data:`ALGORITHMS`)
+    :param algo: Algorithm name (a key of :data:`ALGORITHMS`), a dotted class name, or the class itself
     :return: Its class
+    :raises ValueError: If it names no ``BaseAlgorithm`` subclass
     """
-    if algo not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algo!r}: use one of {sorted(ALGORITHMS)}")
-    module_name, _, class_name = ALGORITHMS[algo].partition(":")
-    return getattr(importlib.import_module(module_name), class_name)
+    if isinstance(algo, str) and algo in ALGORITHMS:
+        module_name, _, class_name = ALGORITHMS[algo].partition(":")
+        return getattr(importlib.import_module(module_name), class_name)
+    cls: Any = algo
+    if isinstance(algo, str):
+        if "." not in algo and ":" not in algo:
+            raise ValueError(f"unknown algorithm {algo!r}: use one of {sorted(ALGORITHMS)} or a dotted class name")
+        try:
+            cls = resolve_dotted_name(algo)
+        except ImportError as error:
+            raise ValueError(str(error)) from None
+    if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
+        raise ValueError(f"{algo!r} is not a stable_baselines3 BaseAlgorithm subclass")
+    return cls
+
+
+def _algorithm_name(algo: str | type) -> str:
+    return algo.__name__ if isinstance(algo, type) else algo
 
 
 def _constructor_types(cls: type, exclude: tuple[str, ...]) -> dict[str, Any]:
@@ -361,12 +378,12 @@ class _Annotated:
         self.__annotations__ = {"x": annotation}
 
 
-def algorithm_keys(algo: str) -> dict[str, Any]:
+def algorithm_keys(algo: str | type) -> dict[str, Any]:
     """
     The keys an entry may hold for ``algo``: the constructor's parameters (from its ``__init__`` signature, less
     those the zoo sets from its command line) and the keys the zoo consumes itself.
 
-    :param algo: Algorithm name
+    :param algo: Algorithm name, dotted class name or class
     :return: Key -> expected type
     """
     keys = _constructor_types(get_algorithm_class(algo), _SET_BY_ZOO)
@@ -529,7 +546,7 @@ def _resolve_class(key: str, value: Any, bounds: list[type], where: dict[str, An
 # Validation
 
 
-def _policy_class(algo: str, policy: Any, where: dict[str, Any]) -> type:
+def _policy_class(algo: str | type, policy: Any, where: dict[str, Any]) -> type:
     algo_class = get_algorithm_class(algo)
     if isinstance(policy, str) and policy in algo_class.policy_aliases:
         return algo_class.policy_aliases[policy]
@@ -614,12 +631,12 @@ def _check_wrappers(key: str, value: Any, where: dict[str, Any]) -> None:
         _check_wrapper_kwargs(key, item, obj, kwargs, where)
 
 
-def _check_key(algo: str, allowed: dict[str, Any], key: str, value: Any, where: dict[str, Any]) -> None:
+def _check_key(algo: str | type, allowed: dict[str, Any], key: str, value: Any, where: dict[str, Any]) -> None:
     """Check one top-level key of an entry: known, of the right type, its dotted name importable."""
     if key in _SET_BY_ZOO:
         raise ConfigError("is set from the command line (--seed, --device, --verbose, -tb), not in the file", key=key, **where)
     if key not in allowed:
-        raise ConfigError(f"unknown key for {algo} (known: {', '.join(sorted(allowed))})", key=key, **where)
+        raise ConfigError(f"unknown key for {_algorithm_name(algo)} (known: {', '.join(sorted(allowed))})", key=key, **where)
     annotation = allowed[key]
     if key in ZOO_SCHEDULE_KEYS and value is None:
         raise ConfigError("null is rejected by rl-zoo3's schedule parsing: omit the key instead", key=key, **where)
@@ -630,7 +647,7 @@ def _check_key(algo: str, allowed: dict[str, Any], key: str, value: Any, where: 
 
 
 def validate_entry(
-    algo: str,
+    algo: str | type,
     entry: Mapping[str, Any],
     *,
     path: str | Path | None = None,
@@ -640,7 +657,7 @@ def validate_entry(
     """
     Check one entry for ``algo``: known keys, value types, dotted names importable, schedule strings well formed.
 
-    :param algo: Algorithm name
+    :param algo: Algorithm name, dotted class name or class
     :param entry: The raw entry (as read by YAML)
     :param path: The file, for error messages
     :param env: The entry's name, for error messages
@@ -697,7 +714,7 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None, con
 
 
 def resolve_hyperparams(
-    algo: str,
+    algo: str | type,
     hyperparams: Mapping[str, Any],
     *,
     for_zoo: bool = False,
@@ -708,7 +725,7 @@ def resolve_hyperparams(
     Turn a validated entry into Python objects: dotted class names into classes (top level and in
     ``policy_kwargs``), ``lin_<value>`` into :class:`LinearSchedule`, ``train_freq`` lists into tuples.
 
-    :param algo: Algorithm name
+    :param algo: Algorithm name, dotted class name or class
     :param hyperparams: A validated entry (see :func:`load_hyperparams`)
     :param for_zoo: Leave what rl-zoo3 resolves itself as it is (the ``lin_`` strings of
         :data:`ZOO_SCHEDULE_KEYS`, wrapper and callback names, ``policy``), so that the zoo sees the same
@@ -848,7 +865,12 @@ def make_vec_env_from_hyperparams(
     return env
 
 
-def _action_noise(settings: ZooSettings, env: VecEnv) -> ActionNoise | None:
+def action_noise(settings: ZooSettings, env: VecEnv) -> ActionNoise | None:
+    """
+    :param settings: From :func:`split_hyperparams`
+    :param env: The training env
+    :return: The entry's exploration noise (``noise_type`` / ``noise_std``), or None
+    """
     if settings.noise_type is None:
         return None
     assert isinstance(env.action_space, gym.spaces.Box), "action noise needs a Box action space"
@@ -857,6 +879,24 @@ def _action_noise(settings: ZooSettings, env: VecEnv) -> ActionNoise | None:
     if settings.noise_type == "normal":
         return NormalActionNoise(mean=np.zeros(n_actions), sigma=sigma)
     return OrnsteinUhlenbeckActionNoise(mean=np.zeros(n_actions), sigma=sigma)
+
+
+def make_callbacks(settings: ZooSettings) -> list[Any]:
+    """
+    Instantiate the entry's ``callback`` value as rl-zoo3 does (a dotted name, ``{name: kwargs}`` or a list).
+
+    :param settings: From :func:`split_hyperparams`
+    :return: The callbacks (empty without a ``callback`` key)
+    """
+    spec = settings.callback
+    if spec is None:
+        return []
+    callbacks = []
+    for item in spec if isinstance(spec, list) else [spec]:
+        name, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, None)
+        cls = resolve_dotted_name(name) if isinstance(name, str) else name
+        callbacks.append(cls(**(kwargs or {})))
+    return callbacks
 
 
 def make_model(
@@ -896,7 +936,7 @@ def make_model(
     raw = validate_entry(algo, entry, path=path, env=selected, required=REQUIRED_KEYS)
     kwargs, settings = split_hyperparams(resolve_hyperparams(algo, raw, path=path, env=selected))
     env = make_vec_env_from_hyperparams(env_id, settings, n_envs=n_envs, seed=seed)
-    noise = _action_noise(settings, env)
+    noise = action_noise(settings, env)
     if noise is not None:
         kwargs["action_noise"] = noise
     model = get_algorithm_class(algo)(

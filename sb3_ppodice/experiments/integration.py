@@ -12,7 +12,6 @@ import copy
 import functools
 import importlib
 import inspect
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,13 +20,12 @@ import gymnasium as gym
 
 from sb3_ppodice.common import config
 from sb3_ppodice.common.config import ALGORITHMS as _LOADER_ALGORITHMS
-from sb3_ppodice.common.config import LinearSchedule, resolve_dotted_name
+from sb3_ppodice.common.config import resolve_dotted_name
 
 __all__ = [
     "ALGORITHMS",
     "INT_KEYS",
     "SCHEDULE_KEYS",
-    "LinearSchedule",
     "algorithm_class",
     "build_training",
     "diagnostics_callback",
@@ -37,7 +35,6 @@ __all__ = [
     "load_entry",
     "package_version",
     "registered_envs",
-    "resolve_dotted_name",
     "validate_hyperparams",
 ]
 
@@ -45,7 +42,7 @@ __all__ = [
 ALGORITHMS: dict[str, str] = _LOADER_ALGORITHMS
 
 #: Keys whose ``lin_<value>`` strings are linear schedules (as in rl-zoo3).
-SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
+SCHEDULE_KEYS = config.ZOO_SCHEDULE_KEYS
 #: Keys that must be integers.
 INT_KEYS = (
     "n_steps",
@@ -80,9 +77,10 @@ _ZOO_KEYS: dict[str, Any] = {
     "frame_stack": NUMBER,
     "noise_type": "normal",
     "noise_std": NUMBER,
+    "env_wrapper": ANY,  # the zoo's forms, checked by common/config.py
+    "vec_env_wrapper": ANY,
+    "callback": ANY,
 }
-# Zoo keys whose semantics the harness does not reproduce: rejected with a clear message.
-_UNSUPPORTED_ZOO_KEYS = ("env_wrapper", "vec_env_wrapper", "callback")
 _SET_BY_HARNESS = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model", "action_noise")
 _BOX_ONLY = ("TD3", "SAC", "DDPG")
 _DISCRETE_ONLY = ("DQN",)
@@ -244,12 +242,8 @@ def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, A
     :return: A normalised copy
     :raises ValueError: Naming the key
     """
-    for key in _UNSUPPORTED_ZOO_KEYS:
-        if hyperparams.get(key) is not None:
-            raise ValueError(f"key {key!r}: not supported by the sweep harness (no env wrappers or zoo callbacks)")
     hyperparams = {"policy": "MlpPolicy", **hyperparams}
-    if ALGORITHMS.get(algo) == class_name and algo in config.ALGORITHMS:
-        config.validate_entry(algo, hyperparams, env=env_id)
+    config.validate_entry(algorithm_class(class_name), hyperparams, env=env_id)
     result = copy.deepcopy(dict(hyperparams))
     for key in INT_KEYS:
         if isinstance(result.get(key), float) and result[key].is_integer():
@@ -257,105 +251,31 @@ def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, A
     return result
 
 
-def _resolve_classes(kwargs: dict[str, Any]) -> None:
-    for key, value in list(kwargs.items()):
-        if isinstance(value, str) and (key.endswith("_class") or key.endswith("_fn")) and "." in value:
-            kwargs[key] = resolve_dotted_name(value)
-
-
-def resolve_run_hyperparams(hyperparams: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """
-    Split a run's entry into constructor kwargs (schedules and dotted classes resolved) and env settings.
-
-    :param hyperparams: The run's entry
-    :return: ``(kwargs, settings)``; settings holds n_envs, normalize, env_kwargs, monitor_kwargs, frame_stack,
-        noise_type, noise_std
-    """
-    kwargs = copy.deepcopy(dict(hyperparams))
-    kwargs.pop("n_timesteps", None)
-    settings = {
-        "n_envs": int(kwargs.pop("n_envs", 1)),
-        "normalize": kwargs.pop("normalize", False),
-        "env_kwargs": kwargs.pop("env_kwargs", None) or {},
-        "monitor_kwargs": kwargs.pop("monitor_kwargs", None) or {},
-        "frame_stack": kwargs.pop("frame_stack", None),
-        "noise_type": kwargs.pop("noise_type", None),
-        "noise_std": kwargs.pop("noise_std", None),
-    }
-    for key in SCHEDULE_KEYS:
-        value = kwargs.get(key)
-        if isinstance(value, str):
-            match = re.fullmatch(r"lin_(.+)", value)
-            if match is None:
-                raise ValueError(f"key {key!r}: {value!r} is neither a number nor lin_<number>")
-            kwargs[key] = LinearSchedule(float(match[1]))
-    _resolve_classes(kwargs)
-    if isinstance(kwargs.get("policy"), str) and "." in kwargs["policy"]:
-        kwargs["policy"] = resolve_dotted_name(kwargs["policy"])  # a policy class by dotted name (aliases have no dot)
-    if isinstance(kwargs.get("policy_kwargs"), dict):
-        _resolve_classes(kwargs["policy_kwargs"])
-    if isinstance(kwargs.get("train_freq"), list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    return kwargs, settings
-
-
-def _make_env(
-    env_id: str, settings: Mapping[str, Any], seed: int, monitor_dir: str | None, gamma: float | None, eval_env: bool
-) -> Any:
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
-
-    env = make_vec_env(
-        env_id,
-        n_envs=1 if eval_env else settings["n_envs"],
-        seed=seed,
-        env_kwargs=settings["env_kwargs"],
-        monitor_dir=monitor_dir,
-        monitor_kwargs=settings["monitor_kwargs"],
-    )
-    normalize = settings["normalize"]
-    if normalize:
-        normalize_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
-        if gamma is not None:
-            normalize_kwargs.setdefault("gamma", gamma)  # as rl-zoo3 does
-        if eval_env:
-            normalize_kwargs.update(training=False, norm_reward=False)
-        env = VecNormalize(env, **normalize_kwargs)
-    if settings["frame_stack"]:
-        env = VecFrameStack(env, int(settings["frame_stack"]))
-    return env
-
-
 def build_training(
     class_name: str, env_id: str, hyperparams: Mapping[str, Any], seed: int, monitor_dir: str | None
-) -> tuple[Any, Any, Any]:
+) -> tuple[Any, Any, Any, list[Any]]:
     """
-    Build the model, its training env (``Monitor`` files in ``monitor_dir``, flushed per episode) and an
-    evaluation env wrapped the same way (``VecNormalize`` frozen; ``EvalCallback`` syncs its statistics).
+    Build the model, its training env (``Monitor`` files in ``monitor_dir``, flushed per episode), an evaluation
+    env wrapped the same way (``VecNormalize`` frozen; ``EvalCallback`` syncs its statistics) and the entry's own
+    callbacks, all through :mod:`sb3_ppodice.common.config` (the zoo's semantics: wrappers, normalisation, frame
+    stacking, exploration noise, callbacks).
 
     :param class_name: Dotted algorithm class
     :param env_id: Env id
     :param hyperparams: The run's entry
     :param seed: Seed of the model and the envs (the eval env uses ``seed + 10_000``)
     :param monitor_dir: Folder for the Monitor CSVs
-    :return: ``(model, train_env, eval_env)``
+    :return: ``(model, train_env, eval_env, callbacks)``
     """
-    import numpy as np
-    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
-
-    kwargs, settings = resolve_run_hyperparams(hyperparams)
-    gamma = kwargs.get("gamma")
-    env = _make_env(env_id, settings, seed, monitor_dir, gamma, eval_env=False)
-    eval_env = _make_env(env_id, settings, seed + 10_000, None, gamma, eval_env=True)
-    if settings["noise_type"] is not None:
-        n_actions = int(np.prod(env.action_space.shape))
-        sigma = float(settings["noise_std"] or 0.0) * np.ones(n_actions)
-        noise_classes = {"normal": NormalActionNoise, "ornstein-uhlenbeck": OrnsteinUhlenbeckActionNoise}
-        if settings["noise_type"] not in noise_classes:
-            raise ValueError(f"key 'noise_type': {settings['noise_type']!r} is not one of {sorted(noise_classes)}")
-        kwargs["action_noise"] = noise_classes[settings["noise_type"]](mean=np.zeros(n_actions), sigma=sigma)
-    model = algorithm_class(class_name)(env=env, seed=seed, verbose=0, device="cpu", **kwargs)
-    return model, env, eval_env
+    cls = algorithm_class(class_name)
+    kwargs, settings = config.split_hyperparams(config.resolve_hyperparams(cls, hyperparams))
+    env = config.make_vec_env_from_hyperparams(env_id, settings, seed=seed, monitor_dir=monitor_dir)
+    eval_env = config.make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=seed + 10_000, eval_env=True)
+    noise = config.action_noise(settings, env)
+    if noise is not None:
+        kwargs["action_noise"] = noise
+    model = cls(env=env, seed=seed, verbose=0, device="cpu", **kwargs)
+    return model, env, eval_env, config.make_callbacks(settings)
 
 
 def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -> None:
@@ -375,12 +295,12 @@ def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -
     cls = algorithm_class(class_name)
     if "_init_setup_model" not in inspect.signature(cls).parameters:
         return
-    kwargs, settings = resolve_run_hyperparams(hyperparams)
+    kwargs, settings = config.split_hyperparams(config.resolve_hyperparams(cls, hyperparams))
     env = None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            env = _make_env(env_id, settings, 0, None, kwargs.get("gamma"), eval_env=False)
+            env = config.make_vec_env_from_hyperparams(env_id, settings, seed=0)
             cls(env=env, seed=0, verbose=0, device="cpu", _init_setup_model=False, **kwargs)
     except (ValueError, AssertionError, TypeError, KeyError, ImportError) as error:
         raise ValueError(f"{type(error).__name__}: {error}") from None

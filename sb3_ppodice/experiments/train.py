@@ -173,7 +173,9 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     atomic_write_json(folder / STATUS_NAME, {"status": "running", "pid": os.getpid(), "host": platform.node(), "start": start})
 
     monitor_dir = folder / "monitor"
-    model, env, eval_env = integration.build_training(run.algo_class, run.env_id, run.hyperparams, run.seed, str(monitor_dir))
+    model, env, eval_env, entry_callbacks = integration.build_training(
+        run.algo_class, run.env_id, run.hyperparams, run.seed, str(monitor_dir)
+    )
     model.set_logger(configure(str(folder), ["csv"]))
     n_envs = env.num_envs
     callbacks = [
@@ -187,6 +189,7 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
             warn=False,
         ),
         _progress_callback(folder, run.n_timesteps),
+        *entry_callbacks,  # the entry's own `callback` key, as the zoo instantiates it
     ]
     note = "diagnostics off"
     if run.diagnostics:
