@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sb3_ppodice.experiments import stats
+from sb3_ppodice.experiments import plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,15 +114,15 @@ def health_figure(tables: Tables, env_id: str, path: Path) -> None:
             if len(frame):
                 median = frame.groupby("timestep")["value"].median().rolling(5, min_periods=1).median()
                 ax.plot(median.index, median.to_numpy(), color=color, linewidth=1.2)
-    axes[0].set_ylabel("deterministic eval return (median of seeds)")
-    axes[1].set_ylabel("held-out divergence (median of seeds)")
+    axes[0].set_ylabel("eval return (median of seeds)")
+    axes[1].set_ylabel("held-out divergence (median)")
     axes[1].set_yscale("symlog", linthresh=1e-3)
     axes[1].axhline(0.0, color="black", linewidth=0.6)
-    axes[2].set_ylabel("discriminator units active")
+    axes[2].set_ylabel("units active (median)")
     axes[2].set_ylim(0, 1.05)
     for ax in axes:
         ax.set_xlabel("timesteps")
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
+        plots.format_timesteps(ax)
         ax.grid(alpha=0.3)
     fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize="small", frameon=False)
     fig.suptitle(env_id, fontsize="medium")
