@@ -51,7 +51,16 @@ def _vec_env(env_id: str, n_envs: int = 1):
 
 
 def test_direct_model_trained_past_its_total(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    model = PPODICE("MlpPolicy", "CartPole-v1", n_steps=32, batch_size=32, n_epochs=1, learning_rate=zoo_linear(1e-3), seed=0)
+    model = PPODICE(
+        "MlpPolicy",
+        "CartPole-v1",
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        learning_rate=zoo_linear(1e-3),
+        disc_lr_factor=10.0,
+        seed=0,
+    )
     rates: list[float] = []
     original = model.disc_trainer.set_learning_rate
 
