@@ -38,7 +38,7 @@ LABELS = {
     },
     "Hopper-v5": {
         "ppo": "PPO",
-        "ppodice_paper": "**PPODICE, our defaults = the paper's values here** (K 5, c auto = 10, ReLU)",
+        "ppodice_paper": "**PPODICE, paper's values = our defaults here** (K 5, c 10, ReLU; auto gives 10 up to the last bit)",
         "ppodice_authors": "PPODICE, authors' code as run (K 1, c 1, constant lr)",
         "ppodice": "remedy tried first: c auto + LeakyReLU",
     },
