@@ -20,7 +20,6 @@ import gymnasium as gym
 
 from sb3_ppodice.common import config
 from sb3_ppodice.common.config import ALGORITHMS as _LOADER_ALGORITHMS
-from sb3_ppodice.common.config import resolve_dotted_name
 
 __all__ = [
     "ALGORITHMS",
@@ -116,18 +115,10 @@ def package_version() -> str:
 def algorithm_class(class_name: str) -> type:
     """
     :param class_name: Dotted name of a ``BaseAlgorithm`` subclass
-    :return: The class
+    :return: The class (:func:`sb3_ppodice.common.config.get_algorithm_class`, cached)
     :raises ValueError: If it is not importable or not an SB3 algorithm
     """
-    from stable_baselines3.common.base_class import BaseAlgorithm
-
-    try:
-        cls = resolve_dotted_name(class_name)
-    except ImportError as error:
-        raise ValueError(str(error)) from None
-    if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
-        raise ValueError(f"{class_name!r} is not a stable_baselines3 BaseAlgorithm subclass")
-    return cls
+    return config.get_algorithm_class(class_name)
 
 
 @functools.cache
