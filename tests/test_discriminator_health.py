@@ -18,6 +18,7 @@ SMALL = dict(n_steps=64, batch_size=64, n_epochs=1, seed=0)
 
 
 def _trainer(activation: type[nn.Module] = nn.ReLU) -> DiscriminatorTrainer:
+    th.manual_seed(0)
     disc = Discriminator(OBS, spaces.Box(-1, 1, (2,)), [4, 4], activation_fn=activation)
     return DiscriminatorTrainer(disc, 1e-3, "kl", 0.9, 0.0, 0.5)
 

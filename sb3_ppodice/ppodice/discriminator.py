@@ -189,7 +189,6 @@ class DiscEstimate(NamedTuple):
 
     estimate: th.Tensor
     g: th.Tensor  # discriminator outputs on the stacked batch
-    d_g: th.Tensor  # dD/dg on the stacked batch
     d_rep: th.Tensor | None  # dD/drep on the stacked batch (pathwise / exact expectation), if requested
 
 
@@ -199,7 +198,7 @@ class DiscHealth(NamedTuple):
     estimate: float  # D_hat on the batch
     active_fraction: float  # fraction of the MLP's hidden units active on at least one row
     dead_layers: int  # hidden layers with no active unit: the output no longer depends on the input
-    constant: bool  # g is exactly the same on every row, so D_hat is exactly 0 and its gradient too
+    constant: bool  # g is the same on every row (to rounding), so D_hat is 0 and its gradient too
 
     @property
     def dead(self) -> bool:
@@ -498,11 +497,14 @@ class DiscriminatorTrainer:
                 x = h.detach()
             g = (x * batch.rep).sum(dim=1) if self.disc.q_head else x.squeeze(1)
             estimate = divergence_estimate(self.divergence, *self._split(g, batch.n0, batch.n), self.gamma)
-        return DiscHealth(float(estimate), active / max(total, 1), dead_layers, bool(g.max() == g.min()))
+        # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
+        spread = float(g.max() - g.min())
+        constant = spread <= 1e-6 * (1.0 + float(g.abs().max()))
+        return DiscHealth(float(estimate), active / max(total, 1), dead_layers, constant)
 
     def estimate(self, batch: DiscBatch, need_rep_grad: bool) -> DiscEstimate:
         """
-        ``D_hat`` at the current ``psi`` with ``dD/dg`` and, if asked, ``dD/drep`` on every row.
+        ``D_hat`` at the current ``psi`` and, if asked, ``dD/drep`` on every row.
 
         :param batch: The batch (``rep`` detached)
         :param need_rep_grad: Whether to compute the gradient with respect to the action representation
@@ -519,10 +521,10 @@ class DiscriminatorTrainer:
                         d_rep = d_g[:, None] * acts[-1]
                     else:
                         d_rep = self._fast_backward(acts, d_g[:, None], into_grads=False)
-            return DiscEstimate(estimate, g, d_g, d_rep)
+            return DiscEstimate(estimate, g, d_rep)
         rep = batch.rep.detach().requires_grad_(need_rep_grad)
         with th.enable_grad() if need_rep_grad else th.no_grad():
             g = self.disc(batch.obs, rep)
             estimate, d_g = self._output_grads(g, batch.n0, batch.n)
             d_rep = th.autograd.grad(g, rep, grad_outputs=d_g.detach())[0] if need_rep_grad else None
-        return DiscEstimate(estimate.detach(), g.detach(), d_g.detach(), d_rep)
+        return DiscEstimate(estimate.detach(), g.detach(), d_rep)

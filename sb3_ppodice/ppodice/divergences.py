@@ -81,24 +81,6 @@ def divergence_estimate(kind: str, g0: th.Tensor, g: th.Tensor, g_next: th.Tenso
     raise ValueError(f"Unknown divergence {kind!r}, expected one of {DIVERGENCES}")
 
 
-def residual_weights(kind: str, r: th.Tensor) -> th.Tensor:
-    """
-    ``w_i = -dD/dr_i``: how much each residual pulls on the estimate.
-
-    For KL these are the Donsker-Varadhan softmax weights ``softmax(r)`` (treated as constants for the
-    policy gradient, as the authors do; the gradient is identical). For chi-square ``(1 + r_i / 2) / n``.
-
-    :param kind: ``"kl"`` or ``"chi2"``
-    :param r: Residuals ``g - gamma * g_next``, shape ``(n,)``
-    :return: Weights, shape ``(n,)``
-    """
-    if kind == "kl":
-        return th.softmax(r, dim=0)
-    if kind == "chi2":
-        return (1.0 + 0.5 * r) / r.numel()
-    raise ValueError(f"Unknown divergence {kind!r}, expected one of {DIVERGENCES}")
-
-
 def divergence_with_grads(kind: str, g0: th.Tensor, g: th.Tensor, g_next: th.Tensor, gamma: float) -> DivergenceGrads:
     """
     The estimate together with its exact gradient with respect to ``g0``, ``g`` and ``g_next``.
