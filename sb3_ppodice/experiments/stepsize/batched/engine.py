@@ -1,0 +1,228 @@
+"""
+Train one panel of the step-size study: ``N`` independent agents (one step size and one seed each) with the same
+policy, approximator, optimiser and algorithm, in lock-step.
+
+Each iteration every agent still in the batch runs ``E`` episodes; an agent succeeds at the first iteration whose
+episode returns have a lower bound ``mean - 3 sd / sqrt(E)`` at or above the threshold, fails at the iteration cap
+or when its parameters stop being finite, and then leaves the batch (the work shrinks as agents finish). The
+update of the iteration follows its check, so a successful agent is never updated past its success.
+"""
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch as th
+
+from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
+from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
+from sb3_ppodice.experiments.stepsize.batched.reinforce import reinforce_gradients
+from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, draw_noise
+from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
+
+__all__ = ["ALGORITHMS", "PanelConfig", "PanelResult", "agent_seeds", "init_agents", "lower_bound", "train_panel"]
+
+ALGORITHMS = ("reinforce",)
+#: Optimisers that leave parameters unchanged at a zero gradient (Adam's momentum does not)
+FROZEN_EXACT = ("sgd", "rmsprop")
+
+
+@dataclass(frozen=True)
+class PanelConfig:
+    """
+    :param policy: The policy family (parameterisation, approximator, baseline)
+    :param optimizer: ``"sgd"``, ``"rmsprop"`` or ``"adam"``
+    :param step_sizes: One step size per agent
+    :param seeds: One seed per agent (parameters and episodes)
+    :param algorithm: ``"reinforce"``
+    :param n_episodes: Episodes per iteration (``E``), >= 2
+    :param threshold: Return threshold of the lower-bound rule
+    :param max_iterations: Iteration cap
+    :param vf_coef: Weight of the baseline's loss
+    :param fast_forward: End a frozen agent's run at once (a deterministic softmax policy under SGD or RMSprop, whose
+        every later iteration would repeat the last one exactly); False simulates those iterations too
+    """
+
+    policy: Policy
+    optimizer: str
+    step_sizes: tuple[float, ...]
+    seeds: tuple[int, ...]
+    algorithm: str = "reinforce"
+    n_episodes: int = 50
+    threshold: float = 5.0
+    max_iterations: int = 2000
+    vf_coef: float = 0.5
+    fast_forward: bool = True
+
+    def __post_init__(self) -> None:
+        if len(self.step_sizes) != len(self.seeds):
+            raise ValueError(f"{len(self.step_sizes)} step sizes but {len(self.seeds)} seeds: need one of each per agent")
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm {self.algorithm!r} is not supported: use one of {ALGORITHMS}")
+        if self.n_episodes < 2:
+            raise ValueError(f"n_episodes={self.n_episodes} must be >= 2 (the lower bound needs a standard deviation)")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations={self.max_iterations} must be >= 1")
+
+
+@dataclass
+class PanelResult:
+    """
+    :param agents: One row per agent: ``step_size, seed, success, diverged, iterations, final_return,
+        final_entropy, final_far_fraction``
+    :param curves: Per iteration and agent: ``(max_iterations, N)`` arrays ``return``, ``entropy``,
+        ``far_fraction`` (NaN after the agent left)
+    :param wall_s: Wall time of the panel
+    :param agent_steps: Environment steps taken by all agents together
+    :param agent_steps_skipped: Steps of the fast-forwarded iterations of frozen agents (not simulated)
+    """
+
+    agents: dict[str, np.ndarray]
+    curves: dict[str, np.ndarray]
+    wall_s: float
+    agent_steps: int
+    agent_steps_skipped: int = 0
+    iterations_run: int = 0
+    log: list[str] = field(default_factory=list)
+
+
+def agent_seeds(panel_seed: int, n_agents: int) -> tuple[int, ...]:
+    """
+    :return: ``n_agents`` seeds from ``numpy.random.SeedSequence(panel_seed)``; agent ``i``'s seed depends on
+        ``panel_seed`` and ``i`` only, so a longer list starts with the shorter one
+    """
+    return tuple(int(child.generate_state(1)[0]) for child in np.random.SeedSequence(panel_seed).spawn(n_agents))
+
+
+def init_agents(policy: Policy, seeds: tuple[int, ...]) -> tuple[Params, list[th.Generator]]:
+    """:return: The stacked initial parameters and each agent's generator (advanced past its initialisation)"""
+    generators = [th.Generator().manual_seed(seed) for seed in seeds]
+    per_agent = [policy.init(generator) for generator in generators]
+    params = {key: th.stack([agent[key] for agent in per_agent]) for key in per_agent[0]}
+    return params, generators
+
+
+def lower_bound(returns: th.Tensor) -> th.Tensor:
+    """:return: ``mean - 3 sd / sqrt(n)`` per row of ``returns`` ``(N, n)`` (sample sd, ``ddof=1``)"""
+    return returns.mean(dim=1) - 3.0 * returns.std(dim=1, correction=1) / math.sqrt(returns.shape[1])
+
+
+def _iterate(config: PanelConfig, world: TwoGoalWorld, params: Params, noise: th.Tensor) -> tuple[Episodes, Params, th.Tensor]:
+    """:return: One iteration's episodes, each agent's gradient, and which agents acted deterministically (softmax)"""
+    policy = config.policy
+    if policy.approximator == "linear":
+        steps = collect_steps(policy, world, params, noise)
+        deterministic = steps.deterministic(noise.shape[0]) if policy.discrete else th.zeros(noise.shape[0], dtype=th.bool)
+        return steps.episodes, linear_gradients(policy, params, steps, config.vf_coef), deterministic
+    episodes = collect(policy, world, params, noise)
+    assert episodes.deterministic is not None
+    return episodes, reinforce_gradients(policy, params, episodes, config.vf_coef), episodes.deterministic
+
+
+def _subset(
+    keep: th.Tensor, ids: th.Tensor, generators: list[th.Generator], params: Params, grads: Params
+) -> tuple[th.Tensor, list[th.Generator], Params, Params]:
+    if keep.all():
+        return ids, generators, params, grads
+    rows = keep.nonzero().squeeze(1)
+    return (
+        ids[rows],
+        [generators[i] for i in rows.tolist()],
+        {key: value[rows] for key, value in params.items()},
+        {key: value[rows] for key, value in grads.items()},
+    )
+
+
+def _finite(params: Params) -> th.Tensor:
+    flags = [th.isfinite(value).flatten(1).all(dim=1) for value in params.values()]
+    return th.stack(flags).all(dim=0)
+
+
+def train_panel(config: PanelConfig, progress: Callable[[str], None] | None = None, every: int = 100) -> PanelResult:
+    """
+    Train every agent of the panel to success, the iteration cap or divergence.
+
+    :param progress: Called with a one-line status every ``every`` iterations
+    """
+    started = time.perf_counter()
+    policy, world = config.policy, TwoGoalWorld(discrete=config.policy.discrete)
+    n_total = len(config.seeds)
+    params, generators = init_agents(policy, config.seeds)
+    optimizer = BatchedOptimizer(config.optimizer, th.as_tensor(config.step_sizes, dtype=th.float64), params)
+    start_obs = world.reset((1,)).to(th.float32)
+    ids = th.arange(n_total)
+    agents = {
+        "step_size": np.asarray(config.step_sizes, dtype=np.float64),
+        "seed": np.asarray(config.seeds, dtype=np.int64),
+        "success": np.zeros(n_total, dtype=bool),
+        "diverged": np.zeros(n_total, dtype=bool),
+        "iterations": np.zeros(n_total, dtype=np.int64),
+        "final_return": np.full(n_total, np.nan),
+        "final_entropy": np.full(n_total, np.nan),
+        "final_far_fraction": np.full(n_total, np.nan),
+        "frozen_at": np.zeros(n_total, dtype=np.int64),
+    }
+    curves = {
+        name: np.full((config.max_iterations, n_total), np.nan, dtype=np.float32)
+        for name in ("return", "entropy", "far_fraction")
+    }
+    agent_steps = agent_steps_skipped = 0
+    iteration = 0
+    frozen_ok = config.fast_forward and config.optimizer in FROZEN_EXACT and policy.discrete
+    for iteration in range(1, config.max_iterations + 1):
+        noise = draw_noise(policy, generators, config.n_episodes, world.max_steps)
+        episodes, grads, deterministic = _iterate(config, world, params, noise)
+        lengths = episodes.lengths.sum(dim=1)
+        agent_steps += int(lengths.sum())
+        returns = episodes.returns
+        mean_return = returns.mean(dim=1)
+        entropy = policy.entropy(params, start_obs.expand(len(ids), 2))
+        far_fraction = episodes.far.to(th.float64).mean(dim=1)
+        columns = ids.numpy()
+        curves["return"][iteration - 1, columns] = mean_return.numpy()
+        curves["entropy"][iteration - 1, columns] = entropy.numpy()
+        curves["far_fraction"][iteration - 1, columns] = far_fraction.numpy()
+        success = lower_bound(returns) >= config.threshold
+        # A deterministic softmax policy has a zero gradient; SGD and RMSprop then leave it unchanged, so every
+        # later iteration repeats this one: the agent's outcome at the cap is known now (exact fast-forward).
+        frozen = deterministic & ~success & frozen_ok
+        leaving = success | frozen | th.tensor(iteration == config.max_iterations)
+        if frozen.any():
+            gone = ids[frozen].numpy()
+            agents["frozen_at"][gone] = iteration
+            for name, values in (("return", mean_return), ("entropy", entropy), ("far_fraction", far_fraction)):
+                curves[name][iteration:, gone] = values[frozen].numpy()
+            skipped = (config.max_iterations - iteration) * lengths[frozen].sum()
+            agent_steps_skipped += int(skipped)
+        if leaving.any():
+            gone = ids[leaving].numpy()
+            agents["success"][gone] = success[leaving].numpy()
+            agents["iterations"][gone] = th.where(success[leaving], iteration, config.max_iterations).numpy()
+            agents["final_return"][gone] = mean_return[leaving].numpy()
+            agents["final_entropy"][gone] = entropy[leaving].numpy()
+            agents["final_far_fraction"][gone] = far_fraction[leaving].numpy()
+        stay = ~leaving
+        if not stay.all():
+            optimizer.keep(stay.nonzero().squeeze(1))
+        ids, generators, params, grads = _subset(stay, ids, generators, params, grads)
+        if len(ids) == 0:
+            break
+        optimizer.step(params, grads)
+        finite = _finite(params)
+        if not finite.all():
+            broken = ids[~finite].numpy()
+            agents["diverged"][broken] = True
+            agents["iterations"][broken] = iteration
+            agents["final_return"][broken] = curves["return"][iteration - 1, broken]
+            agents["final_entropy"][broken] = curves["entropy"][iteration - 1, broken]
+            agents["final_far_fraction"][broken] = curves["far_fraction"][iteration - 1, broken]
+            optimizer.keep(finite.nonzero().squeeze(1))
+            ids, generators, params, grads = _subset(finite, ids, generators, params, grads)
+            if len(ids) == 0:
+                break
+        if progress is not None and iteration % every == 0:
+            progress(f"iteration {iteration}: {len(ids)}/{n_total} agents training, {time.perf_counter() - started:.0f} s")
+    return PanelResult(agents, curves, time.perf_counter() - started, agent_steps, agent_steps_skipped, iteration)

@@ -1,0 +1,83 @@
+"""
+SGD, RMSprop and Adam vectorised over agents, each agent with its own step size.
+
+The update rules are those of ``torch.optim`` with the hyperparameters an SB3 policy gets: SGD without momentum,
+RMSprop with ``alpha=0.99, eps=1e-8``, Adam with ``betas=(0.9, 0.999)`` and SB3's ``eps=1e-5``. All agents of a
+batch take their steps together, so the step count (Adam's bias correction) is one number.
+"""
+
+from collections.abc import Sequence
+
+import torch as th
+
+from sb3_ppodice.experiments.stepsize.batched.policies import Params
+
+__all__ = ["OPTIMIZERS", "BatchedOptimizer"]
+
+#: Optimiser name -> its ``torch.optim`` class and the keyword arguments the batched rule reproduces
+OPTIMIZERS: dict[str, tuple[type[th.optim.Optimizer], dict[str, float]]] = {
+    "sgd": (th.optim.SGD, {}),
+    "rmsprop": (th.optim.RMSprop, {"alpha": 0.99, "eps": 1e-8}),
+    "adam": (th.optim.Adam, {"eps": 1e-5}),
+}
+_BETAS = (0.9, 0.999)
+
+
+def _per_agent(values: th.Tensor, like: th.Tensor) -> th.Tensor:
+    return values.view(-1, *([1] * (like.dim() - 1)))
+
+
+class BatchedOptimizer:
+    """
+    :param name: ``"sgd"``, ``"rmsprop"`` or ``"adam"``
+    :param step_sizes: One step size per agent, ``(N,)`` float64
+    :param params: The agents' parameters (``(N, ...)`` tensors); the state is created with the same shapes
+    """
+
+    def __init__(self, name: str, step_sizes: th.Tensor, params: Params) -> None:
+        if name not in OPTIMIZERS:
+            raise ValueError(f"optimizer {name!r} is not supported: use one of {tuple(OPTIMIZERS)}")
+        self.name = name
+        self.step_sizes = step_sizes.to(th.float64)
+        self.steps = 0
+        self.state: dict[str, dict[str, th.Tensor]] = {}
+        if name in ("rmsprop", "adam"):
+            self.state["sq"] = {key: th.zeros_like(value) for key, value in params.items()}
+        if name == "adam":
+            self.state["avg"] = {key: th.zeros_like(value) for key, value in params.items()}
+
+    def keep(self, rows: Sequence[int] | th.Tensor) -> None:
+        """Keep only the agents ``rows`` (finished agents leave the batch)."""
+        index = th.as_tensor(rows, dtype=th.int64)
+        self.step_sizes = self.step_sizes[index]
+        for buffers in self.state.values():
+            for key in buffers:
+                buffers[key] = buffers[key][index]
+
+    def step(self, params: Params, grads: Params) -> None:
+        """One update of every agent, in place."""
+        self.steps += 1
+        if self.name == "sgd":
+            rate = self.step_sizes.to(th.float32)
+            for key, param in params.items():
+                param.sub_(_per_agent(rate, param) * grads[key])
+            return
+        if self.name == "rmsprop":
+            alpha, eps = OPTIMIZERS["rmsprop"][1]["alpha"], OPTIMIZERS["rmsprop"][1]["eps"]
+            rate = self.step_sizes.to(th.float32)
+            for key, param in params.items():
+                square = self.state["sq"][key]
+                square.mul_(alpha).addcmul_(grads[key], grads[key], value=1 - alpha)
+                param.sub_(_per_agent(rate, param) * (grads[key] / square.sqrt().add_(eps)))
+            return
+        beta1, beta2 = _BETAS
+        eps = OPTIMIZERS["adam"][1]["eps"]
+        correction1 = 1 - beta1**self.steps
+        correction2_sqrt = (1 - beta2**self.steps) ** 0.5
+        rate = (self.step_sizes / correction1).to(th.float32)
+        for key, param in params.items():
+            average, square = self.state["avg"][key], self.state["sq"][key]
+            average.lerp_(grads[key], 1 - beta1)
+            square.mul_(beta2).addcmul_(grads[key], grads[key], value=1 - beta2)
+            denominator = (square.sqrt() / correction2_sqrt).add_(eps)
+            param.sub_(_per_agent(rate, param) * (average / denominator))

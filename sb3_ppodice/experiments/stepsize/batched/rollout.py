@@ -1,0 +1,106 @@
+"""
+Episodes of many agents at once: each agent runs ``E`` episodes of the two-goal world per iteration in lock-step.
+
+Randomness is per agent: every agent has its own ``torch.Generator`` and draws, at each iteration, a fixed block of
+``E x max_steps x noise_dim`` numbers from it, used or not. An agent's episodes therefore depend on its own seed and
+parameters only, never on which other agents share the batch.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch as th
+
+from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
+from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
+
+__all__ = ["Episodes", "collect", "draw_noise", "monte_carlo_returns"]
+
+
+@dataclass
+class Episodes:
+    """
+    One iteration's episodes of ``N`` agents, padded to the step limit ``T``.
+
+    :param observation: float32 observations ``(N, E, T, 2)`` (zeros after an episode's end)
+    :param taken: Move indices ``(N, E, T)`` or pre-squash Gaussian draws ``(N, E, T, 2)``
+    :param reward: float64 rewards ``(N, E, T)``, zero after an episode's end
+    :param valid: Whether step ``t`` belongs to the episode, ``(N, E, T)`` (a prefix of each row)
+    :param far: Whether the episode ended in the far goal, ``(N, E)``
+    :param deterministic: Per agent, whether every step was taken with probability exactly 1 (softmax) ``(N,)``
+    """
+
+    observation: th.Tensor
+    taken: th.Tensor
+    reward: th.Tensor
+    valid: th.Tensor
+    far: th.Tensor
+
+    @property
+    def returns(self) -> th.Tensor:
+        """Undiscounted episode returns, float64 ``(N, E)``"""
+        return self.reward.sum(dim=-1)
+
+    @property
+    def lengths(self) -> th.Tensor:
+        """Episode lengths ``(N, E)``"""
+        return self.valid.sum(dim=-1)
+
+    deterministic: th.Tensor | None = None
+
+
+def draw_noise(policy: Policy, generators: Sequence[th.Generator], n_episodes: int, max_steps: int) -> th.Tensor:
+    """
+    :return: Each agent's noise for one iteration, ``(N, E, T, noise_dim)``: uniforms (softmax) or standard
+        normals (Gaussian), ``n_episodes * max_steps * noise_dim`` numbers from each agent's own generator
+    """
+    shape = (n_episodes, max_steps, policy.noise_dim)
+    draw = th.rand if policy.discrete else th.randn
+    return th.stack([draw(shape, generator=generator) for generator in generators])
+
+
+def collect(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tensor) -> Episodes:
+    """
+    Run ``E`` episodes per agent until every episode has terminated or hit the step limit.
+
+    :param noise: From :func:`draw_noise`, ``(N, E, T, noise_dim)``
+    """
+    n_agents, n_episodes, max_steps = noise.shape[:3]
+    observation = th.zeros((n_agents, n_episodes, max_steps, 2), dtype=th.float32)
+    taken_shape = (n_agents, n_episodes, max_steps) + (() if policy.discrete else (2,))
+    taken = th.zeros(taken_shape, dtype=th.int64 if policy.discrete else th.float32)
+    reward = th.zeros((n_agents, n_episodes, max_steps), dtype=th.float64)
+    valid = th.zeros((n_agents, n_episodes, max_steps), dtype=th.bool)
+    far = th.zeros((n_agents, n_episodes), dtype=th.bool)
+    position = world.reset((n_agents, n_episodes))
+    alive = th.ones((n_agents, n_episodes), dtype=th.bool)
+    sure = th.ones(n_agents, dtype=th.bool)
+    with th.no_grad():
+        for t in range(max_steps):
+            obs = position.to(th.float32)
+            output = policy.output(params, policy.inputs(obs))
+            action, draw = policy.draw(params, output, noise[:, :, t])
+            if policy.discrete:
+                sure &= ((output.max(dim=-1).values == 1.0) | ~alive).all(dim=1)
+            step = world.step(position, action)
+            observation[:, :, t] = obs
+            taken[:, :, t] = draw
+            reward[:, :, t] = th.where(alive, step.reward, 0.0)
+            valid[:, :, t] = alive
+            far |= alive & step.far
+            position = th.where(alive[..., None], step.position, position)
+            alive &= ~step.terminated
+            if not alive.any():
+                break
+    return Episodes(observation, taken, reward, valid, far, sure if policy.discrete else th.zeros(n_agents, dtype=th.bool))
+
+
+def monte_carlo_returns(episodes: Episodes) -> th.Tensor:
+    """
+    ``G_t = sum_{k >= t} r_k`` within each episode (gamma = 1), as :func:`sb3_ppodice.reinforce.reinforce.episode_returns`
+    computes it from an SB3 VecEnv's float32 rewards: summed in float64 from the end, returned as float32.
+
+    :return: ``(N, E, T)`` float32, zero after an episode's end
+    """
+    rewards = episodes.reward.to(th.float32).to(th.float64)
+    return rewards.flip(-1).cumsum(-1).flip(-1).to(th.float32)
