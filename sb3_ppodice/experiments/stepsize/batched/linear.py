@@ -95,10 +95,10 @@ def collect_steps(policy: Policy, world: TwoGoalWorld, params: Params, noise: th
             rows = rows[~step.terminated]
             if rows.numel() == 0:
                 break
-    joined = {name: th.cat(values) if values else None for name, values in parts.items()}
+    joined = {name: th.cat(values) for name, values in parts.items() if values}
     episodes = Episodes(th.empty(0), th.empty(0), reward, valid, far.view(n_agents, n_episodes))
     return Steps(
-        episodes, joined["agent"], joined["slot"], joined["tiles"], joined["taken"], joined["output"], joined["value"]
+        episodes, joined["agent"], joined["slot"], joined["tiles"], joined["taken"], joined["output"], joined.get("value")
     )
 
 
