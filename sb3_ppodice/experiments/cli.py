@@ -10,12 +10,15 @@ functions, so later commands (e.g. ``evaluate``) plug into :func:`build_parser` 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+import yaml
 
 from sb3_ppodice.evaluate import add_evaluate_command
 
@@ -34,7 +37,29 @@ def _positive_int(text: str) -> int:
     return value
 
 
+#: Spec kinds with their own engine (a module with ``run_command(args)`` and ``report_command(folder)``); the other
+#: kinds (``sweep``, ``stepsize_study``) run one SB3 process per run through :mod:`sb3_ppodice.experiments.runner`.
+ENGINES: dict[str, str] = {"stepsize_batched": "sb3_ppodice.experiments.stepsize.batched.run"}
+
+
+def _engine(kind: Any) -> Any:
+    """:return: The engine module of a spec kind, or None for the per-run harness"""
+    return importlib.import_module(ENGINES[kind]) if isinstance(kind, str) and kind in ENGINES else None
+
+
+def _spec_kind(path: str) -> Any:
+    """The ``kind`` of a spec file, or None (unreadable files are left to the harness's own error messages)."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError):
+        return None
+    return data.get("kind") if isinstance(data, dict) else None
+
+
 def _sweep_run(args: argparse.Namespace) -> int:
+    engine = _engine(_spec_kind(args.spec))
+    if engine is not None:
+        return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner
     from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, plan_summary
 
@@ -110,8 +135,12 @@ def _sweep_run(args: argparse.Namespace) -> int:
 
 def _sweep_report(args: argparse.Namespace) -> int:
     from sb3_ppodice.experiments.report import build_report
+    from sb3_ppodice.experiments.train import read_json
 
     folder = Path(args.dir)
+    engine = _engine(((read_json(folder / "plan.json") or {}).get("sweep") or {}).get("kind"))
+    if engine is not None:
+        return int(engine.report_command(folder))
     try:
         files = build_report(folder, n_resamples=args.n_resamples)
     except FileNotFoundError as error:

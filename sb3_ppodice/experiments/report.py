@@ -21,7 +21,7 @@ import pandas as pd
 from sb3_ppodice.experiments import analysis, plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect, save_tables
 
-__all__ = ["ReportFiles", "build_report", "markdown_table"]
+__all__ = ["Document", "ReportFiles", "build_report", "markdown_table"]
 
 # (keys in order of preference, name): the diagnostics callback's exact values first, else SB3's train/* values.
 _DIAGNOSTICS = (
@@ -140,7 +140,7 @@ def markdown_table(frame: pd.DataFrame, columns: list[str] | None = None) -> str
     return "\n".join(lines)
 
 
-class _Document:
+class Document:
     """Blocks rendered both to markdown and to self-contained HTML."""
 
     def __init__(self) -> None:
@@ -232,7 +232,7 @@ def _heatmap_axes(groups: pd.DataFrame) -> tuple[str, str | None] | None:
 class _Figures:
     """Draws the report's figures into ``folder`` and adds them to the document."""
 
-    def __init__(self, tables: Tables, groups: pd.DataFrame, best: pd.DataFrame, doc: _Document, folder: Path):
+    def __init__(self, tables: Tables, groups: pd.DataFrame, best: pd.DataFrame, doc: Document, folder: Path):
         import matplotlib
 
         matplotlib.use("Agg")
@@ -382,7 +382,7 @@ def _figures(
     groups: pd.DataFrame,
     best: pd.DataFrame,
     comparisons: pd.DataFrame,
-    doc: _Document,
+    doc: Document,
     folder: Path,
     seed: int,
     n_resamples: int,
@@ -431,7 +431,7 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
     status = {name: int((runs["status"] == name).sum()) for name in ("ok", "failed", "unfinished", "missing")}
 
     name = settings.get("name", out_dir.name)
-    doc = _Document()
+    doc = Document()
     doc.heading(f"Sweep report: {name}", 1)
     doc.text(
         f"{len(runs)} planned runs (each counted once): {status['ok']} ok, {status['failed']} failed, "

@@ -1,0 +1,152 @@
+"""
+Run a ``stepsize_batched`` sweep: every panel not yet finished, ``workers`` panels at a time, each in its own
+process with one torch thread. ``sb3-ppodice sweep run SPEC`` hands a spec of this kind to :func:`run_command`,
+and ``sb3-ppodice sweep report DIR`` a folder of this kind to :func:`report_command`.
+"""
+
+import argparse
+import multiprocessing
+import shlex
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from sb3_ppodice.experiments.runner import SweepBusy, sweep_lock
+from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
+from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedSpec, Panel, load_batched_spec
+from sb3_ppodice.experiments.stepsize.batched.store import panel_done, write_panel
+from sb3_ppodice.experiments.train import atomic_write_json
+
+__all__ = ["STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "run_command"]
+
+EXIT_USAGE = 2
+#: Agent-steps per second of one panel on one core of the 2-core machine of BENCHMARKS.md (REINFORCE, 800 agents),
+#: by approximator and policy: the basis of the dry run's time estimate
+STEPS_PER_SECOND: dict[tuple[str, str], float] = {
+    ("linear", "softmax"): 1.2e6,
+    ("linear", "squashed_gaussian"): 1.4e6,
+    ("mlp", "softmax"): 0.6e6,
+    ("mlp", "squashed_gaussian"): 0.6e6,
+}
+_MAX_STEPS = 200
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 3600:.1f} h" if seconds >= 5400 else f"{seconds / 60:.0f} min"
+
+
+def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
+    """:return: The dry run's lines: panels, agents, what is finished, and the time at the cap (an upper bound)"""
+    panels = spec.panels
+    done = [panel for panel in panels if panel_done(out_dir, spec, panel)]
+    cap_steps = spec.n * spec.max_iterations * spec.n_episodes * _MAX_STEPS
+    lines = [
+        f"Sweep {spec.name!r} (kind {KIND}): {len(panels)} panels x {spec.n} agents = {len(panels) * spec.n:,} agents",
+        f"  {len(spec.algorithms)} algorithms x {len(spec.policies)} policies x {len(spec.approximators)} approximators"
+        f" x {len(spec.optimizers)} optimizers; step sizes log-uniform in [{spec.low:g}, {spec.high:g}] (seed {spec.seed})",
+        f"  {spec.n_episodes} episodes per iteration, stop at mean - 3 sd / sqrt({spec.n_episodes}) >= {spec.threshold:g}"
+        f" or {spec.max_iterations} iterations; baseline: {spec.baseline}",
+        f"  finished: {len(done)} of {len(panels)} panels",
+        "  panel                                      time if every agent ran to the cap with 200-step episodes",
+    ]
+    total = 0.0
+    for panel in panels:
+        seconds = cap_steps / STEPS_PER_SECOND[(panel.approximator, panel.policy)]
+        if panel not in done:
+            total += seconds
+        lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{'  (finished)' if panel in done else ''}")
+    lines.append(
+        f"  left: at most {_duration(total / max(1, min(workers, len(panels) - len(done) or 1)))} with {workers} worker(s)"
+        " (an upper bound: agents that reach the threshold, collapse onto short episodes or freeze leave early)"
+    )
+    return lines
+
+
+def _run_panel(payload: tuple[BatchedSpec, Panel, str]) -> tuple[str, float]:
+    import torch as th
+
+    th.set_num_threads(1)
+    spec, panel, out_dir = payload
+    result = train_panel(spec.panel_config(panel))
+    write_panel(Path(out_dir), spec, panel, result)
+    return panel.name, result.wall_s
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_batched(
+    spec: BatchedSpec,
+    out_dir: Path,
+    workers: int,
+    command: str = "",
+    spec_text: str | None = None,
+    log: Callable[[str], None] = print,
+) -> list[str]:
+    """
+    Run every unfinished panel; finished panels are kept. Interrupting stops the running panels, which rerun next time.
+
+    :return: The names of the panels computed now
+    """
+    with sweep_lock(out_dir):
+        if spec_text is not None:
+            (out_dir / "sweep.yml").write_text(spec_text)
+        spec_payload: dict[str, Any] = {"kind": KIND, **asdict(spec)}
+        atomic_write_json(out_dir / "plan.json", {"sweep": spec_payload, "command": command, "created": time.time()})
+        todo = [panel for panel in spec.panels if not panel_done(out_dir, spec, panel)]
+        log(f"{len(spec.panels) - len(todo)} panels finished before, {len(todo)} to run with {workers} worker(s)")
+        done: list[str] = []
+        if not todo:
+            return done
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(min(workers, len(todo)), initializer=_ignore_sigint, maxtasksperchild=1) as pool:
+            started = time.perf_counter()
+            for name, wall in pool.imap_unordered(_run_panel, [(spec, panel, str(out_dir)) for panel in todo]):
+                done.append(name)
+                log(f"[{len(done)}/{len(todo)}] {name}: {_duration(wall)} (sweep {_duration(time.perf_counter() - started)})")
+        return done
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """``sb3-ppodice sweep run SPEC`` for a spec of kind ``stepsize_batched``."""
+    try:
+        spec = load_batched_spec(args.spec)
+    except SpecError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    out_dir = Path(args.out) if args.out else Path("runs") / spec.name
+    workers = args.workers or 1
+    if args.dry_run:
+        print("\n".join(plan_lines(spec, out_dir, workers)))
+        print(f"  output folder: {out_dir} (nothing was written: dry run)")
+        return 0
+    print("\n".join(plan_lines(spec, out_dir, workers)), file=sys.stderr)
+    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "sb3-ppodice"
+    try:
+        run_batched(spec, out_dir, workers, command, Path(args.spec).read_text())
+    except SweepBusy as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted: unfinished panels rerun next time", file=sys.stderr)
+        return 130
+    if not args.no_report:
+        return report_command(out_dir)
+    return 0
+
+
+def report_command(out_dir: Path) -> int:
+    """``sb3-ppodice sweep report DIR`` for a folder of kind ``stepsize_batched``."""
+    from sb3_ppodice.experiments.stepsize.batched.report import build_batched_report
+
+    files = build_batched_report(out_dir)
+    print(f"report: {files[0]} and {files[1]}")
+    return 0

@@ -1,0 +1,128 @@
+"""``kind: stepsize_batched`` through the CLI: validation before any work, dry run, resumable panels, report."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from sb3_ppodice.experiments.cli import main
+from sb3_ppodice.experiments.stepsize.batched.report import optimum_table
+from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec, log_uniform
+from sb3_ppodice.experiments.stepsize.batched.store import curve_iterations, load_panels
+
+SPEC = {
+    "name": "tiny",
+    "kind": "stepsize_batched",
+    "study": {
+        "policies": ["softmax"],
+        "approximators": ["linear", "mlp"],
+        "optimizers": ["adam"],
+        "step_sizes": {"low": 1e-3, "high": 10.0, "n": 6},
+        "n_episodes": 4,
+        "max_iterations": 3,
+    },
+}
+
+
+def _write(tmp_path: Path, spec: dict, name: str = "spec.yml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+@pytest.mark.parametrize(
+    "change, key, fragment",
+    [
+        ({"step_sizes": {"low": 1.0, "high": 0.1, "n": 3}}, "study.step_sizes", "need low < high"),
+        ({"step_sizes": {"low": "1.0e2", "high": 10.0, "n": 3}}, "study.step_sizes.low", "YAML 1.1 reads 1.0e2"),
+        ({"optimizers": ["adamw"]}, "study.optimizers[0]", "did you mean 'adam'"),
+        ({"n_episodes": 1}, "study.n_episodes", "integer >= 2"),
+        ({"max_iteration": 5}, "study.max_iteration", "did you mean 'max_iterations'"),
+        ({"baseline": "yes"}, "study.baseline", "true or false"),
+    ],
+)
+def test_bad_spec_exits_2_before_writing_anything(tmp_path, capsys, change, key, fragment):
+    spec = json.loads(json.dumps(SPEC))
+    spec["study"].update(change)
+    out = tmp_path / "out"
+    for extra in (["--dry-run"], []):
+        assert main(["sweep", "run", str(_write(tmp_path, spec)), "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err
+        assert f"key {key!r}" in err and fragment in err
+        assert not out.exists()
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(_write(tmp_path, SPEC)), "--out", str(out), "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "2 panels x 6 agents = 12 agents" in text and "reinforce-softmax-mlp-adam" in text and "finished: 0 of 2" in text
+    assert not out.exists()
+
+
+def test_run_resume_rerun_on_change_and_report(tmp_path, capsys):
+    out = tmp_path / "out"
+    spec_path = _write(tmp_path, SPEC)
+    assert main(["sweep", "run", str(spec_path), "--out", str(out), "--workers", "2"]) == 0
+    agents, curves, panels = load_panels(out)
+    assert sorted(panels["panel"]) == ["reinforce-softmax-linear-adam", "reinforce-softmax-mlp-adam"]
+    assert len(agents) == 12 and set(curves["iteration"]) <= {1, 2, 3}
+    assert (out / "report.md").is_file() and (out / "report.html").is_file() and (out / "figures" / "iterations.png").is_file()
+    spec = load_batched_spec(spec_path)
+    assert np.array_equal(agents.loc[agents["panel"] == panels["panel"][0], "step_size"], spec.step_sizes)
+    stamp = {p: (out / "panels" / p / "panel.json").stat().st_mtime_ns for p in panels["panel"]}
+    capsys.readouterr()
+    # resume: nothing to do; a half-written panel from an interrupted run is ignored
+    (out / "panels" / ".reinforce-softmax-mlp-adam.tmp-1").mkdir()
+    assert main(["sweep", "run", str(spec_path), "--out", str(out), "--no-report"]) == 0
+    assert "2 panels finished before, 0 to run" in capsys.readouterr().out
+    assert stamp == {p: (out / "panels" / p / "panel.json").stat().st_mtime_ns for p in panels["panel"]}
+    # a changed setting reruns the panels it changes
+    changed = json.loads(json.dumps(SPEC))
+    changed["study"]["threshold"] = 4.0
+    assert main(["sweep", "run", str(_write(tmp_path, changed, "changed.yml")), "--out", str(out), "--no-report"]) == 0
+    assert "0 panels finished before, 2 to run" in capsys.readouterr().out
+    # sweep report dispatches on the folder's kind
+    (out / "report.md").unlink()
+    assert main(["sweep", "report", str(out)]) == 0
+    assert "The optimum per panel" in (out / "report.md").read_text()
+
+
+def test_log_uniform_draws_keep_their_prefix_and_range():
+    short, long = log_uniform(1e-8, 1e4, 10, 3), log_uniform(1e-8, 1e4, 800, 3)
+    assert long[:10] == short
+    assert min(long) >= 1e-8 and max(long) <= 1e4
+    logs = np.log10(long)
+    assert abs(np.mean(logs) - (-2.0)) < 0.5 and np.std(logs) > 3  # spread over the 12 decades
+
+
+def test_curve_iterations_are_log_spaced_with_both_ends():
+    points = curve_iterations(2000)
+    assert points[0] == 1 and points[-1] == 2000 and 80 <= len(points) <= 120
+    assert np.all(np.diff(points) > 0)
+
+
+def test_optimum_table_by_hand():
+    # 20 agents, windows of 5: successes fast around agents 10-14, slow below, none above (a cliff)
+    step_sizes = np.geomspace(1e-4, 1e1, 20)
+    success = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    iterations = np.array([50] * 5 + [30, 30, 30, 30, 30] + [5, 4, 3, 4, 5] + [50] * 5)
+    agents = pd.DataFrame(
+        {
+            "panel": "p",
+            "agent": np.arange(20),
+            "step_size": step_sizes,
+            "success": success,
+            "diverged": np.arange(20) >= 18,
+            "iterations": iterations,
+            "frozen_at": np.where(np.arange(20) == 16, 7, 0),
+        }
+    )
+    row = optimum_table(agents).iloc[0]
+    assert row["optimal_median_iterations"] == 4
+    assert row["optimal_step_size"] == pytest.approx(step_sizes[12])
+    assert (row["success_at_optimum"], row["success_below"], row["success_above"]) == (1.0, 1.0, 0.0)
+    assert (row["diverged"], row["frozen"], row["agents"]) == (2, 1, 20)
