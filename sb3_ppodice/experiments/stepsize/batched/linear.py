@@ -13,7 +13,14 @@ from dataclasses import dataclass
 import torch as th
 from torch.nn import functional as F
 
-from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy, categorical_draw, softmax, squashed_log_prob
+from sb3_ppodice.experiments.stepsize.batched.policies import (
+    Params,
+    Policy,
+    categorical_draw,
+    log_softmax_at,
+    softmax,
+    squashed_log_prob,
+)
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns
 from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
 
@@ -150,5 +157,5 @@ def log_prob_steps(policy: Policy, params: Params, steps: Steps) -> th.Tensor:
     """:return: ``log pi(a | s)`` of each step under ``params`` (for tests and diagnostics), ``(S,)``"""
     out = linear_output(policy, params, "pi_", steps.agent, steps.tiles)
     if policy.discrete:
-        return th.log_softmax(out, dim=-1).gather(-1, steps.taken[:, None]).squeeze(-1)
+        return log_softmax_at(out, steps.taken)
     return squashed_log_prob(out, params["log_std"][steps.agent], steps.taken)

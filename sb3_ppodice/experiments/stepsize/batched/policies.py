@@ -19,7 +19,17 @@ from torch.nn import functional as F
 from sb3_ppodice.common.distributions import categorical_entropy, discretized_gaussian_entropy
 from sb3_ppodice.experiments.stepsize.batched.world import TileCoder
 
-__all__ = ["APPROXIMATORS", "HIDDEN", "POLICIES", "Params", "Policy", "categorical_draw", "softmax", "squashed_log_prob"]
+__all__ = [
+    "APPROXIMATORS",
+    "HIDDEN",
+    "POLICIES",
+    "Params",
+    "Policy",
+    "categorical_draw",
+    "log_softmax_at",
+    "softmax",
+    "squashed_log_prob",
+]
 
 Params = dict[str, th.Tensor]
 
@@ -37,6 +47,13 @@ def softmax(logits: th.Tensor) -> th.Tensor:
     """Softmax over the last axis (``torch.softmax`` is several times slower on a last axis of 9)."""
     exp = (logits - logits.amax(dim=-1, keepdim=True)).exp_()
     return exp.div_(exp.sum(dim=-1, keepdim=True))
+
+
+def log_softmax_at(logits: th.Tensor, index: th.Tensor) -> th.Tensor:
+    """``log_softmax(logits)[index]`` over the last axis, differentiable, without ``torch.log_softmax`` (slow on 9)."""
+    top = logits.amax(dim=-1, keepdim=True).detach()
+    log_norm = (logits - top).exp().sum(dim=-1).log() + top.squeeze(-1)
+    return logits.gather(-1, index.unsqueeze(-1)).squeeze(-1) - log_norm
 
 
 def categorical_draw(probs: th.Tensor, uniform: th.Tensor) -> th.Tensor:
@@ -195,7 +212,7 @@ class Policy:
         """
         out = self.head(params, inputs)
         if self.discrete:
-            return th.log_softmax(out, dim=-1).gather(-1, taken.unsqueeze(-1)).squeeze(-1)
+            return log_softmax_at(out, taken)
         return squashed_log_prob(out, params["log_std"][:, None, :], taken)
 
     def entropy(self, params: Params, observation: th.Tensor) -> th.Tensor:

@@ -3,11 +3,13 @@ The REINFORCE gradient of many agents, as :class:`sb3_ppodice.reinforce.REINFORC
 
 Per agent: ``-(1 / E) sum_episodes sum_t (G_t - b(s_t)) log pi(a_t | s_t)`` plus, with a baseline,
 ``vf_coef * mean_t (G_t - V(s_t))^2`` (one loss, one optimiser, as SB3's REINFORCE). Gradients come from autograd,
-computed over blocks of time steps: a block is evaluated only for the agents with an episode still running in it,
-and each agent's gradient is the sum of its blocks in time order. Every tensor an agent's numbers pass through has
-a shape fixed by that agent alone, so its gradient is the same bit for bit whichever agents share the batch, while
-a batch whose episodes end early costs only the blocks it uses.
+computed over blocks: each agent's steps are packed at the front of its row, the row is cut into blocks of a fixed
+number of steps, and a block is evaluated only for the agents with steps in it; an agent's gradient is the sum of its
+blocks in order. Every tensor an agent's numbers pass through has a shape fixed by that agent alone, so its gradient
+is the same bit for bit whichever agents share the batch, and padding costs at most one block per agent.
 """
+
+import math
 
 import torch as th
 
@@ -16,8 +18,30 @@ from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_car
 
 __all__ = ["BLOCK_STEPS", "reinforce_gradients"]
 
-#: Time steps per block of the gradient computation
-BLOCK_STEPS = 25
+#: Steps per block of the gradient computation
+BLOCK_STEPS = 1024
+
+
+def _compact(episodes: Episodes, returns: th.Tensor, block_steps: int) -> tuple[th.Tensor, ...]:
+    """
+    Each agent's steps moved to the front of its row, in (episode, time) order, the row padded to a multiple of
+    ``block_steps``: ``(observation, taken, target, valid, lengths)`` of shapes ``(N, W, ...)`` and ``(N,)``.
+    """
+    n_agents = episodes.valid.shape[0]
+    flat_valid = episodes.valid.reshape(n_agents, -1)
+    lengths = flat_valid.sum(dim=1)
+    width = max(1, math.ceil(int(lengths.max()) / block_steps)) * block_steps
+    agent, column = flat_valid.nonzero(as_tuple=True)
+    destination = (flat_valid.cumsum(dim=1) - 1)[agent, column]
+    taken_flat = episodes.taken.reshape(n_agents, flat_valid.shape[1], *episodes.taken.shape[3:])
+    observation = th.zeros((n_agents, width, 2), dtype=th.float32)
+    taken = th.zeros((n_agents, width, *taken_flat.shape[2:]), dtype=taken_flat.dtype)
+    target = th.zeros((n_agents, width), dtype=th.float32)
+    observation[agent, destination] = episodes.observation.reshape(n_agents, -1, 2)[agent, column]
+    taken[agent, destination] = taken_flat[agent, column]
+    target[agent, destination] = returns.reshape(n_agents, -1)[agent, column]
+    valid = th.arange(width)[None, :] < lengths[:, None]
+    return observation, taken, target, valid, lengths
 
 
 def reinforce_gradients(
@@ -26,35 +50,30 @@ def reinforce_gradients(
     """
     :param params: The parameters that collected ``episodes`` (not modified)
     :param vf_coef: Weight of the baseline's squared error (used only when ``policy.baseline``)
-    :param block_steps: Time steps per block (a divisor of nothing in particular; the result does not depend on it
-        beyond rounding)
+    :param block_steps: Steps per block (the result depends on it only through rounding)
     :return: The gradient of each agent's loss, same shapes as ``params``
     """
-    _, n_episodes, max_steps = episodes.valid.shape
-    returns = monte_carlo_returns(episodes)
-    n_steps = episodes.valid.sum(dim=(1, 2)).clamp_min(1).to(th.float32)  # per agent, for the value loss mean
+    n_episodes = episodes.valid.shape[1]
+    observation, taken, target, valid, lengths = _compact(episodes, monte_carlo_returns(episodes), block_steps)
+    n_steps = lengths.clamp_min(1).to(th.float32)  # per agent, for the value loss mean
     grads = {key: th.zeros_like(value) for key, value in params.items()}
-    for start in range(0, max_steps, block_steps):
-        stop = min(max_steps, start + block_steps)
-        rows = episodes.valid[:, :, start].any(dim=1).nonzero().squeeze(1)
+    for start in range(0, observation.shape[1], block_steps):
+        part = slice(start, start + block_steps)
+        rows = (lengths > start).nonzero().squeeze(1)
         if rows.numel() == 0:
             break
         block = {key: value[rows].detach().requires_grad_(True) for key, value in params.items()}
-        count = n_episodes * (stop - start)
-        valid = episodes.valid[rows, :, start:stop].reshape(len(rows), count)
-        inputs = policy.inputs(episodes.observation[rows, :, start:stop].reshape(len(rows), count, 2))
-        taken = episodes.taken[rows, :, start:stop]
-        taken = taken.reshape(len(rows), count, *taken.shape[3:])
-        target = returns[rows, :, start:stop].reshape(len(rows), count)
-        log_prob = policy.log_prob(block, inputs, taken)
-        advantage = target
+        inputs = policy.inputs(observation[rows, part])
+        log_prob = policy.log_prob(block, inputs, taken[rows, part])
+        mask, returns = valid[rows, part], target[rows, part]
+        advantage = returns
         loss = th.zeros(())
         if policy.baseline:
             value = policy.value(block, inputs)
-            advantage = target - value.detach()
-            squared = th.where(valid, (target - value) ** 2, 0.0)
+            advantage = returns - value.detach()
+            squared = th.where(mask, (returns - value) ** 2, 0.0)
             loss = loss + (vf_coef * squared / n_steps[rows, None]).sum()
-        loss = loss + th.where(valid, -advantage * log_prob / n_episodes, 0.0).sum()
+        loss = loss + th.where(mask, -advantage * log_prob / n_episodes, 0.0).sum()
         loss.backward()
         for key, value in block.items():
             assert value.grad is not None

@@ -30,8 +30,8 @@ EXIT_USAGE = 2
 STEPS_PER_SECOND: dict[tuple[str, str], float] = {
     ("linear", "softmax"): 1.2e6,
     ("linear", "squashed_gaussian"): 1.4e6,
-    ("mlp", "softmax"): 0.6e6,
-    ("mlp", "squashed_gaussian"): 0.6e6,
+    ("mlp", "softmax"): 0.75e6,
+    ("mlp", "squashed_gaussian"): 0.9e6,
 }
 _MAX_STEPS = 200
 
