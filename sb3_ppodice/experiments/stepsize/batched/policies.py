@@ -9,6 +9,7 @@ action head with orthogonal gain 0.01, hidden layers with gain sqrt(2), a value 
 baseline), zero biases and, for the Gaussian, a state-independent ``log_std`` starting at 0.
 """
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -76,6 +77,11 @@ def squashed_log_prob(mean: th.Tensor, log_std: th.Tensor, u: th.Tensor) -> th.T
     return (gaussian - correction).sum(dim=-1)
 
 
+@functools.lru_cache(maxsize=8)
+def _tile_coder(n_tilings: int, n_tiles: int) -> TileCoder:
+    return TileCoder(n_tilings, n_tiles)
+
+
 @dataclass(frozen=True)
 class Policy:
     """
@@ -117,7 +123,8 @@ class Policy:
 
     @property
     def tiles(self) -> TileCoder:
-        return TileCoder(self.n_tilings, self.n_tiles)
+        """The tile coder (one per ``(n_tilings, n_tiles)``, built once)"""
+        return _tile_coder(self.n_tilings, self.n_tiles)
 
     # ----------------------------------------------------------------------------------------------------------------
     # Parameters

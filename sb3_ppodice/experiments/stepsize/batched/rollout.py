@@ -66,11 +66,13 @@ def collect(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tenso
     :param noise: From :func:`draw_noise`, ``(N, E, T, noise_dim)``
     """
     n_agents, n_episodes, max_steps = noise.shape[:3]
-    observation = th.zeros((n_agents, n_episodes, max_steps, 2), dtype=th.float32)
-    taken_shape = (n_agents, n_episodes, max_steps) + (() if policy.discrete else (2,))
+    # time-major buffers: each step writes one contiguous slice
+    observation = th.zeros((max_steps, n_agents, n_episodes, 2), dtype=th.float32)
+    taken_shape = (max_steps, n_agents, n_episodes) + (() if policy.discrete else (2,))
     taken = th.zeros(taken_shape, dtype=th.int64 if policy.discrete else th.float32)
-    reward = th.zeros((n_agents, n_episodes, max_steps), dtype=th.float64)
-    valid = th.zeros((n_agents, n_episodes, max_steps), dtype=th.bool)
+    reward = th.zeros((max_steps, n_agents, n_episodes), dtype=th.float64)
+    valid = th.zeros((max_steps, n_agents, n_episodes), dtype=th.bool)
+    step_noise = noise.permute(2, 0, 1, 3).contiguous()
     far = th.zeros((n_agents, n_episodes), dtype=th.bool)
     position = world.reset((n_agents, n_episodes))
     alive = th.ones((n_agents, n_episodes), dtype=th.bool)
@@ -79,20 +81,28 @@ def collect(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tenso
         for t in range(max_steps):
             obs = position.to(th.float32)
             output = policy.output(params, policy.inputs(obs))
-            action, draw = policy.draw(params, output, noise[:, :, t])
+            action, draw = policy.draw(params, output, step_noise[t])
             if policy.discrete:
                 sure &= ((output.max(dim=-1).values == 1.0) | ~alive).all(dim=1)
             step = world.step(position, action)
-            observation[:, :, t] = obs
-            taken[:, :, t] = draw
-            reward[:, :, t] = th.where(alive, step.reward, 0.0)
-            valid[:, :, t] = alive
+            observation[t] = obs
+            taken[t] = draw
+            reward[t] = th.where(alive, step.reward, 0.0)
+            valid[t] = alive
             far |= alive & step.far
             position = th.where(alive[..., None], step.position, position)
             alive &= ~step.terminated
             if not alive.any():
                 break
-    return Episodes(observation, taken, reward, valid, far, sure if policy.discrete else th.zeros(n_agents, dtype=th.bool))
+    # back to (N, E, T) and contiguous: reductions over a strided axis may group their sums by the batch's size
+    return Episodes(
+        observation.permute(1, 2, 0, 3).contiguous(),
+        (taken.permute(1, 2, 0, 3) if taken.dim() == 4 else taken.permute(1, 2, 0)).contiguous(),
+        reward.permute(1, 2, 0).contiguous(),
+        valid.permute(1, 2, 0).contiguous(),
+        far,
+        sure if policy.discrete else th.zeros(n_agents, dtype=th.bool),
+    )
 
 
 def monte_carlo_returns(episodes: Episodes) -> th.Tensor:

@@ -28,10 +28,10 @@ EXIT_USAGE = 2
 #: Agent-steps per second of one panel on one core of the 2-core machine of BENCHMARKS.md (REINFORCE, 800 agents),
 #: by approximator and policy: the basis of the dry run's time estimate
 STEPS_PER_SECOND: dict[tuple[str, str], float] = {
-    ("linear", "softmax"): 1.2e6,
-    ("linear", "squashed_gaussian"): 1.4e6,
-    ("mlp", "softmax"): 0.75e6,
-    ("mlp", "squashed_gaussian"): 0.9e6,
+    ("linear", "softmax"): 1.9e6,
+    ("linear", "squashed_gaussian"): 2.1e6,
+    ("mlp", "softmax"): 0.85e6,
+    ("mlp", "squashed_gaussian"): 0.95e6,
 }
 _MAX_STEPS = 200
 
@@ -101,7 +101,11 @@ def run_batched(
             (out_dir / "sweep.yml").write_text(spec_text)
         spec_payload: dict[str, Any] = {"kind": KIND, **asdict(spec)}
         atomic_write_json(out_dir / "plan.json", {"sweep": spec_payload, "command": command, "created": time.time()})
-        todo = [panel for panel in spec.panels if not panel_done(out_dir, spec, panel)]
+        # cheapest first (by the measured rates), so that a sweep stopped early holds as many panels as it can
+        todo = sorted(
+            (panel for panel in spec.panels if not panel_done(out_dir, spec, panel)),
+            key=lambda panel: -STEPS_PER_SECOND[(panel.approximator, panel.policy)],
+        )
         log(f"{len(spec.panels) - len(todo)} panels finished before, {len(todo)} to run with {workers} worker(s)")
         done: list[str] = []
         if not todo:

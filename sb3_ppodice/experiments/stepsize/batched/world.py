@@ -7,7 +7,9 @@ Positions are float64 like the gym env's; the policy sees them as float32 (the g
 coding reads that float32 observation, as the wrapper does.
 """
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -93,10 +95,41 @@ class TwoGoalWorld:
         return StepResult(new, reward, terminated, far)
 
 
+def _first_at_least(function: Any, level: int) -> float:
+    """Smallest float32 ``v`` in ``[0, 1]`` with ``function(v) >= level`` (``inf`` if none), by bisection on the bits."""
+    one = int(np.float32(1.0).view(np.int32))
+    if function(np.float32(1.0)) < level:
+        return math.inf
+    low, high = 0, one  # function(bits(high)) >= level
+    if function(np.float32(0.0)) >= level:
+        return 0.0
+    while high - low > 1:
+        middle = (low + high) // 2
+        if function(np.int32(middle).view(np.float32)) >= level:
+            high = middle
+        else:
+            low = middle
+    return float(np.int32(high).view(np.float32))
+
+
+def _tile_index(width: float, offset: float, n_tiles: int) -> Any:
+    """Tile index along one dimension of one tiling: exactly ``TileCodingWrapper.active_tiles`` on ``[0, 1]``."""
+
+    def index(value: Any) -> int:
+        return min(n_tiles - 1, max(0, int(np.floor((np.float64(value) - 0.0) / width + offset))))
+
+    return index
+
+
 class TileCoder:
     """
     Batched :class:`~sb3_ppodice.common.envs.tile_coding.TileCodingWrapper` on the unit square: the indices of
     the active features (one per tiling).
+
+    Along each dimension every tiling's tile index is a step function of the float32 observation; its steps, found
+    once by bisection over float32 values with the wrapper's own float64 formula, cut ``[0, 1]`` into at most
+    ``n_tilings * (n_tiles - 1) + 1`` intervals. A position's *cell* is its pair of intervals, and a lookup table
+    gives each cell's active features: exactly the wrapper's features, at the cost of two sorted searches.
 
     :param n_tilings: Number of tilings (16)
     :param n_tiles: Tiles per dimension (4)
@@ -107,19 +140,45 @@ class TileCoder:
             raise ValueError(f"n_tilings={n_tilings} must be >= 1 and n_tiles={n_tiles} must be >= 2")
         self.n_tilings, self.n_tiles = n_tilings, n_tiles
         dims = 2
-        self.width = 1.0 / (n_tiles - 1)
+        width = 1.0 / (n_tiles - 1)  # the wrapper's (high - low) / (n_tiles - 1) on [0, 1]
         offsets = (np.arange(n_tilings)[:, None] / n_tilings) * (2 * np.arange(dims)[None, :] + 1) % 1.0
-        self._offsets = th.as_tensor(offsets, dtype=th.float64)  # (tilings, 2)
-        self._base_float = th.arange(n_tilings, dtype=th.float64) * n_tiles**dims
         self.n_features = n_tilings * n_tiles**dims
+        edges, patterns = [], []
+        for dim in range(dims):
+            steps = np.array(
+                [
+                    [_first_at_least(_tile_index(width, offsets[k, dim], n_tiles), level) for level in range(1, n_tiles)]
+                    for k in range(n_tilings)
+                ]
+            )  # (tilings, n_tiles - 1): where tiling k's index reaches each level
+            cuts = np.unique(steps[np.isfinite(steps) & (steps > 0)])
+            starts = np.concatenate([[0.0], cuts])  # each interval's smallest value
+            patterns.append((steps[None, :, :] <= starts[:, None, None]).sum(axis=2))  # (intervals, tilings)
+            edges.append(th.as_tensor(cuts, dtype=th.float32))
+        self._edges = edges
+        self._n_y = len(patterns[1])
+        base = np.arange(n_tilings) * n_tiles**dims
+        table = base[None, None, :] + patterns[0][:, None, :] + n_tiles * patterns[1][None, :, :]
+        self._table = th.as_tensor(table.reshape(-1, n_tilings), dtype=th.int64)
+        self.n_cells = len(self._table)
+
+    def cells(self, observation: th.Tensor) -> th.Tensor:
+        """
+        :param observation: float32 observations in ``[0, 1]^2`` (the gym env's), shape ``(..., 2)``
+        :return: Cell ids, int64, shape ``(...)``
+        """
+        obs = observation.to(th.float32)
+        ix = th.searchsorted(self._edges[0], obs[..., 0].contiguous(), right=True)
+        iy = th.searchsorted(self._edges[1], obs[..., 1].contiguous(), right=True)
+        return ix * self._n_y + iy
+
+    def tiles(self, cells: th.Tensor) -> th.Tensor:
+        """:return: The active feature of each tiling for each cell, int64, shape ``(*cells.shape, n_tilings)``"""
+        return self._table[cells]
 
     def active(self, observation: th.Tensor) -> th.Tensor:
         """
         :param observation: float32 observations (the gym env's), shape ``(..., 2)``
         :return: Active feature indices, int64, shape ``(..., n_tilings)``
         """
-        x = observation.to(th.float64) / self.width
-        top = float(self.n_tiles - 1)
-        ix = th.floor(x[..., 0:1] + self._offsets[:, 0]).clamp_(0.0, top)
-        iy = th.floor(x[..., 1:2] + self._offsets[:, 1]).clamp_(0.0, top)
-        return ix.add_(iy, alpha=self.n_tiles).add_(self._base_float).to(th.int64)
+        return self.tiles(self.cells(observation))
