@@ -286,3 +286,24 @@ def test_initial_entropy_is_near_uniform():
         params, _ = init_agents(policy, agent_seeds(0, 3))
         entropy = policy.entropy(params, th.tensor([[0.5, 0.1]] * 3))
         assert th.all(entropy > 0.9 * policy.max_entropy) and th.all(entropy <= policy.max_entropy + 1e-9), policy
+
+
+def test_tile_cells_match_the_wrapper_at_and_around_every_step():
+    coder = TileCoder()
+    wrapper = TileCodingWrapper(gym.make(TWO_GOAL_ID))
+    edges = np.concatenate([coder.edges[0].numpy(), coder.edges[1].numpy()]).astype(np.float32)
+    around = np.concatenate([np.nextafter(edges, np.float32(-1)), edges, np.nextafter(edges, np.float32(2))])
+    around = around[(around >= 0) & (around <= 1)]
+    rng = np.random.default_rng(0)
+    points = np.concatenate(
+        [
+            np.stack([around, rng.permutation(around)], axis=1),
+            rng.uniform(0, 1, (3000, 2)),
+            rng.integers(0, 21, (500, 2)) * 0.05,
+            [[0.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+        ]
+    ).astype(np.float32)
+    ours = np.sort(coder.active(th.as_tensor(points)).numpy(), axis=1)
+    theirs = np.sort(np.stack([wrapper.active_tiles(point) for point in points]), axis=1)
+    assert np.array_equal(ours, theirs)
+    assert coder.n_cells == 49 * 49

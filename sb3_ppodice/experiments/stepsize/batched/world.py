@@ -155,7 +155,7 @@ class TileCoder:
             starts = np.concatenate([[0.0], cuts])  # each interval's smallest value
             patterns.append((steps[None, :, :] <= starts[:, None, None]).sum(axis=2))  # (intervals, tilings)
             edges.append(th.as_tensor(cuts, dtype=th.float32))
-        self._edges = edges
+        self.edges = edges  # per dimension: where some tiling changes tile (float32, sorted)
         self._n_y = len(patterns[1])
         base = np.arange(n_tilings) * n_tiles**dims
         table = base[None, None, :] + patterns[0][:, None, :] + n_tiles * patterns[1][None, :, :]
@@ -168,8 +168,8 @@ class TileCoder:
         :return: Cell ids, int64, shape ``(...)``
         """
         obs = observation.to(th.float32)
-        ix = th.searchsorted(self._edges[0], obs[..., 0].contiguous(), right=True)
-        iy = th.searchsorted(self._edges[1], obs[..., 1].contiguous(), right=True)
+        ix = th.searchsorted(self.edges[0], obs[..., 0].contiguous(), right=True)
+        iy = th.searchsorted(self.edges[1], obs[..., 1].contiguous(), right=True)
         return ix * self._n_y + iy
 
     def tiles(self, cells: th.Tensor) -> th.Tensor:
