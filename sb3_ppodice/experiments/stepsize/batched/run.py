@@ -74,7 +74,7 @@ def _run_panel(payload: tuple[BatchedSpec, Panel, str]) -> tuple[str, float]:
 
     th.set_num_threads(1)
     spec, panel, out_dir = payload
-    result = train_panel(spec.panel_config(panel))
+    result = train_panel(spec.panel_config(panel), progress=lambda line: print(f"  {panel.name}: {line}", flush=True))
     write_panel(Path(out_dir), spec, panel, result)
     return panel.name, result.wall_s
 
