@@ -126,3 +126,5 @@ def test_optimum_table_by_hand():
     assert row["optimal_step_size"] == pytest.approx(step_sizes[12])
     assert (row["success_at_optimum"], row["success_below"], row["success_above"]) == (1.0, 1.0, 0.0)
     assert (row["diverged"], row["frozen"], row["agents"]) == (2, 1, 20)
+    # windows starting at 11, 12 keep 4 / 5 and 3 / 5 successes; the one starting at 13 has 2 / 5 < 1 / 2: the cliff
+    assert row["cliff_step_size"] == pytest.approx(step_sizes[15]) and row["success_past_cliff"] == pytest.approx(0.4)

@@ -6,7 +6,8 @@ Tables and figures of a ``stepsize_batched`` sweep, in the study's own form.
   iterations to threshold, a failure counting as never. The optimal window has the lowest score (ties: the higher
   success rate, then the lower mean iterations with a failure counted at the cap, then the smaller step size). The
   table gives its median step size, its success rate and those of the ``w`` agents just below and just above it.
-  A *cliff* is a success rate just above the optimum much lower than just below it.
+  The *cliff* is the first window above the optimum whose success rate is below half the optimum's: the table
+  gives its median step size and success rate (none when success never halves).
 * **Figures** (one panel per subplot): iterations to threshold vs step size (log-log; failures at the cap in red,
   diverged runs in grey), final return vs step size, final entropy (normalised to the uniform policy) vs step
   size, and return / entropy over iterations for five agents around the optimum.
@@ -37,6 +38,8 @@ _COLUMNS = [
     "success_at_optimum",
     "success_below",
     "success_above",
+    "cliff_step_size",
+    "success_past_cliff",
     "diverged",
     "frozen",
 ]
@@ -70,6 +73,9 @@ def optimum_table(agents: pd.DataFrame) -> pd.DataFrame:
         assert best is not None
         start = int(best[3])
         window = ordered.iloc[start : start + w]
+        success_rates = ordered["success"].astype(float).rolling(w).mean().to_numpy()[w - 1 :]  # window starting at i
+        past = [i for i in range(start + 1, len(success_rates)) if success_rates[i] < 0.5 * success_rates[start]]
+        cliff = ordered.iloc[past[0] : past[0] + w] if past and success_rates[start] > 0 else None
         below = ordered.iloc[max(0, start - w) : start]
         above = ordered.iloc[start + w : start + 2 * w]
         rows.append(
@@ -82,6 +88,8 @@ def optimum_table(agents: pd.DataFrame) -> pd.DataFrame:
                 "success_at_optimum": float(window["success"].mean()),
                 "success_below": float(below["success"].mean()) if len(below) else np.nan,
                 "success_above": float(above["success"].mean()) if len(above) else np.nan,
+                "cliff_step_size": float(cliff["step_size"].median()) if cliff is not None else np.nan,
+                "success_past_cliff": float(cliff["success"].mean()) if cliff is not None else np.nan,
                 "diverged": int(ordered["diverged"].sum()),
                 "frozen": int((ordered["frozen_at"] > 0).sum()),
             }
