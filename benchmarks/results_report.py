@@ -143,16 +143,17 @@ def curves_figure(tables: Tables, env_id: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     colors = plots.label_colors(list(LABELS))
+    finished = set(tables.runs.loc[tables.runs["status"] == "ok", "run_id"])  # never a running run's partial curves
     fig, axes = plt.subplots(1, len(PANELS), figsize=(3.0 * len(PANELS), 2.8))
     for ax, (title, key) in zip(axes, PANELS, strict=True):
         for algo, label in LABELS.items():
             if key is None:
-                frame = tables.curves[
-                    (tables.curves["env_id"] == env_id) & (tables.curves["algo"] == algo) & (tables.curves["source"] == "eval")
-                ]
+                curves = tables.curves
+                frame = curves[(curves["env_id"] == env_id) & (curves["algo"] == algo) & (curves["source"] == "eval")]
             else:
                 diag = tables.diagnostics
                 frame = diag[(diag["env_id"] == env_id) & (diag["algo"] == algo) & (diag["key"] == key)]
+            frame = frame[frame["run_id"].isin(finished)]
             if len(frame):
                 median = frame.groupby("timestep")["value"].median()
                 if key is not None:
