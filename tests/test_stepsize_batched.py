@@ -3,11 +3,14 @@ agent independence bit for bit, determinism, and the exact fast-forward of froze
 
 import itertools
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+
+from stable_baselines3.common.logger import configure
 
 from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, init_agents, lower_bound, train_panel
@@ -244,10 +247,17 @@ def _by_seed(result, config):
     return rows
 
 
-@pytest.mark.parametrize("policy", POLICIES, ids=str)
-def test_agents_are_independent_bit_for_bit(policy):
-    small = _panel(policy, "adam", [1, 4, 6])
-    large = _panel(policy, "adam", [7, 4, 0, 1, 5, 3, 6, 2])
+@pytest.mark.parametrize(
+    "policy, algorithm",
+    [(policy, "reinforce") for policy in POLICIES]
+    + [(Policy("softmax", approximator, baseline=True), "ppo") for approximator in ("linear", "mlp")],
+    ids=str,
+)
+def test_agents_are_independent_bit_for_bit(policy, algorithm):
+    small = _panel(policy, "adam", [1, 4, 6], algorithm=algorithm, max_iterations=3 if algorithm == "ppo" else 6)
+    large = _panel(
+        policy, "adam", [7, 4, 0, 1, 5, 3, 6, 2], algorithm=algorithm, max_iterations=3 if algorithm == "ppo" else 6
+    )
     a, b = _by_seed(train_panel(small), small), _by_seed(train_panel(large), large)
     for seed, (agent, curves) in a.items():
         other_agent, other_curves = b[seed]
@@ -307,3 +317,93 @@ def test_tile_cells_match_the_wrapper_at_and_around_every_step():
     theirs = np.sort(np.stack([wrapper.active_tiles(point) for point in points]), axis=1)
     assert np.array_equal(ours, theirs)
     assert coder.n_cells == 49 * 49
+
+
+def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int):
+    from stable_baselines3 import PPO
+
+    env = gym.make(TWO_GOAL_DISCRETE_ID if policy.discrete else TWO_GOAL_ID)
+    if policy.approximator == "linear":
+        env = TileCodingWrapper(env)
+        policy_kwargs: dict = {"net_arch": []}
+    else:
+        policy_kwargs = {"net_arch": [32, 32], "activation_fn": th.nn.ReLU}
+    policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer][0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # a buffer size that is no multiple of the minibatch: on purpose
+        model = PPO(
+            "MlpPolicy",
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_size=64,
+            n_epochs=10,
+            gamma=1.0,
+            gae_lambda=1.0,
+            ent_coef=0.0,
+            vf_coef=0.5,
+            max_grad_norm=0.5,
+            policy_kwargs=policy_kwargs,
+            seed=0,
+            device="cpu",
+        )
+    model.set_logger(configure(None, []))
+    return model
+
+
+@pytest.mark.parametrize(
+    "policy, optimizer, learning_rate",
+    [(Policy("softmax", "linear", baseline=True), "adam", 0.003), (Policy("softmax", "mlp", baseline=True), "sgd", 0.05)],
+    ids=str,
+)
+def test_one_ppo_iteration_equals_sb3_ppo(policy, optimizer, learning_rate):
+    """Our episodes, fed to SB3's rollout buffer with SB3's own values, log-probs and truncation bootstrap; SB3's
+    minibatch shuffles replayed; then SB3's PPO.train and our update must land on the same parameters."""
+    from sb3_ppodice.experiments.stepsize.batched.ppo import ppo_update
+    from sb3_ppodice.experiments.stepsize.batched.rollout import collect
+
+    world = TwoGoalWorld(policy.discrete)
+    n_episodes = 4
+    probe = _sb3_ppo(policy, optimizer, learning_rate, 64)
+    params = _sb3_to_batched(probe, policy)
+    generator = th.Generator().manual_seed(5)
+    noise = th.rand((1, n_episodes, world.max_steps, 1), generator=generator)
+    episodes = collect(policy, world, params, noise)
+    length = int(episodes.valid.sum())
+    model = _sb3_ppo(policy, optimizer, learning_rate, length)
+    model.policy.load_state_dict(probe.policy.state_dict())
+    buffer = model.rollout_buffer
+    coder = TileCoder()
+    with th.no_grad():
+        for e in range(n_episodes):
+            steps = int(episodes.valid[0, e].sum())
+            for t in range(steps):
+                obs = episodes.observation[0, e, t]
+                if policy.approximator == "linear":
+                    features = th.zeros(coder.n_features)
+                    features[coder.active(obs[None])[0]] = 1.0
+                    obs = features
+                obs_tensor = obs[None]
+                action = episodes.taken[0, e, t].reshape(1, 1)
+                value, log_prob, _ = model.policy.evaluate_actions(obs_tensor, action.flatten())
+                reward = float(episodes.reward[0, e, t])
+                if t == steps - 1 and not bool(episodes.terminated[0, e]):  # SB3's bootstrap at a truncation
+                    final = episodes.final_observation[0, e]
+                    if policy.approximator == "linear":
+                        features = th.zeros(coder.n_features)
+                        features[coder.active(final[None])[0]] = 1.0
+                        final = features
+                    reward += float(model.policy.predict_values(final[None])[0, 0])
+                buffer.add(obs_tensor.numpy(), action.numpy(), np.array([reward]), np.array([t == 0]), value, log_prob)
+        buffer.compute_returns_and_advantage(last_values=th.zeros(1, 1), dones=np.array([True]))
+    np.random.seed(7)
+    orders = [th.as_tensor(np.random.permutation(length))[None] for _ in range(10)]
+    np.random.seed(7)
+    model.train()
+    optim = BatchedOptimizer(optimizer, th.tensor([learning_rate], dtype=th.float64), params)
+    before = {key: value.clone() for key, value in params.items()}
+    ppo_update(policy, params, optim, episodes, [generator], orders=orders)
+    after = _sb3_to_batched(model, policy)
+    for key in params:
+        th.testing.assert_close(params[key], after[key], rtol=1e-3, atol=1e-5, msg=key)
+    assert max(float((params[key] - before[key]).abs().max()) for key in params) > 1e-3

@@ -19,13 +19,14 @@ import torch as th
 from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
 from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
+from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings, ppo_update
 from sb3_ppodice.experiments.stepsize.batched.reinforce import reinforce_gradients
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, draw_noise
 from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
 
 __all__ = ["ALGORITHMS", "PanelConfig", "PanelResult", "agent_seeds", "init_agents", "lower_bound", "train_panel"]
 
-ALGORITHMS = ("reinforce",)
+ALGORITHMS = ("reinforce", "ppo")
 #: Optimisers that leave parameters unchanged at a zero gradient (Adam's momentum does not)
 FROZEN_EXACT = ("sgd", "rmsprop")
 
@@ -37,11 +38,12 @@ class PanelConfig:
     :param optimizer: ``"sgd"``, ``"rmsprop"`` or ``"adam"``
     :param step_sizes: One step size per agent
     :param seeds: One seed per agent (parameters and episodes)
-    :param algorithm: ``"reinforce"``
+    :param algorithm: ``"reinforce"`` or ``"ppo"`` (:mod:`~.ppo`; needs a policy with a baseline, its value function)
     :param n_episodes: Episodes per iteration (``E``), >= 2
     :param threshold: Return threshold of the lower-bound rule
     :param max_iterations: Iteration cap
     :param vf_coef: Weight of the baseline's loss
+    :param ppo: PPO's settings (``algorithm="ppo"`` only)
     :param fast_forward: End a frozen agent's run at once (a deterministic softmax policy under SGD or RMSprop, whose
         every later iteration would repeat the last one exactly); False simulates those iterations too
     """
@@ -56,6 +58,7 @@ class PanelConfig:
     max_iterations: int = 2000
     vf_coef: float = 0.5
     fast_forward: bool = True
+    ppo: PPOSettings = field(default_factory=PPOSettings)
 
     def __post_init__(self) -> None:
         if len(self.step_sizes) != len(self.seeds):
@@ -64,6 +67,8 @@ class PanelConfig:
             raise ValueError(f"algorithm {self.algorithm!r} is not supported: use one of {ALGORITHMS}")
         if self.n_episodes < 2:
             raise ValueError(f"n_episodes={self.n_episodes} must be >= 2 (the lower bound needs a standard deviation)")
+        if self.algorithm == "ppo" and not self.policy.baseline:
+            raise ValueError("algorithm 'ppo' needs a value function: build the Policy with baseline=True")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations={self.max_iterations} must be >= 1")
 
@@ -110,21 +115,27 @@ def lower_bound(returns: th.Tensor) -> th.Tensor:
     return returns.mean(dim=1) - 3.0 * returns.std(dim=1, correction=1) / math.sqrt(returns.shape[1])
 
 
-def _iterate(config: PanelConfig, world: TwoGoalWorld, params: Params, noise: th.Tensor) -> tuple[Episodes, Params, th.Tensor]:
-    """:return: One iteration's episodes, each agent's gradient, and which agents acted deterministically (softmax)"""
+def _iterate(
+    config: PanelConfig, world: TwoGoalWorld, params: Params, noise: th.Tensor
+) -> tuple[Episodes, Params | None, th.Tensor]:
+    """
+    :return: One iteration's episodes, each agent's REINFORCE gradient (None for PPO, which updates after the
+        check), and which agents acted deterministically (softmax)
+    """
     policy = config.policy
-    if policy.approximator == "linear":
+    if config.algorithm == "reinforce" and policy.approximator == "linear":
         steps = collect_steps(policy, world, params, noise)
         deterministic = steps.deterministic(noise.shape[0]) if policy.discrete else th.zeros(noise.shape[0], dtype=th.bool)
         return steps.episodes, linear_gradients(policy, params, steps, config.vf_coef), deterministic
     episodes = collect(policy, world, params, noise)
     assert episodes.deterministic is not None
-    return episodes, reinforce_gradients(policy, params, episodes, config.vf_coef), episodes.deterministic
+    grads = reinforce_gradients(policy, params, episodes, config.vf_coef) if config.algorithm == "reinforce" else None
+    return episodes, grads, episodes.deterministic
 
 
 def _subset(
-    keep: th.Tensor, ids: th.Tensor, generators: list[th.Generator], params: Params, grads: Params
-) -> tuple[th.Tensor, list[th.Generator], Params, Params]:
+    keep: th.Tensor, ids: th.Tensor, generators: list[th.Generator], params: Params, grads: Params | None
+) -> tuple[th.Tensor, list[th.Generator], Params, Params | None]:
     if keep.all():
         return ids, generators, params, grads
     rows = keep.nonzero().squeeze(1)
@@ -132,7 +143,7 @@ def _subset(
         ids[rows],
         [generators[i] for i in rows.tolist()],
         {key: value[rows] for key, value in params.items()},
-        {key: value[rows] for key, value in grads.items()},
+        None if grads is None else {key: value[rows] for key, value in grads.items()},
     )
 
 
@@ -207,10 +218,15 @@ def train_panel(config: PanelConfig, progress: Callable[[str], None] | None = No
         stay = ~leaving
         if not stay.all():
             optimizer.keep(stay.nonzero().squeeze(1))
+            if grads is None:
+                episodes = episodes.select(stay.nonzero().squeeze(1))
         ids, generators, params, grads = _subset(stay, ids, generators, params, grads)
         if len(ids) == 0:
             break
-        optimizer.step(params, grads)
+        if grads is None:
+            ppo_update(policy, params, optimizer, episodes, generators, config.ppo)
+        else:
+            optimizer.step(params, grads)
         finite = _finite(params)
         if not finite.all():
             broken = ids[~finite].numpy()

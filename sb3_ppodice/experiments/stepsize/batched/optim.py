@@ -40,6 +40,7 @@ class BatchedOptimizer:
         self.name = name
         self.step_sizes = step_sizes.to(th.float64)
         self.steps = 0
+        self.agent_steps: th.Tensor | None = None  # per-agent step counts, once agents step separately
         self.state: dict[str, dict[str, th.Tensor]] = {}
         if name in ("rmsprop", "adam"):
             self.state["sq"] = {key: th.zeros_like(value) for key, value in params.items()}
@@ -50,34 +51,83 @@ class BatchedOptimizer:
         """Keep only the agents ``rows`` (finished agents leave the batch)."""
         index = th.as_tensor(rows, dtype=th.int64)
         self.step_sizes = self.step_sizes[index]
+        if self.agent_steps is not None:
+            self.agent_steps = self.agent_steps[index]
         for buffers in self.state.values():
             for key in buffers:
                 buffers[key] = buffers[key][index]
 
     def step(self, params: Params, grads: Params) -> None:
-        """One update of every agent, in place."""
+        """One update of every agent, in place (all agents have taken the same number of steps)."""
+        if self.agent_steps is not None:
+            raise RuntimeError("this optimiser has stepped agents separately: use step_rows")
         self.steps += 1
+        self._update(params, grads, self.state, self.step_sizes, self.steps)
+
+    def step_rows(self, params: Params, grads: Params, rows: th.Tensor | slice) -> None:
+        """
+        One update of the agents ``rows`` only (PPO's minibatches: agents with fewer steps have fewer minibatches),
+        each with its own step count.
+
+        :param rows: Agent indices, or a slice (then the update works on views, without copies)
+        :param grads: Gradients of the agents ``rows``, ``(n_rows, ...)``
+        """
+        n_agents = len(self.step_sizes)
+        if self.agent_steps is None:
+            self.agent_steps = th.full((n_agents,), self.steps, dtype=th.int64)
+        self.agent_steps[rows] += 1
+        views = isinstance(rows, slice)
+        sub = {key: value[rows] for key, value in params.items()}
+        state = {name: {k: v[rows] for k, v in b.items()} for name, b in self.state.items()}
+        self._update(sub, grads, state, self.step_sizes[rows], self.agent_steps[rows])
+        if not views:
+            assert isinstance(rows, th.Tensor)
+            for key, value in sub.items():
+                params[key].index_copy_(0, rows, value)
+            for name, buffers in state.items():
+                for key, value in buffers.items():
+                    self.state[name][key].index_copy_(0, rows, value)
+
+    def permute(self, order: th.Tensor) -> None:
+        """Reorder the agents: agent ``i`` becomes agent ``order[i]``'s state."""
+        self.keep(order)
+
+    def _update(
+        self,
+        params: Params,
+        grads: Params,
+        state: dict[str, dict[str, th.Tensor]],
+        step_sizes: th.Tensor,
+        steps: int | th.Tensor,
+    ) -> None:
         if self.name == "sgd":
-            rate = self.step_sizes.to(th.float32)
+            rate = step_sizes.to(th.float32)
             for key, param in params.items():
                 param.sub_(_per_agent(rate, param) * grads[key])
             return
         if self.name == "rmsprop":
             alpha, eps = OPTIMIZERS["rmsprop"][1]["alpha"], OPTIMIZERS["rmsprop"][1]["eps"]
-            rate = self.step_sizes.to(th.float32)
+            rate = step_sizes.to(th.float32)
             for key, param in params.items():
-                square = self.state["sq"][key]
+                square = state["sq"][key]
                 square.mul_(alpha).addcmul_(grads[key], grads[key], value=1 - alpha)
                 param.sub_(_per_agent(rate, param) * (grads[key] / square.sqrt().add_(eps)))
             return
         beta1, beta2 = _BETAS
         eps = OPTIMIZERS["adam"][1]["eps"]
-        correction1 = 1 - beta1**self.steps
-        correction2_sqrt = (1 - beta2**self.steps) ** 0.5
-        rate = (self.step_sizes / correction1).to(th.float32)
+        if isinstance(steps, int):  # python floats, as torch.optim.Adam
+            correction1: float | th.Tensor = 1 - beta1**steps
+            correction2_sqrt: float | th.Tensor = (1 - beta2**steps) ** 0.5
+        else:
+            correction1 = 1 - th.pow(beta1, steps.to(th.float64))
+            correction2_sqrt = (1 - th.pow(beta2, steps.to(th.float64))).sqrt()
+        rate = (step_sizes / correction1).to(th.float32)
         for key, param in params.items():
-            average, square = self.state["avg"][key], self.state["sq"][key]
+            average, square = state["avg"][key], state["sq"][key]
             average.lerp_(grads[key], 1 - beta1)
             square.mul_(beta2).addcmul_(grads[key], grads[key], value=1 - beta2)
-            denominator = (square.sqrt() / correction2_sqrt).add_(eps)
+            if isinstance(correction2_sqrt, th.Tensor):
+                denominator = (square.sqrt() / _per_agent(correction2_sqrt.to(th.float32), square)).add_(eps)
+            else:
+                denominator = (square.sqrt() / correction2_sqrt).add_(eps)
             param.sub_(_per_agent(rate, param) * (average / denominator))

@@ -13,6 +13,7 @@ import functools
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch as th
 from torch.nn import functional as F
@@ -75,6 +76,28 @@ def squashed_log_prob(mean: th.Tensor, log_std: th.Tensor, u: th.Tensor) -> th.T
     gaussian = -0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi)
     correction = th.log(1.0 - th.tanh(u) ** 2 + _SQUASH_EPS)
     return (gaussian - correction).sum(dim=-1)
+
+
+class TileSum(th.autograd.Function):
+    """
+    ``table[rows].sum(1)``: an embedding-bag sum whose backward is a sequential ``index_add_`` in row order (torch's
+    dense embedding backward sorts the indices, and is several times slower on these small bags).
+    """
+
+    @staticmethod
+    def forward(ctx: Any, table: th.Tensor, rows: th.Tensor) -> th.Tensor:
+        ctx.save_for_backward(rows)
+        ctx.n_rows = table.shape[0]
+        return F.embedding_bag(rows, table, mode="sum")
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor, None]:
+        (rows,) = ctx.saved_tensors
+        out = grad.shape[1]
+        table_grad = th.zeros((ctx.n_rows, out), dtype=grad.dtype)
+        source = grad[:, None, :].expand(-1, rows.shape[1], out).reshape(-1, out)
+        table_grad.index_add_(0, rows.reshape(-1), source)
+        return table_grad, None
 
 
 @functools.lru_cache(maxsize=8)
@@ -173,12 +196,17 @@ class Policy:
             weight = params[f"{prefix}w0"]  # (N, F, out)
             n_agents, n_features, out = weight.shape
             offset = (th.arange(n_agents) * n_features).view(n_agents, 1, 1)
-            gathered = F.embedding(inputs + offset, weight.reshape(n_agents * n_features, out))  # (N, B, tilings, out)
-            return gathered.sum(dim=-2) + params[f"{prefix}b0"][:, None, :]
+            rows = (inputs + offset).reshape(-1, inputs.shape[-1])
+            summed = TileSum.apply(weight.reshape(n_agents * n_features, out), rows)
+            return summed.view(*inputs.shape[:-1], out) + params[f"{prefix}b0"][:, None, :]
         x = inputs
         n_layers = len(HIDDEN) + 1
         for index in range(n_layers):
-            x = th.baddbmm(params[f"{prefix}b{index}"][:, None, :], x, params[f"{prefix}w{index}"])
+            weight, bias = params[f"{prefix}w{index}"], params[f"{prefix}b{index}"]
+            if weight.shape[-1] == 1:  # the value head: a batched matrix-vector product is not batch-size invariant
+                x = (x * weight[:, None, :, 0]).sum(dim=-1, keepdim=True) + bias[:, None, :]
+            else:
+                x = th.baddbmm(bias[:, None, :], x, weight)
             if index < n_layers - 1:
                 x = th.relu(x)
         return x

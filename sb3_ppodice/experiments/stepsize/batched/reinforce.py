@@ -16,13 +16,13 @@ import torch as th
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns
 
-__all__ = ["BLOCK_STEPS", "reinforce_gradients"]
+__all__ = ["BLOCK_STEPS", "pack", "reinforce_gradients"]
 
 #: Steps per block of the gradient computation
 BLOCK_STEPS = 1024
 
 
-def _compact(episodes: Episodes, returns: th.Tensor, block_steps: int) -> tuple[th.Tensor, ...]:
+def pack(episodes: Episodes, returns: th.Tensor, block_steps: int) -> tuple[th.Tensor, ...]:
     """
     Each agent's steps moved to the front of its row, in (episode, time) order, the row padded to a multiple of
     ``block_steps``: ``(observation, taken, target, valid, lengths)`` of shapes ``(N, W, ...)`` and ``(N,)``.
@@ -54,7 +54,7 @@ def reinforce_gradients(
     :return: The gradient of each agent's loss, same shapes as ``params``
     """
     n_episodes = episodes.valid.shape[1]
-    observation, taken, target, valid, lengths = _compact(episodes, monte_carlo_returns(episodes), block_steps)
+    observation, taken, target, valid, lengths = pack(episodes, monte_carlo_returns(episodes), block_steps)
     n_steps = lengths.clamp_min(1).to(th.float32)  # per agent, for the value loss mean
     grads = {key: th.zeros_like(value) for key, value in params.items()}
     for start in range(0, observation.shape[1], block_steps):

@@ -28,6 +28,8 @@ class Episodes:
     :param valid: Whether step ``t`` belongs to the episode, ``(N, E, T)`` (a prefix of each row)
     :param far: Whether the episode ended in the far goal, ``(N, E)``
     :param deterministic: Per agent, whether every step was taken with probability exactly 1 (softmax) ``(N,)``
+    :param terminated: Whether the episode ended in a goal (else it was truncated at the step limit), ``(N, E)``
+    :param final_observation: float32 observation after each episode's last step, ``(N, E, 2)``
     """
 
     observation: th.Tensor
@@ -47,6 +49,18 @@ class Episodes:
         return self.valid.sum(dim=-1)
 
     deterministic: th.Tensor | None = None
+    terminated: th.Tensor | None = None
+    final_observation: th.Tensor | None = None
+
+    def select(self, rows: th.Tensor) -> "Episodes":
+        """:return: The episodes of the agents ``rows`` only"""
+
+        def pick(value: th.Tensor | None) -> th.Tensor | None:
+            return None if value is None or value.numel() == 0 else value[rows]
+
+        fields = (self.observation, self.taken, self.reward, self.valid, self.far, self.deterministic, self.terminated)
+        picked = [pick(value) for value in (*fields, self.final_observation)]
+        return Episodes(*picked)  # type: ignore[arg-type]
 
 
 def draw_noise(policy: Policy, generators: Sequence[th.Generator], n_episodes: int, max_steps: int) -> th.Tensor:
@@ -74,6 +88,7 @@ def collect(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tenso
     valid = th.zeros((max_steps, n_agents, n_episodes), dtype=th.bool)
     step_noise = noise.permute(2, 0, 1, 3).contiguous()
     far = th.zeros((n_agents, n_episodes), dtype=th.bool)
+    ended = th.zeros((n_agents, n_episodes), dtype=th.bool)
     position = world.reset((n_agents, n_episodes))
     alive = th.ones((n_agents, n_episodes), dtype=th.bool)
     sure = th.ones(n_agents, dtype=th.bool)
@@ -90,6 +105,7 @@ def collect(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tenso
             reward[t] = th.where(alive, step.reward, 0.0)
             valid[t] = alive
             far |= alive & step.far
+            ended |= alive & step.terminated
             position = th.where(alive[..., None], step.position, position)
             alive &= ~step.terminated
             if not alive.any():
@@ -102,6 +118,8 @@ def collect(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tenso
         valid.permute(1, 2, 0).contiguous(),
         far,
         sure if policy.discrete else th.zeros(n_agents, dtype=th.bool),
+        ended,
+        position.to(th.float32),
     )
 
 

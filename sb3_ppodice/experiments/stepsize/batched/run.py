@@ -6,9 +6,11 @@ and ``sb3-ppodice sweep report DIR`` a folder of this kind to :func:`report_comm
 
 import argparse
 import multiprocessing
+import os
 import shlex
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict
@@ -27,11 +29,15 @@ __all__ = ["STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "r
 EXIT_USAGE = 2
 #: Agent-steps per second of one panel on one core of the 2-core machine of BENCHMARKS.md (REINFORCE, 800 agents),
 #: by approximator and policy: the basis of the dry run's time estimate
-STEPS_PER_SECOND: dict[tuple[str, str], float] = {
-    ("linear", "softmax"): 1.9e6,
-    ("linear", "squashed_gaussian"): 2.1e6,
-    ("mlp", "softmax"): 0.85e6,
-    ("mlp", "squashed_gaussian"): 0.95e6,
+STEPS_PER_SECOND: dict[tuple[str, str, str], float] = {
+    ("reinforce", "linear", "softmax"): 1.9e6,
+    ("reinforce", "linear", "squashed_gaussian"): 2.1e6,
+    ("reinforce", "mlp", "softmax"): 0.85e6,
+    ("reinforce", "mlp", "squashed_gaussian"): 0.95e6,
+    ("ppo", "linear", "softmax"): 4e4,
+    ("ppo", "linear", "squashed_gaussian"): 4e4,
+    ("ppo", "mlp", "softmax"): 4e4,
+    ("ppo", "mlp", "squashed_gaussian"): 4e4,
 }
 _MAX_STEPS = 200
 
@@ -58,7 +64,7 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     ]
     total = 0.0
     for panel in panels:
-        seconds = cap_steps / STEPS_PER_SECOND[(panel.approximator, panel.policy)]
+        seconds = cap_steps / STEPS_PER_SECOND[(panel.algorithm, panel.approximator, panel.policy)]
         if panel not in done:
             total += seconds
         lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{'  (finished)' if panel in done else ''}")
@@ -79,8 +85,16 @@ def _run_panel(payload: tuple[BatchedSpec, Panel, str]) -> tuple[str, float]:
     return panel.name, result.wall_s
 
 
-def _ignore_sigint() -> None:
+def _init_worker(parent: int) -> None:
+    """Pool workers ignore Ctrl-C (the parent stops them) and exit when the parent is gone, even if it was killed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(2.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def run_batched(
@@ -104,14 +118,15 @@ def run_batched(
         # cheapest first (by the measured rates), so that a sweep stopped early holds as many panels as it can
         todo = sorted(
             (panel for panel in spec.panels if not panel_done(out_dir, spec, panel)),
-            key=lambda panel: -STEPS_PER_SECOND[(panel.approximator, panel.policy)],
+            key=lambda panel: -STEPS_PER_SECOND[(panel.algorithm, panel.approximator, panel.policy)],
         )
         log(f"{len(spec.panels) - len(todo)} panels finished before, {len(todo)} to run with {workers} worker(s)")
         done: list[str] = []
         if not todo:
             return done
         context = multiprocessing.get_context("spawn")
-        with context.Pool(min(workers, len(todo)), initializer=_ignore_sigint, maxtasksperchild=1) as pool:
+        pool_size = min(workers, len(todo))
+        with context.Pool(pool_size, initializer=_init_worker, initargs=(os.getpid(),), maxtasksperchild=1) as pool:
             started = time.perf_counter()
             for name, wall in pool.imap_unordered(_run_panel, [(spec, panel, str(out_dir)) for panel in todo]):
                 done.append(name)

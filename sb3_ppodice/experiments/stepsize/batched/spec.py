@@ -47,7 +47,8 @@ ENGINE_VERSION = 1
 TOP_KEYS = ("name", "kind", "description", "study")
 #: The keys of the ``study`` block and what each allows
 STUDY_KEYS: dict[str, str] = {
-    "algorithms": f"non-empty list of {list(ALGORITHMS)}; default [reinforce]",
+    "algorithms": f"non-empty list of {list(ALGORITHMS)}; default [reinforce] (ppo: softmax or Gaussian, 10 epochs of"
+    " minibatches of 64, clip 0.2, GAE lambda 1)",
     "policies": f"non-empty list of {list(POLICIES)}; default both",
     "approximators": f"non-empty list of {list(APPROXIMATORS)}; default both",
     "optimizers": f"non-empty list of {list(OPTIMIZERS)}; default all three",
@@ -56,7 +57,8 @@ STUDY_KEYS: dict[str, str] = {
     "n_episodes": "episodes per iteration, an integer >= 2; default 50",
     "threshold": "return threshold of the rule mean - 3 sd / sqrt(n_episodes) >= threshold; default 5.0",
     "max_iterations": "iteration cap, a positive integer; default 2000",
-    "baseline": "true or false: a learned state-value baseline (same approximator); default false",
+    "baseline": "true or false: a learned state-value baseline for REINFORCE (same approximator); default false"
+    " (PPO always learns its value function)",
 }
 
 
@@ -174,7 +176,7 @@ class BatchedSpec:
     def panel_config(self, panel: Panel) -> PanelConfig:
         """:return: The engine's configuration of ``panel``"""
         return PanelConfig(
-            Policy(panel.policy, panel.approximator, baseline=self.baseline),
+            Policy(panel.policy, panel.approximator, baseline=self.baseline or panel.algorithm == "ppo"),
             panel.optimizer,
             self.step_sizes,
             self.seeds,
@@ -229,7 +231,7 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
     return BatchedSpec(
         name=name,
         description=str(data.get("description", "")),
-        algorithms=_names(study.get("algorithms", list(ALGORITHMS)), "study.algorithms", ALGORITHMS, source),
+        algorithms=_names(study.get("algorithms", ["reinforce"]), "study.algorithms", ALGORITHMS, source),
         policies=_names(study.get("policies", list(POLICIES)), "study.policies", POLICIES, source),
         approximators=_names(study.get("approximators", list(APPROXIMATORS)), "study.approximators", APPROXIMATORS, source),
         optimizers=_names(study.get("optimizers", list(OPTIMIZERS)), "study.optimizers", tuple(OPTIMIZERS), source),

@@ -1,0 +1,143 @@
+"""
+PPO on the batched engine, as SB3's ``PPO.train`` updates one agent: the study's settings are ``E`` whole episodes
+per iteration, GAE with ``lambda = 1`` and ``gamma = 1`` (advantage = Monte-Carlo return - V, bootstrapped with V
+at a time-limit truncation, as SB3's rollout collection does), 10 epochs of minibatches of 64 steps, clip 0.2,
+advantages normalised per minibatch, value loss weight 0.5, gradient norm clipped at 0.5, no entropy bonus.
+
+Each agent shuffles its own steps every epoch with its own generator and has ``ceil(L / 64)`` minibatches (the
+last one partial, as SB3's buffer yields it); minibatch ``j`` updates only the agents that have it, so each agent's
+optimiser counts its own steps. Every tensor an agent's numbers pass through has a shape fixed by that agent
+alone, as in :mod:`~.reinforce`.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch as th
+
+from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
+from sb3_ppodice.experiments.stepsize.batched.reinforce import pack
+from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns
+
+__all__ = ["PPOSettings", "ppo_update"]
+
+_EVAL_BLOCK = 1024  # steps per block of the no-grad pass that records old log-probabilities and values
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """SB3's PPO arguments the update uses (defaults: the study's, which are SB3's but for ``n_epochs``)."""
+
+    n_epochs: int = 10
+    batch_size: int = 64
+    clip_range: float = 0.2
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    normalize_advantage: bool = True
+
+
+def _targets(policy: Policy, params: Params, episodes: Episodes) -> th.Tensor:
+    """``G_t`` (gamma = 1) plus, for episodes cut by the step limit, ``V`` of the observation after their last step"""
+    returns = monte_carlo_returns(episodes)
+    assert episodes.terminated is not None and episodes.final_observation is not None
+    truncated = episodes.valid[..., -1] & ~episodes.terminated
+    if truncated.any():
+        with th.no_grad():
+            bootstrap = policy.value(params, policy.inputs(episodes.final_observation))
+        returns = returns + th.where(truncated[..., None] & episodes.valid, bootstrap[..., None], 0.0)
+    return returns
+
+
+def _take(values: th.Tensor, flat: th.Tensor, shape: tuple[int, int]) -> th.Tensor:
+    """The minibatch's entries (flat indices into the first two axes) of an ``(N, W, ...)`` array, shaped ``shape``"""
+    return values.reshape(-1, *values.shape[2:]).index_select(0, flat).view(*shape, *values.shape[2:])
+
+
+def _in_blocks(n_columns: int, block: int) -> list[slice]:
+    return [slice(start, start + block) for start in range(0, n_columns, block)]
+
+
+def ppo_update(
+    policy: Policy,
+    params: Params,
+    optimizer: BatchedOptimizer,
+    episodes: Episodes,
+    generators: Sequence[th.Generator],
+    settings: PPOSettings | None = None,
+    orders: Sequence[th.Tensor] | None = None,
+) -> None:
+    """
+    Update every agent's parameters in place from its episodes.
+
+    :param generators: Each agent's generator (draws the epoch shuffles)
+    :param orders: For tests: the shuffles to use instead, one ``(N, L_max)`` tensor per epoch
+    """
+    settings = settings or PPOSettings()
+    if not policy.baseline:
+        raise ValueError("PPO needs a value function: build the Policy with baseline=True")
+    batch = settings.batch_size
+    # rows padded to a multiple of the evaluation block, so that every block has the same shape whatever the batch
+    observation, taken, target, _, lengths = pack(episodes, _targets(policy, params, episodes), _EVAL_BLOCK)
+    # agents by decreasing number of steps, so that the agents having minibatch j are a prefix (views, no copies)
+    by_length = th.argsort(lengths, descending=True, stable=True)
+    restore = th.argsort(by_length)
+    observation, taken, target, lengths = observation[by_length], taken[by_length], target[by_length], lengths[by_length]
+    work = {key: value[by_length] for key, value in params.items()}
+    optimizer.permute(by_length)
+    ordered_generators = [generators[i] for i in by_length.tolist()]
+    n_agents, width = observation.shape[:2]
+    old_log_prob = th.empty((n_agents, width))
+    old_value = th.empty((n_agents, width))
+    with th.no_grad():
+        for part in _in_blocks(width, _EVAL_BLOCK):
+            inputs = policy.inputs(observation[:, part])
+            old_log_prob[:, part] = policy.log_prob(work, inputs, taken[:, part])
+            old_value[:, part] = policy.value(work, inputs)
+    advantage = target - old_value
+    positions = th.arange(batch)
+    for epoch in range(settings.n_epochs):
+        order = th.zeros((n_agents, width), dtype=th.int64)
+        for slot, agent in enumerate(by_length.tolist()):
+            length = int(lengths[slot])
+            if orders is not None:
+                order[slot, :length] = orders[epoch][agent, :length]
+            else:
+                order[slot, :length] = th.randperm(length, generator=ordered_generators[slot])
+        for start in range(0, width, batch):
+            count_rows = int((lengths > start).sum())
+            if count_rows == 0:
+                break
+            rows = slice(0, count_rows)
+            flat = (th.arange(count_rows)[:, None] * width + order[rows, start : start + batch]).reshape(-1)
+            mask = (start + positions)[None, :] < lengths[rows, None]
+            count = mask.sum(dim=1).to(th.float32)
+            shape = (count_rows, batch)
+
+            leaf = {key: value[rows].detach().requires_grad_(True) for key, value in work.items()}
+            inputs = policy.inputs(_take(observation, flat, shape))
+            log_prob = policy.log_prob(leaf, inputs, _take(taken, flat, shape))
+            value = policy.value(leaf, inputs)
+            adv = _take(advantage, flat, shape)
+            if settings.normalize_advantage:
+                mean = th.where(mask, adv, 0.0).sum(dim=1, keepdim=True) / count[:, None]
+                spread = th.where(mask, (adv - mean) ** 2, 0.0).sum(dim=1, keepdim=True) / (count[:, None] - 1).clamp_min(1)
+                normalised = (adv - mean) / (spread.sqrt() + 1e-8)
+                adv = th.where((count > 1)[:, None], normalised, adv)
+            ratio = th.exp(log_prob - _take(old_log_prob, flat, shape))
+            clipped = th.clamp(ratio, 1 - settings.clip_range, 1 + settings.clip_range)
+            surrogate = th.min(adv * ratio, adv * clipped)
+            policy_loss = -th.where(mask, surrogate, 0.0).sum(dim=1) / count
+            value_loss = th.where(mask, (_take(target, flat, shape) - value) ** 2, 0.0).sum(dim=1) / count
+            (policy_loss + settings.vf_coef * value_loss).sum().backward()
+            grads = {key: tensor.grad for key, tensor in leaf.items()}
+            squares = th.zeros(count_rows)
+            for g in grads.values():  # one parameter at a time: an elementwise sum, in a fixed order
+                if g is not None:
+                    squares = squares + g.flatten(1).pow(2).sum(dim=1)
+            scale = (settings.max_grad_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
+            clipped_grads = {key: g * scale.view(-1, *([1] * (g.dim() - 1))) for key, g in grads.items() if g is not None}
+            optimizer.step_rows(work, clipped_grads, rows)
+    optimizer.permute(restore)
+    for key, value in work.items():
+        params[key].copy_(value[restore])
