@@ -80,15 +80,15 @@ def squashed_log_prob(mean: th.Tensor, log_std: th.Tensor, u: th.Tensor) -> th.T
 
 class TileSum(th.autograd.Function):
     """
-    ``table[rows].sum(1)``: an embedding-bag sum whose backward is a sequential ``index_add_`` in row order (torch's
-    dense embedding backward sorts the indices, and is several times slower on these small bags).
+    ``table[rows].sum(1)`` with a backward that is a sequential ``index_add_`` in row order (torch's dense embedding
+    backward sorts the indices, and is several times slower on these small bags).
     """
 
     @staticmethod
     def forward(ctx: Any, table: th.Tensor, rows: th.Tensor) -> th.Tensor:
         ctx.save_for_backward(rows)
         ctx.n_rows = table.shape[0]
-        return F.embedding_bag(rows, table, mode="sum")
+        return F.embedding(rows, table).sum(dim=1)  # the gather-then-sum the engine has always used (same rounding)
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor, None]:
