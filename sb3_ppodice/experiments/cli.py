@@ -10,7 +10,6 @@ functions, so later commands (e.g. ``evaluate``) plug into :func:`build_parser` 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import shlex
 import sys
@@ -21,6 +20,7 @@ from typing import Any
 import yaml
 
 from sb3_ppodice.evaluate import add_evaluate_command
+from sb3_ppodice.experiments import kinds
 
 __all__ = ["COMMANDS", "add_sweep_commands", "build_parser", "main"]
 
@@ -37,16 +37,6 @@ def _positive_int(text: str) -> int:
     return value
 
 
-#: Spec kinds with their own engine (a module with ``run_command(args)`` and ``report_command(folder)``); the other
-#: kinds (``sweep``, ``stepsize_study``) run one SB3 process per run through :mod:`sb3_ppodice.experiments.runner`.
-ENGINES: dict[str, str] = {"stepsize_batched": "sb3_ppodice.experiments.stepsize.batched.run"}
-
-
-def _engine(kind: Any) -> Any:
-    """:return: The engine module of a spec kind, or None for the per-run harness"""
-    return importlib.import_module(ENGINES[kind]) if isinstance(kind, str) and kind in ENGINES else None
-
-
 def _spec_kind(path: str) -> Any:
     """The ``kind`` of a spec file, or None (unreadable files are left to the harness's own error messages)."""
     try:
@@ -57,7 +47,7 @@ def _spec_kind(path: str) -> Any:
 
 
 def _sweep_run(args: argparse.Namespace) -> int:
-    engine = _engine(_spec_kind(args.spec))
+    engine = kinds.engine(_spec_kind(args.spec))
     if engine is not None:
         return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner
@@ -138,7 +128,7 @@ def _sweep_report(args: argparse.Namespace) -> int:
     from sb3_ppodice.experiments.train import read_json
 
     folder = Path(args.dir)
-    engine = _engine(((read_json(folder / "plan.json") or {}).get("sweep") or {}).get("kind"))
+    engine = kinds.engine(((read_json(folder / "plan.json") or {}).get("sweep") or {}).get("kind"))
     if engine is not None:
         return int(engine.report_command(folder))
     try:

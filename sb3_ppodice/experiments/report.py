@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_ppodice.experiments import analysis, plots, stats
+from sb3_ppodice.experiments import analysis, kinds, plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect, save_tables
 
 __all__ = ["Document", "ReportFiles", "build_report", "markdown_table"]
@@ -440,11 +440,10 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
         f"({', '.join(sorted({path.suffix for path in table_files.values()}))})."
     )
     study_figures: list[Path] = []
-    is_study = settings.get("kind") == "stepsize_study"
-    if is_study:  # the study's section first; its many configurations get no generic per-configuration figures
-        from sb3_ppodice.experiments.study import add_report_section
-
-        study_figures, study_files = add_report_section(doc, tables, out_dir)
+    plugin = kinds.study(settings.get("kind"))
+    is_study = plugin is not None
+    if plugin is not None:  # the study's section first; its many configurations get no generic per-configuration figures
+        study_figures, study_files = plugin.add_report_section(doc, tables, out_dir)
         table_files.update(study_files)
     doc.heading("Answers")
     for line in analysis.answers(ranking, comparisons) if len(ranking) else ["No finished runs yet."]:

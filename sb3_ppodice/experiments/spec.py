@@ -28,7 +28,7 @@ from typing import Any
 
 import yaml
 
-from sb3_ppodice.experiments import integration
+from sb3_ppodice.experiments import integration, kinds
 from sb3_ppodice.experiments.stats import smallest_p_value
 
 __all__ = [
@@ -60,7 +60,7 @@ _TOP_LEVEL_KEYS = {
     "study": "for kind stepsize_study: step_sizes, seed, optimizers, parameterisations, envs, threshold, ...",
 }
 #: Spec kinds: a plain grid sweep, or the step-size study (:mod:`sb3_ppodice.experiments.study`).
-KINDS = ("sweep", "stepsize_study")
+KINDS = ("sweep", *kinds.STUDY_KINDS)
 _ALGO_KEYS = {
     "class": "dotted name of a BaseAlgorithm subclass (package.module:Class or package.module.Class)",
     "hyperparams_file": "path of a zoo-format YAML file (default: the shipped file)",
@@ -407,10 +407,9 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
         raise SpecError("diagnostics", f"{diagnostics!r} is not true/false", source)
 
     algorithms = _parse_algorithms(spec["algorithms"], source)
-    if kind == "stepsize_study":
-        from sb3_ppodice.experiments.study import check_study_algorithms
-
-        check_study_algorithms(algorithms, source)
+    plugin = kinds.study(kind)
+    if plugin is not None:
+        plugin.check_study_algorithms(algorithms, source)
 
     thresholds = _mapping(spec.get("thresholds") or {}, "thresholds", source)
     _check_keys(thresholds, envs, "thresholds.", source)
@@ -469,24 +468,16 @@ def _apply_kind(spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any
     :return: ``(spec, kind, study block)``, the spec completed for a study
     """
     kind = spec.get("kind", "sweep")
+    if kind in kinds.ENGINES:
+        raise SpecError("kind", f"{kind!r} has its own engine: run the spec with `sb3-ppodice sweep run`", source)
     if kind not in KINDS:
-        raise SpecError("kind", f"{kind!r}; allowed: {list(KINDS)}", source)
-    if kind == "sweep":
+        raise SpecError("kind", f"{kind!r}; allowed: {[*KINDS, *kinds.ENGINES]}", source)
+    plugin = kinds.study(kind)
+    if plugin is None:
         if "study" in spec:
-            raise SpecError("study", "only allowed with kind: stepsize_study", source)
+            raise SpecError("study", f"only allowed with a study kind: {list(kinds.STUDY_KINDS)}", source)
         return spec, kind, {}
-    from sb3_ppodice.experiments.study import parse_study_block
-
-    if "study" not in spec:
-        raise SpecError("study", "missing: kind stepsize_study needs a study block", source)
-    for key, why in (("envs", "study.parameterisations and study.envs"), ("thresholds", "study.threshold")):
-        if key in spec:
-            raise SpecError(key, f"not allowed in a stepsize_study: it is derived from {why}", source)
-    if spec.get("diagnostics", True) is not True:
-        raise SpecError("diagnostics", "a stepsize_study records the entropy trace: diagnostics must be true", source)
-    study = parse_study_block(spec["study"], source)
-    envs = list(dict.fromkeys(study["envs"][name] for name in study["parameterisations"]))
-    completed = {**spec, "envs": envs, "diagnostics": True, "thresholds": {env_id: study["threshold"] for env_id in envs}}
+    completed, study = plugin.complete_spec(spec, source)
     return completed, kind, study
 
 
@@ -577,10 +568,9 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
     :return: The runs; ids are unique
     :raises SpecError: If a resolved configuration is invalid (naming the algorithm, env and key)
     """
-    if sweep.kind == "stepsize_study":
-        from sb3_ppodice.experiments.study import expand_study
-
-        return expand_study(sweep, overrides)
+    plugin = kinds.study(sweep.kind)
+    if plugin is not None:
+        return list(plugin.expand_study(sweep, overrides))
     version = integration.package_version()
     runs: list[RunSpec] = []
     for algo, entry in sweep.algorithms.items():
@@ -639,10 +629,9 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     :return: Text
     """
     lines = [f"Sweep {sweep.name!r}: {len(runs)} runs"]
-    if sweep.kind == "stepsize_study":
-        from sb3_ppodice.experiments.study import study_plan_lines
-
-        lines.extend(study_plan_lines(sweep, runs))
+    plugin = kinds.study(sweep.kind)
+    if plugin is not None:
+        lines.extend(plugin.study_plan_lines(sweep, runs))
     else:
         n_configs = {
             algo: max(1, math.prod(len(values) for values in entry["grid"].values()))

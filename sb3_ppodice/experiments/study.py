@@ -50,6 +50,7 @@ __all__ = [
     "add_report_section",
     "check_study_algorithms",
     "collect_study",
+    "complete_spec",
     "expand_study",
     "find_cliffs",
     "log_uniform_step_sizes",
@@ -144,6 +145,26 @@ def _parse_envs(data: Any, parameterisations: Sequence[str], source: str | None)
     if len(set(envs.values())) != len(envs):
         raise SpecError("study.envs", "each parameterisation needs its own env", source)
     return envs
+
+
+def complete_spec(spec: dict[str, Any], source: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    Parse a ``stepsize_study`` spec's ``study`` block and derive ``envs``, ``thresholds`` and ``diagnostics`` from it
+    (each an error if also given, naming the key).
+
+    :return: ``(the spec completed, the study block)``
+    """
+    if "study" not in spec:
+        raise SpecError("study", "missing: kind stepsize_study needs a study block", source)
+    for key, why in (("envs", "study.parameterisations and study.envs"), ("thresholds", "study.threshold")):
+        if key in spec:
+            raise SpecError(key, f"not allowed in a stepsize_study: it is derived from {why}", source)
+    if spec.get("diagnostics", True) is not True:
+        raise SpecError("diagnostics", "a stepsize_study records the entropy trace: diagnostics must be true", source)
+    study = parse_study_block(spec["study"], source)
+    envs = list(dict.fromkeys(study["envs"][name] for name in study["parameterisations"]))
+    completed = {**spec, "envs": envs, "diagnostics": True, "thresholds": {env_id: study["threshold"] for env_id in envs}}
+    return completed, study
 
 
 def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:

@@ -1,0 +1,35 @@
+"""No import cycle in sb3_ppodice (function-level imports count), and the checker finds one when there is one."""
+
+import importlib.util
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _checker():
+    spec = importlib.util.spec_from_file_location("import_cycles", REPO / "benchmarks" / "import_cycles.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_no_import_cycle_in_the_package() -> None:
+    checker = _checker()
+    edges = checker.graph()
+    assert "sb3_ppodice.experiments.spec" in edges and len(edges) > 40
+    assert checker.cycles(edges) == []
+
+
+def test_the_checker_finds_a_cycle_through_a_function_level_import(tmp_path: Path, monkeypatch) -> None:
+    checker = _checker()
+    package = tmp_path / "sb3_ppodice"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "a.py").write_text("from sb3_ppodice import b\n")
+    (package / "b.py").write_text("def f():\n    from sb3_ppodice.c import g\n")
+    (package / "c.py").write_text("import sb3_ppodice.a\n")
+    (package / "d.py").write_text("from . import a\n")
+    monkeypatch.setattr(checker, "ROOT", package)
+    assert checker.cycles(checker.graph()) == [["sb3_ppodice.a", "sb3_ppodice.b", "sb3_ppodice.c"]]
+    assert checker.main() == 1
