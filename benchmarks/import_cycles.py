@@ -1,8 +1,9 @@
 """
 Report import cycles among the modules of ``sb3_ppodice``: every ``import`` / ``from ... import`` statement counts,
 at module level or inside a function (a function-level import only postpones a cycle, it does not remove it).
+Also report private names (``_name``) imported from, or read as attributes of, another package module.
 
-    python benchmarks/import_cycles.py     # prints each cycle; exit 1 if there is one
+    python benchmarks/import_cycles.py     # prints each cycle and private import; exit 1 if there is one
 
 ``tests/test_import_cycles.py`` runs it.
 """
@@ -92,12 +93,44 @@ def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
+def private_imports() -> list[str]:
+    """``module: name`` for each private name of another package module that a module imports or reads"""
+    found = []
+    for path in sorted(ROOT.rglob("*.py")):
+        name = module_name(path)
+        tree = ast.parse(path.read_text())
+        aliases: set[str] = set()  # local names bound to package modules
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(PACKAGE):
+                for alias in node.names:
+                    if alias.name.startswith("_") and not alias.name.startswith("__"):
+                        found.append(f"{name}: from {node.module} import {alias.name}")
+                    aliases.add(alias.asname or alias.name)
+            elif isinstance(node, ast.Import):
+                aliases.update(
+                    alias.asname or alias.name.split(".")[0] for alias in node.names if alias.name.startswith(PACKAGE)
+                )
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+            ):
+                found.append(f"{name}: {node.value.id}.{node.attr}")
+    return sorted(set(found))
+
+
 def main() -> int:
     found = cycles(graph())
     for component in found:
         print("cycle:", " <-> ".join(component))
-    print(f"{len(found)} import cycle(s) in {PACKAGE}")
-    return 1 if found else 0
+    private = private_imports()
+    for line in private:
+        print("private import:", line)
+    print(f"{len(found)} import cycle(s), {len(private)} private import(s) in {PACKAGE}")
+    return 1 if found or private else 0
 
 
 if __name__ == "__main__":

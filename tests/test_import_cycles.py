@@ -21,6 +21,21 @@ def test_no_import_cycle_in_the_package() -> None:
     assert checker.cycles(edges) == []
 
 
+def test_no_private_name_crosses_modules() -> None:
+    assert _checker().private_imports() == []
+
+
+def test_the_checker_finds_private_imports(tmp_path: Path, monkeypatch) -> None:
+    checker = _checker()
+    package = tmp_path / "sb3_ppodice"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "a.py").write_text("def _helper():\n    pass\n")
+    (package / "b.py").write_text("from sb3_ppodice.a import _helper\nfrom sb3_ppodice import a\na._helper()\n")
+    monkeypatch.setattr(checker, "ROOT", package)
+    assert checker.private_imports() == ["sb3_ppodice.b: a._helper", "sb3_ppodice.b: from sb3_ppodice.a import _helper"]
+
+
 def test_the_checker_finds_a_cycle_through_a_function_level_import(tmp_path: Path, monkeypatch) -> None:
     checker = _checker()
     package = tmp_path / "sb3_ppodice"

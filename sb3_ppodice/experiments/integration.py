@@ -160,7 +160,7 @@ def registered_envs(env_id: str) -> set[str]:
 
 
 @functools.cache
-def _action_space_kind(env_id: str) -> str:
+def action_space_kind(env_id: str) -> str:
     env = gym.make(env_id)
     try:
         return type(env.action_space).__name__
@@ -177,7 +177,7 @@ def incompatibility(class_name: str, env_id: str) -> str | None:
     short = class_name.replace(":", ".").rsplit(".", 1)[-1]
     if short not in _BOX_ONLY + _DISCRETE_ONLY:
         return None
-    kind = _action_space_kind(env_id)
+    kind = action_space_kind(env_id)
     if short in _BOX_ONLY and kind != "Box":
         return f"{short} needs a continuous (Box) action space, {env_id} has {kind}"
     if short in _DISCRETE_ONLY and kind != "Discrete":

@@ -37,11 +37,18 @@ __all__ = [
     "RunSpec",
     "SpecError",
     "SweepSpec",
+    "as_mapping",
+    "check_env",
+    "check_keys",
     "expand",
+    "is_int",
+    "is_number",
     "load_spec",
     "parse_overrides",
     "parse_spec",
     "plan_summary",
+    "positive_int",
+    "string_hint",
 ]
 
 _TOP_LEVEL_KEYS = {
@@ -210,15 +217,15 @@ class RunSpec:
 # Parsing and validation
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _is_int(value: Any) -> bool:
+def is_int(value: Any) -> bool:
     return (isinstance(value, int) and not isinstance(value, bool)) or (isinstance(value, float) and value.is_integer())
 
 
-def _string_hint(value: Any) -> str:
+def string_hint(value: Any) -> str:
     if isinstance(value, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", value.strip()):
         return (
             f" (YAML 1.1 reads {value} as a string: write it with a dot and a signed exponent, e.g. 3.0e-4, "
@@ -227,13 +234,13 @@ def _string_hint(value: Any) -> str:
     return ""
 
 
-def _positive_int(value: Any, key: str, source: str | None) -> int:
-    if not _is_number(value) or not _is_int(value) or value <= 0:
-        raise SpecError(key, f"{value!r} is not a positive integer{_string_hint(value)}", source)
+def positive_int(value: Any, key: str, source: str | None) -> int:
+    if not is_number(value) or not is_int(value) or value <= 0:
+        raise SpecError(key, f"{value!r} is not a positive integer{string_hint(value)}", source)
     return int(value)
 
 
-def _check_keys(data: Mapping[str, Any], allowed: Mapping[str, str] | Sequence[str], where: str, source: str | None) -> None:
+def check_keys(data: Mapping[str, Any], allowed: Mapping[str, str] | Sequence[str], where: str, source: str | None) -> None:
     for key in data:
         if key not in allowed:
             close = difflib.get_close_matches(str(key), list(allowed), n=1)
@@ -241,13 +248,13 @@ def _check_keys(data: Mapping[str, Any], allowed: Mapping[str, str] | Sequence[s
             raise SpecError(f"{where}{key}", f"unknown key{hint}; allowed: {sorted(allowed)}", source)
 
 
-def _mapping(value: Any, key: str, source: str | None) -> dict[str, Any]:
+def as_mapping(value: Any, key: str, source: str | None) -> dict[str, Any]:
     if not isinstance(value, Mapping):
         raise SpecError(key, f"expected a mapping, got {type(value).__name__} {value!r}", source)
     return dict(value)
 
 
-def _check_env(env_id: Any, key: str, source: str | None) -> str:
+def check_env(env_id: Any, key: str, source: str | None) -> str:
     if not isinstance(env_id, str) or not env_id:
         raise SpecError(key, f"{env_id!r} is not an env id (a string such as 'CartPole-v1')", source)
     known = integration.registered_envs(env_id)
@@ -265,17 +272,17 @@ def _check_hyperparam_value(
         close = difflib.get_close_matches(name, list(defaults), n=2)
         raise SpecError(key, f"{name!r} is not a hyperparameter of {algo!r} (did you mean {close}?)", source)
     expected = defaults[name]
-    if expected is integration.NUMBER or (_is_number(expected) and not isinstance(expected, bool)):
+    if expected is integration.NUMBER or (is_number(expected) and not isinstance(expected, bool)):
         schedule_ok = name in integration.SCHEDULE_KEYS and isinstance(value, str) and re.fullmatch(r"lin_\S+", value)
         if schedule_ok:
             try:
                 float(value[4:])
             except ValueError:
                 raise SpecError(key, f"{value!r}: lin_<value> needs a number after 'lin_'", source) from None
-        elif not _is_number(value):
+        elif not is_number(value):
             allowed = "a number" + (" or lin_<number>" if name in integration.SCHEDULE_KEYS else "")
-            raise SpecError(key, f"{value!r} is a {type(value).__name__}; {allowed} is expected{_string_hint(value)}", source)
-        elif name in integration.INT_KEYS and not _is_int(value):
+            raise SpecError(key, f"{value!r} is a {type(value).__name__}; {allowed} is expected{string_hint(value)}", source)
+        elif name in integration.INT_KEYS and not is_int(value):
             raise SpecError(key, f"{value!r} is not an integer", source)
     elif isinstance(expected, bool) and not isinstance(value, bool):
         raise SpecError(key, f"{value!r} is not a boolean (true/false)", source)
@@ -284,14 +291,14 @@ def _check_hyperparam_value(
 
 
 def _parse_algorithms(data: Any, source: str | None) -> dict[str, dict[str, Any]]:  # noqa: C901
-    algorithms = _mapping(data, "algorithms", source)
+    algorithms = as_mapping(data, "algorithms", source)
     if not algorithms:
         raise SpecError("algorithms", f"empty; name at least one of {sorted(integration.ALGORITHMS)}", source)
     parsed: dict[str, dict[str, Any]] = {}
     for algo, entry in algorithms.items():
         where = f"algorithms.{algo}"
-        entry = {} if entry is None else _mapping(entry, where, source)
-        _check_keys(entry, _ALGO_KEYS, where + ".", source)
+        entry = {} if entry is None else as_mapping(entry, where, source)
+        check_keys(entry, _ALGO_KEYS, where + ".", source)
         class_name = entry.get("class")
         if class_name is None:
             if algo not in integration.ALGORITHMS:
@@ -308,13 +315,13 @@ def _parse_algorithms(data: Any, source: str | None) -> dict[str, dict[str, Any]
         except (ImportError, AttributeError, TypeError, ValueError) as error:
             raise SpecError(where + ".class", f"cannot use {class_name!r}: {error}", source) from None
         defaults = integration.hyperparameter_defaults(class_name)
-        fixed = _mapping(entry.get("hyperparams") or {}, where + ".hyperparams", source)
+        fixed = as_mapping(entry.get("hyperparams") or {}, where + ".hyperparams", source)
         for name, value in fixed.items():
             _check_hyperparam_value(algo, name, value, defaults, f"{where}.hyperparams.{name}", source)
         grid_value = entry.get("grid", None)
         grid: dict[str, list[Any]] = {}
         if grid_value is not None or "grid" in entry:
-            grid = _mapping(grid_value, where + ".grid", source)
+            grid = as_mapping(grid_value, where + ".grid", source)
             if not grid:
                 raise SpecError(
                     where + ".grid",
@@ -354,8 +361,8 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
     :return: The validated spec
     :raises SpecError: Naming the key, the bad value and what is allowed
     """
-    spec = _mapping(data, "<top level>", source)
-    _check_keys(spec, _TOP_LEVEL_KEYS, "", source)
+    spec = as_mapping(data, "<top level>", source)
+    check_keys(spec, _TOP_LEVEL_KEYS, "", source)
     spec, kind, study = _apply_kind(spec, source)
     for required in ("algorithms", "envs", "seeds", "n_timesteps"):
         if required not in spec:
@@ -368,7 +375,7 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
     if not isinstance(envs, list) or not envs:
         raise SpecError("envs", f"{envs!r}: expected a non-empty list of env ids", source)
     for index, env_id in enumerate(envs):
-        _check_env(env_id, f"envs[{index}]", source)
+        check_env(env_id, f"envs[{index}]", source)
     if len(set(envs)) != len(envs):
         raise SpecError("envs", f"duplicate env ids in {envs}", source)
 
@@ -377,27 +384,27 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
         raise SpecError("seeds", f"{seeds!r}: expected a non-empty list of integers", source)
     for index, seed in enumerate(seeds):
         if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise SpecError(f"seeds[{index}]", f"{seed!r} is not a non-negative integer{_string_hint(seed)}", source)
+            raise SpecError(f"seeds[{index}]", f"{seed!r} is not a non-negative integer{string_hint(seed)}", source)
     duplicates = sorted({seed for seed in seeds if seeds.count(seed) > 1})
     if duplicates:
         raise SpecError("seeds", f"duplicate seeds {duplicates}: each seed must appear once", source)
 
     raw_steps = spec["n_timesteps"]
     if isinstance(raw_steps, Mapping):
-        _check_keys(raw_steps, envs, "n_timesteps.", source)
+        check_keys(raw_steps, envs, "n_timesteps.", source)
         missing = [env_id for env_id in envs if env_id not in raw_steps]
         if missing:
             raise SpecError("n_timesteps", f"no training length for {missing}", source)
-        n_timesteps = {env_id: _positive_int(raw_steps[env_id], f"n_timesteps.{env_id}", source) for env_id in envs}
+        n_timesteps = {env_id: positive_int(raw_steps[env_id], f"n_timesteps.{env_id}", source) for env_id in envs}
     else:
-        steps = _positive_int(raw_steps, "n_timesteps", source)
+        steps = positive_int(raw_steps, "n_timesteps", source)
         n_timesteps = {env_id: steps for env_id in envs}
 
-    evaluation_data = _mapping(spec.get("evaluation") or {}, "evaluation", source)
-    _check_keys(evaluation_data, _EVAL_KEYS, "evaluation.", source)
+    evaluation_data = as_mapping(spec.get("evaluation") or {}, "evaluation", source)
+    check_keys(evaluation_data, _EVAL_KEYS, "evaluation.", source)
     evaluation = EvalSpec(
-        freq=_positive_int(evaluation_data.get("freq", EvalSpec.freq), "evaluation.freq", source),
-        n_episodes=_positive_int(evaluation_data.get("n_episodes", EvalSpec.n_episodes), "evaluation.n_episodes", source),
+        freq=positive_int(evaluation_data.get("freq", EvalSpec.freq), "evaluation.freq", source),
+        n_episodes=positive_int(evaluation_data.get("n_episodes", EvalSpec.n_episodes), "evaluation.n_episodes", source),
         deterministic=evaluation_data.get("deterministic", True),
     )
     if not isinstance(evaluation.deterministic, bool):
@@ -411,14 +418,14 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
     if plugin is not None:
         plugin.check_study_algorithms(algorithms, source)
 
-    thresholds = _mapping(spec.get("thresholds") or {}, "thresholds", source)
-    _check_keys(thresholds, envs, "thresholds.", source)
+    thresholds = as_mapping(spec.get("thresholds") or {}, "thresholds", source)
+    check_keys(thresholds, envs, "thresholds.", source)
     for env_id, value in thresholds.items():
-        if not _is_number(value):
-            raise SpecError(f"thresholds.{env_id}", f"{value!r} is not a number{_string_hint(value)}", source)
+        if not is_number(value):
+            raise SpecError(f"thresholds.{env_id}", f"{value!r} is not a number{string_hint(value)}", source)
 
-    comparisons = _mapping(spec.get("comparisons") or {}, "comparisons", source)
-    _check_keys(comparisons, ("baseline", "metric"), "comparisons.", source)
+    comparisons = as_mapping(spec.get("comparisons") or {}, "comparisons", source)
+    check_keys(comparisons, ("baseline", "metric"), "comparisons.", source)
     baseline = comparisons.get("baseline", "ppodice" if "ppodice" in algorithms else next(iter(algorithms)))
     if baseline not in algorithms:
         raise SpecError(
@@ -428,11 +435,11 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:  # noqa: C901
     if metric not in _COMPARISON_METRICS:
         raise SpecError("comparisons.metric", f"{metric!r}; allowed: {list(_COMPARISON_METRICS)}", source)
 
-    bootstrap_data = _mapping(spec.get("bootstrap") or {}, "bootstrap", source)
-    _check_keys(bootstrap_data, ("n_resamples", "seed"), "bootstrap.", source)
+    bootstrap_data = as_mapping(spec.get("bootstrap") or {}, "bootstrap", source)
+    check_keys(bootstrap_data, ("n_resamples", "seed"), "bootstrap.", source)
     bootstrap = {
-        "n_resamples": _positive_int(bootstrap_data.get("n_resamples", 2000), "bootstrap.n_resamples", source),
-        "seed": int(bootstrap_data.get("seed", 0)) if _is_int(bootstrap_data.get("seed", 0)) else -1,
+        "n_resamples": positive_int(bootstrap_data.get("n_resamples", 2000), "bootstrap.n_resamples", source),
+        "seed": int(bootstrap_data.get("seed", 0)) if is_int(bootstrap_data.get("seed", 0)) else -1,
     }
     if bootstrap["seed"] < 0:
         raise SpecError("bootstrap.seed", f"{bootstrap_data.get('seed')!r} is not a non-negative integer", source)

@@ -32,13 +32,13 @@ from sb3_ppodice.experiments.spec import (
     RunSpec,
     SpecError,
     SweepSpec,
-    _check_env,
-    _check_keys,
-    _is_int,
-    _is_number,
-    _mapping,
-    _positive_int,
-    _string_hint,
+    check_env,
+    check_keys,
+    is_int,
+    is_number,
+    as_mapping,
+    positive_int,
+    string_hint,
     config_hash,
 )
 
@@ -126,20 +126,20 @@ def _name_list(value: Any, key: str, allowed: Sequence[str], source: str | None)
 
 
 def _positive_number(value: Any, key: str, source: str | None) -> float:
-    if not _is_number(value) or value <= 0:
-        raise SpecError(key, f"{value!r} is not a positive number{_string_hint(value)}", source)
+    if not is_number(value) or value <= 0:
+        raise SpecError(key, f"{value!r} is not a positive number{string_hint(value)}", source)
     return float(value)
 
 
 def _parse_envs(data: Any, parameterisations: Sequence[str], source: str | None) -> dict[str, str]:
     """``study.envs``: each chosen parameterisation's env (default or given), registered, with the right actions."""
-    env_data = _mapping(data or {}, "study.envs", source)
-    _check_keys(env_data, list(PARAMETERISATIONS), "study.envs.", source)
+    env_data = as_mapping(data or {}, "study.envs", source)
+    check_keys(env_data, list(PARAMETERISATIONS), "study.envs.", source)
     envs = {name: str(env_data.get(name, PARAMETERISATIONS[name]["env"])) for name in parameterisations}
     for name, env_id in envs.items():
         key = f"study.envs.{name}"
-        _check_env(env_id, key, source)
-        kind, needed = integration._action_space_kind(env_id), PARAMETERISATIONS[name]["action_space"]
+        check_env(env_id, key, source)
+        kind, needed = integration.action_space_kind(env_id), PARAMETERISATIONS[name]["action_space"]
         if kind != needed:
             raise SpecError(key, f"{name} needs a {needed} action space, {env_id} has {kind}", source)
     if len(set(envs.values())) != len(envs):
@@ -176,13 +176,13 @@ def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:
     :return: Plain data: the block with its defaults filled in and ``learning_rates`` (the drawn step sizes)
     :raises SpecError: Naming the key (``study.step_sizes.high``, ``study.optimizers[1]``, ...)
     """
-    block = _mapping(data, "study", source)
-    _check_keys(block, STUDY_KEYS, "study.", source)
+    block = as_mapping(data, "study", source)
+    check_keys(block, STUDY_KEYS, "study.", source)
     for required in ("step_sizes", "threshold"):
         if required not in block:
             raise SpecError(f"study.{required}", f"missing; expected {STUDY_KEYS[required]}", source)
-    steps = _mapping(block["step_sizes"], "study.step_sizes", source)
-    _check_keys(steps, _STEP_KEYS, "study.step_sizes.", source)
+    steps = as_mapping(block["step_sizes"], "study.step_sizes", source)
+    check_keys(steps, _STEP_KEYS, "study.step_sizes.", source)
     for required in _STEP_KEYS:
         if required not in steps:
             raise SpecError(f"study.step_sizes.{required}", f"missing; expected {STUDY_KEYS['step_sizes']}", source)
@@ -190,24 +190,24 @@ def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:
     high = _positive_number(steps["high"], "study.step_sizes.high", source)
     if not high > low:
         raise SpecError("study.step_sizes.high", f"{high!r} must be greater than low ({low!r})", source)
-    n = _positive_int(steps["n"], "study.step_sizes.n", source)
+    n = positive_int(steps["n"], "study.step_sizes.n", source)
     seed = block.get("seed", 0)
-    if not (_is_number(seed) and _is_int(seed)) or seed < 0:
-        raise SpecError("study.seed", f"{seed!r} is not a non-negative integer{_string_hint(seed)}", source)
+    if not (is_number(seed) and is_int(seed)) or seed < 0:
+        raise SpecError("study.seed", f"{seed!r} is not a non-negative integer{string_hint(seed)}", source)
     optimizers = _name_list(block.get("optimizers", ["adam"]), "study.optimizers", list(OPTIMIZERS), source)
     parameterisations = _name_list(
         block.get("parameterisations", ["softmax"]), "study.parameterisations", list(PARAMETERISATIONS), source
     )
     envs = _parse_envs(block.get("envs"), parameterisations, source)
     threshold = block["threshold"]
-    if not _is_number(threshold):
-        raise SpecError("study.threshold", f"{threshold!r} is not a number{_string_hint(threshold)}", source)
-    n_episodes = _positive_int(block.get("n_episodes", 20), "study.n_episodes", source)
+    if not is_number(threshold):
+        raise SpecError("study.threshold", f"{threshold!r} is not a number{string_hint(threshold)}", source)
+    n_episodes = positive_int(block.get("n_episodes", 20), "study.n_episodes", source)
     if n_episodes < 2:
         raise SpecError("study.n_episodes", f"{n_episodes}: the lower bound needs at least 2 episodes", source)
     max_iterations = block.get("max_iterations")
     if max_iterations is not None:
-        max_iterations = _positive_int(max_iterations, "study.max_iterations", source)
+        max_iterations = positive_int(max_iterations, "study.max_iterations", source)
     learning_rates = log_uniform_step_sizes(low, high, n, int(seed))
     if len(set(learning_rates)) != n:
         raise SpecError("study.step_sizes", f"{n} draws collide after rounding: widen [low, high] or lower n", source)
