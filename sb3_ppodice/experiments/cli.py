@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 
 from sb3_ppodice.evaluate import add_evaluate_command
-from sb3_ppodice.experiments import kinds
+from sb3_ppodice.experiments import kinds, layout
 
 __all__ = ["COMMANDS", "add_sweep_commands", "build_parser", "main"]
 
@@ -103,7 +103,7 @@ def _sweep_run(args: argparse.Namespace) -> int:
                 plan=plan,
                 seed_first=args.order == "seed",
             )
-    except (runner.SweepBusy, RuntimeError) as error:
+    except (layout.SweepBusy, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
     print(
@@ -113,7 +113,7 @@ def _sweep_run(args: argparse.Namespace) -> int:
         + (" -- interrupted: unfinished runs rerun next time" if outcome.interrupted else "")
     )
     for run_id in outcome.failed + outcome.kept_failed:
-        result = runner.read_json(out_dir / run_id / runner.RESULT_NAME) or {}
+        result = layout.read_json(out_dir / run_id / layout.RESULT_NAME) or {}
         print(f"  FAILED {run_id}: {result.get('error')}")
     if not args.no_report and not outcome.interrupted:
         from sb3_ppodice.experiments.report import build_report
@@ -125,7 +125,7 @@ def _sweep_run(args: argparse.Namespace) -> int:
 
 def _sweep_report(args: argparse.Namespace) -> int:
     from sb3_ppodice.experiments.report import build_report
-    from sb3_ppodice.experiments.train import read_json
+    from sb3_ppodice.experiments.layout import read_json
 
     folder = Path(args.dir)
     engine = kinds.engine(((read_json(folder / "plan.json") or {}).get("sweep") or {}).get("kind"))

@@ -23,8 +23,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_ppodice.experiments import metrics
-from sb3_ppodice.experiments.spec import RunSpec
-from sb3_ppodice.experiments.train import RESULT_NAME, read_json
+from sb3_ppodice.experiments.layout import RESULT_NAME, load_plan, read_json
 
 __all__ = ["Tables", "collect", "load_plan", "read_eval_curve", "read_monitor_curve", "run_metrics", "save_tables"]
 
@@ -57,18 +56,6 @@ class Tables:
     curves: pd.DataFrame
     diagnostics: pd.DataFrame
     settings: dict[str, Any]
-
-
-def load_plan(out_dir: Path) -> tuple[list[RunSpec], dict[str, Any]]:
-    """
-    :param out_dir: A sweep folder
-    :return: ``(runs, sweep settings)`` from its ``plan.json``
-    :raises FileNotFoundError: If the folder holds no plan
-    """
-    plan = read_json(Path(out_dir) / "plan.json")
-    if plan is None:
-        raise FileNotFoundError(f"{out_dir} holds no readable plan.json: is it a sweep folder (sweep run --out DIR)?")
-    return [RunSpec.from_dict(run) for run in plan["runs"]], dict(plan.get("sweep", {}))
 
 
 def read_monitor_curve(folder: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -28,11 +28,17 @@ from sb3_ppodice.experiments.runner import (
     longest_first,
     prepare_folder,
     select_runs,
+)
+from sb3_ppodice.experiments.spec import RunSpec
+from sb3_ppodice.experiments.layout import (
+    LOCK_NAME,
+    PROGRESS_NAME,
+    RESULT_NAME,
+    atomic_write_json,
+    read_json,
     sweep_lock,
     write_plan,
 )
-from sb3_ppodice.experiments.spec import RunSpec
-from sb3_ppodice.experiments.train import LOCK_NAME, PROGRESS_NAME, RESULT_NAME, atomic_write_json, read_json
 
 __all__ = ["ray_task", "run_sweep_ray"]
 
@@ -125,7 +131,7 @@ def run_sweep_ray(
     :param return_files: Send run folders back to the driver instead of writing to a shared filesystem
     :param progress: Show progress on stderr
     :param command_line: The sweep command
-    :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.runner.write_plan` (spec_text, command, settings)
+    :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.layout.write_plan` (spec_text, command, settings)
     :return: What was done
     """
     try:

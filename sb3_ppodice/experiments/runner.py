@@ -18,7 +18,6 @@ Safety against lost or corrupted work:
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import shutil
 import signal
@@ -33,34 +32,31 @@ from typing import IO, Any
 
 from sb3_ppodice.experiments import train
 from sb3_ppodice.experiments.spec import RunSpec
-from sb3_ppodice.experiments.train import (
-    ERROR_TAIL_CHARS,
+from sb3_ppodice.experiments.layout import (
     LOCK_NAME,
     PROGRESS_NAME,
     RESULT_NAME,
     RUN_NAME,
     FolderInUse,
     atomic_write_json,
+    classify,
+    lock_file,
     read_json,
+    sweep_lock,
+    write_plan,
 )
+from sb3_ppodice.experiments.train import ERROR_TAIL_CHARS
 
 __all__ = [
-    "PLAN_NAME",
     "Progress",
-    "SweepBusy",
     "SweepOutcome",
-    "classify",
     "execute_run",
     "longest_first",
     "prepare_folder",
     "run_sweep",
     "select_runs",
-    "sweep_lock",
-    "write_plan",
 ]
 
-PLAN_NAME = "plan.json"
-SWEEP_LOCK_NAME = ".sweep.lock"
 _THREAD_ENV = {
     "OMP_NUM_THREADS": "1",
     "MKL_NUM_THREADS": "1",
@@ -68,10 +64,6 @@ _THREAD_ENV = {
     "NUMEXPR_NUM_THREADS": "1",
     "VECLIB_MAXIMUM_THREADS": "1",
 }
-
-
-class SweepBusy(RuntimeError):
-    """Another runner holds the sweep folder."""
 
 
 @dataclass
@@ -98,19 +90,6 @@ class SweepOutcome:
         if self.interrupted:
             return 130
         return 1 if self.failed or self.kept_failed else 0
-
-
-def classify(folder: Path) -> str:
-    """
-    :param folder: A run folder
-    :return: ``"ok"``, ``"failed"``, ``"unfinished"`` (folder without a readable result) or ``"missing"``
-    """
-    if not folder.is_dir():
-        return "missing"
-    result = read_json(folder / RESULT_NAME)
-    if result is None:
-        return "unfinished"
-    return "ok" if result.get("status") == "ok" else "failed"
 
 
 def select_runs(runs: Sequence[RunSpec], out_dir: Path, retry_failed: bool) -> tuple[list[RunSpec], list[str], list[str]]:
@@ -154,64 +133,6 @@ def longest_first(runs: Sequence[RunSpec], seed_first: bool = False) -> list[Run
     return sorted(runs, key=lambda run: (seed_rank[run.seed] if seed_first else 0, -costs[run.run_id]))
 
 
-def _lock_file(folder: Path, name: str, busy: Exception) -> int:
-    """
-    Create ``folder`` and take an exclusive, non-blocking ``flock`` on ``folder / name``.
-
-    :param busy: Raised (from None) when a live process holds the lock
-    :return: The locked file descriptor
-    """
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder / name, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise busy from None
-    return fd
-
-
-@contextlib.contextmanager
-def sweep_lock(out_dir: Path) -> Iterator[None]:
-    """
-    One runner per sweep folder.
-
-    :param out_dir: The sweep folder (created)
-    :raises SweepBusy: If another live runner holds it
-    """
-    fd = _lock_file(
-        out_dir,
-        SWEEP_LOCK_NAME,
-        SweepBusy(f"another runner is using {out_dir} (its .sweep.lock is held); wait for it or stop it"),
-    )
-    try:
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
-        yield
-    finally:
-        os.close(fd)
-
-
-def write_plan(
-    out_dir: Path, runs: Sequence[RunSpec], spec_text: str | None, command: str, settings: Mapping[str, Any] | None = None
-) -> None:
-    """
-    Record the sweep's plan (every run's spec and the analysis settings), the spec file and the command.
-
-    :param out_dir: The sweep folder
-    :param runs: The runs
-    :param spec_text: The spec file's text, copied to ``sweep.yml``
-    :param command: The command line
-    :param settings: The spec's analysis settings (thresholds, comparisons, bootstrap), read by the report
-    """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if spec_text is not None:
-        (out_dir / "sweep.yml").write_text(spec_text)
-    (out_dir / "command.txt").write_text(command + "\n")
-    plan = {"runs": [run.to_dict() for run in runs], "sweep": dict(settings or {}), "created": time.time()}
-    atomic_write_json(out_dir / PLAN_NAME, plan)
-
-
 def prepare_folder(run: RunSpec, folder: Path) -> int:
     """
     Lock a run folder and reset it for a fresh attempt (everything but the lock file is removed), then write
@@ -222,8 +143,9 @@ def prepare_folder(run: RunSpec, folder: Path) -> int:
     :return: The locked descriptor (to hand to the child, then close)
     :raises FolderInUse: If a live process holds the folder
     """
-    fd = _lock_file(
-        folder, LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held); not touching it")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = lock_file(
+        folder / LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held); not touching it")
     )
     for entry in folder.iterdir():
         if entry.name == LOCK_NAME:

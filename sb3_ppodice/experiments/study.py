@@ -490,8 +490,8 @@ def collect_study(out_dir: str | Path, tables: Any = None) -> StudyTables:
     :param tables: Its :class:`~sb3_ppodice.experiments.collect.Tables` if already collected
     :return: :class:`StudyTables`
     """
-    from sb3_ppodice.experiments.collect import collect, load_plan
-    from sb3_ppodice.experiments.train import RESULT_NAME, read_json
+    from sb3_ppodice.experiments.collect import collect
+    from sb3_ppodice.experiments.layout import RESULT_NAME, load_plan, read_json
 
     out_dir = Path(out_dir)
     tables = tables if tables is not None else collect(out_dir)

@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
-import fcntl
-import json
 import os
 import platform
 import signal
@@ -24,83 +22,27 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from sb3_ppodice.experiments.layout import (
+    PROGRESS_NAME,
+    RESULT_NAME,
+    RUN_NAME,
+    STATUS_NAME,
+    FolderInUse,
+    atomic_write_json,
+    folder_lock,
+    read_json,
+)
 from sb3_ppodice.experiments.spec import RunSpec
 
-__all__ = ["LOCK_NAME", "RESULT_NAME", "RUN_NAME", "FolderInUse", "atomic_write_json", "main", "read_json", "train_one"]
+__all__ = ["main", "package_versions", "train_one"]
 
-RUN_NAME = "run.json"
-RESULT_NAME = "result.json"
-STATUS_NAME = "status.json"
-PROGRESS_NAME = "progress.json"
-LOCK_NAME = ".lock"
 ERROR_TAIL_CHARS = 4000
 _PROGRESS_PERIOD_S = 1.0
-
-
-class FolderInUse(RuntimeError):
-    """Another live process holds the run folder's lock."""
-
-
-def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """
-    Write JSON atomically (temporary file in the same folder, fsync, rename): readers see the old or the new file.
-
-    :param path: Destination
-    :param data: JSON-serialisable mapping
-    """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as handle:
-        json.dump(data, handle, indent=2, sort_keys=True, default=str)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-
-
-def read_json(path: Path) -> dict[str, Any] | None:
-    """
-    :param path: A JSON file
-    :return: Its content, or None if it is missing or unreadable (e.g. truncated)
-    """
-    try:
-        with open(path) as handle:
-            data = json.load(handle)
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
-
-
-@contextlib.contextmanager
-def folder_lock(folder: Path, fd: int | None = None, wait: float = 0.0) -> Iterator[int]:
-    """
-    Hold the run folder's exclusive ``flock`` (released by the kernel when the holder dies).
-
-    :param folder: The run folder
-    :param fd: An already locked descriptor (inherited from the runner), or None to lock here
-    :param wait: Seconds to keep trying (the runner releases the lock just after starting the run)
-    :raises FolderInUse: If another live process holds it
-    """
-    if fd is None:
-        fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-        deadline = time.monotonic() + wait
-        while True:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() >= deadline:
-                    os.close(fd)
-                    raise FolderInUse(f"{folder} is in use by another process (its lock is held)") from None
-                time.sleep(0.02)
-    try:
-        yield fd
-    finally:
-        os.close(fd)
 
 
 def package_versions() -> dict[str, str]:

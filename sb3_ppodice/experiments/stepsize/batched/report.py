@@ -25,7 +25,7 @@ import pandas as pd
 from sb3_ppodice.experiments.report import Document
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.store import load_panels
-from sb3_ppodice.experiments.train import read_json
+from sb3_ppodice.experiments.layout import read_json
 
 __all__ = ["build_batched_report", "optimum_table", "window_size"]
 

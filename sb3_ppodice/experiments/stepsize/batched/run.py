@@ -17,12 +17,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from sb3_ppodice.experiments.runner import SweepBusy, sweep_lock
+from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, sweep_lock
 from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
 from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedSpec, Panel, load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import panel_done, write_panel
-from sb3_ppodice.experiments.train import atomic_write_json
 
 __all__ = ["STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "run_command"]
 

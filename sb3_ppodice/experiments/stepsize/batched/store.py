@@ -24,7 +24,8 @@ import pandas as pd
 
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelResult
 from sb3_ppodice.experiments.stepsize.batched.spec import BatchedSpec, Panel
-from sb3_ppodice.experiments.train import atomic_write_json, package_versions, read_json
+from sb3_ppodice.experiments.layout import atomic_write_json, read_json
+from sb3_ppodice.experiments.train import package_versions
 
 __all__ = ["PANELS_DIR", "curve_iterations", "load_panels", "panel_done", "write_panel"]
 

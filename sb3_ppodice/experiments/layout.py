@@ -1,0 +1,194 @@
+"""
+The run-folder and sweep-folder contract, in one place: file names, atomic JSON, the one lock helper, the plan.
+
+::
+
+    <sweep>/plan.json         every run's spec and the analysis settings (write_plan / load_plan)
+    <sweep>/sweep.yml         the spec file as given;  <sweep>/command.txt  the command line
+    <sweep>/.sweep.lock       held by the one runner of the folder (sweep_lock)
+    <sweep>/<run id>/run.json, status.json, progress.json, result.json, .lock (folder_lock), ...
+
+A run folder is ``ok`` or ``failed`` once its ``result.json`` says so, ``unfinished`` before (:func:`classify`).
+"""
+
+import contextlib
+import fcntl
+import json
+import os
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from sb3_ppodice.experiments.spec import RunSpec
+
+__all__ = [
+    "COMMAND_NAME",
+    "LOCK_NAME",
+    "PLAN_NAME",
+    "PROGRESS_NAME",
+    "RESULT_NAME",
+    "RUN_NAME",
+    "SPEC_COPY_NAME",
+    "STATUS_NAME",
+    "SWEEP_LOCK_NAME",
+    "FolderInUse",
+    "SweepBusy",
+    "atomic_write_json",
+    "classify",
+    "folder_lock",
+    "load_plan",
+    "lock_file",
+    "read_json",
+    "sweep_lock",
+    "write_plan",
+]
+
+RUN_NAME = "run.json"
+RESULT_NAME = "result.json"
+STATUS_NAME = "status.json"
+PROGRESS_NAME = "progress.json"
+LOCK_NAME = ".lock"
+PLAN_NAME = "plan.json"
+SPEC_COPY_NAME = "sweep.yml"
+COMMAND_NAME = "command.txt"
+SWEEP_LOCK_NAME = ".sweep.lock"
+
+
+class FolderInUse(RuntimeError):
+    """Another live process holds the run folder's lock."""
+
+
+class SweepBusy(RuntimeError):
+    """Another runner holds the sweep folder."""
+
+
+def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
+    """
+    Write JSON atomically (temporary file in the same folder, fsync, rename): readers see the old or the new file.
+
+    :param path: Destination
+    :param data: JSON-serialisable mapping
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as handle:
+        json.dump(data, handle, indent=2, sort_keys=True, default=str)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    """
+    :param path: A JSON file
+    :return: Its content, or None if it is missing or unreadable (e.g. truncated)
+    """
+    try:
+        with open(path) as handle:
+            data = json.load(handle)
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def lock_file(path: Path, busy: Exception, wait: float = 0.0) -> int:
+    """
+    Take an exclusive ``flock`` on ``path`` (created; released by the kernel when the holder dies).
+
+    :param busy: Raised (from None) when a live process still holds it after ``wait`` seconds
+    :param wait: Seconds to keep trying
+    :return: The locked file descriptor
+    """
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                os.close(fd)
+                raise busy from None
+            time.sleep(0.02)
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, fd: int | None = None, wait: float = 0.0) -> Iterator[int]:
+    """
+    Hold the run folder's lock.
+
+    :param folder: The run folder
+    :param fd: An already locked descriptor (inherited from the runner), or None to lock here
+    :param wait: Seconds to keep trying (the runner releases the lock just after starting the run)
+    :raises FolderInUse: If another live process holds it
+    """
+    if fd is None:
+        fd = lock_file(folder / LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held)"), wait)
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def sweep_lock(out_dir: Path) -> Iterator[None]:
+    """
+    One runner per sweep folder.
+
+    :param out_dir: The sweep folder (created)
+    :raises SweepBusy: If another live runner holds it
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    busy = SweepBusy(f"another runner is using {out_dir} (its {SWEEP_LOCK_NAME} is held); wait for it or stop it")
+    fd = lock_file(out_dir / SWEEP_LOCK_NAME, busy)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        yield
+    finally:
+        os.close(fd)
+
+
+def classify(folder: Path) -> str:
+    """
+    :param folder: A run folder
+    :return: ``"ok"``, ``"failed"``, ``"unfinished"`` (folder without a readable result) or ``"missing"``
+    """
+    if not folder.is_dir():
+        return "missing"
+    result = read_json(folder / RESULT_NAME)
+    if result is None:
+        return "unfinished"
+    return "ok" if result.get("status") == "ok" else "failed"
+
+
+def write_plan(
+    out_dir: Path, runs: Sequence[RunSpec], spec_text: str | None, command: str, settings: Mapping[str, Any] | None = None
+) -> None:
+    """
+    Record the sweep's plan (every run's spec and the analysis settings), the spec file and the command.
+
+    :param out_dir: The sweep folder
+    :param runs: The runs
+    :param spec_text: The spec file's text, copied to ``sweep.yml``
+    :param command: The command line
+    :param settings: The spec's analysis settings (thresholds, comparisons, bootstrap), read by the report
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if spec_text is not None:
+        (out_dir / SPEC_COPY_NAME).write_text(spec_text)
+    (out_dir / COMMAND_NAME).write_text(command + "\n")
+    plan = {"runs": [run.to_dict() for run in runs], "sweep": dict(settings or {}), "created": time.time()}
+    atomic_write_json(out_dir / PLAN_NAME, plan)
+
+
+def load_plan(out_dir: Path) -> tuple[list[RunSpec], dict[str, Any]]:
+    """
+    :param out_dir: A sweep folder
+    :return: ``(runs, sweep settings)`` from its ``plan.json``
+    :raises FileNotFoundError: If the folder holds no plan
+    """
+    plan = read_json(Path(out_dir) / PLAN_NAME)
+    if plan is None:
+        raise FileNotFoundError(f"{out_dir} holds no readable {PLAN_NAME}: is it a sweep folder (sweep run --out DIR)?")
+    return [RunSpec.from_dict(run) for run in plan["runs"]], dict(plan.get("sweep", {}))
