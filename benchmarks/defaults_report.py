@@ -11,7 +11,6 @@ them. Figures go to ``docs/figures/defaults_<env>.png``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -20,6 +19,9 @@ import pandas as pd
 
 from sb3_ppodice.experiments import plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from generated_docs import check_or_write
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "defaults.md"
@@ -150,20 +152,7 @@ def generated_block(figures: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--check", action="store_true", help="compare the committed block with a regeneration")
-    args = parser.parse_args(argv)
-    text = DOC.read_text()
-    start, stop = text.index(BEGIN), text.index(END) + len(END)
-    block = generated_block(figures=not args.check)
-    if args.check:
-        if text[start:stop] != block:
-            print("docs/defaults.md differs from a regeneration: run python benchmarks/defaults_report.py", file=sys.stderr)
-            return 1
-        return 0
-    DOC.write_text(text[:start] + block + text[stop:])
-    print(f"wrote {DOC}")
-    return 0
+    return check_or_write(argv, DOC, BEGIN, END, lambda figures: generated_block(figures=figures), __doc__)
 
 
 if __name__ == "__main__":

@@ -1,13 +1,25 @@
 """Helpers for the experiments tests (not a test module): tiny sweep specs and an algorithm that crashes."""
 
+import importlib.util
 import os
 import signal
 from pathlib import Path
+from typing import Any
 
 import yaml
 from stable_baselines3 import PPO
 
 TESTS = Path(__file__).resolve().parent
+
+
+def load_script(name: str) -> Any:
+    """Import ``benchmarks/<name>.py`` (a script, not a package module) and return it."""
+    path = TESTS.parent / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 class CrashingPPO(PPO):

@@ -1,17 +1,14 @@
 """No import cycle in sb3_ppodice (function-level imports count), and the checker finds one when there is one."""
 
-import importlib.util
 from pathlib import Path
+
+from experiments_helpers import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _checker():
-    spec = importlib.util.spec_from_file_location("import_cycles", REPO / "benchmarks" / "import_cycles.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("import_cycles")
 
 
 def test_no_import_cycle_in_the_package() -> None:

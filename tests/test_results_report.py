@@ -1,20 +1,16 @@
 """docs/results.md's tables are exactly what benchmarks/results_report.py rebuilds from the committed run folders."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
+from experiments_helpers import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "benchmarks" / "results_report.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("results_report", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("results_report")
 
 
 def test_committed_tables_match_a_regeneration() -> None:

@@ -25,14 +25,6 @@ from sb3_ppodice.reinforce import REINFORCE
 POLICIES = [Policy(kind, approximator) for kind in ("softmax", "squashed_gaussian") for approximator in ("linear", "mlp")]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("discrete", [True, False])
 def test_world_and_tiles_match_the_gym_envs_step_by_step(discrete):
     env = TileCodingWrapper(gym.make(TWO_GOAL_DISCRETE_ID if discrete else TWO_GOAL_ID))
