@@ -146,3 +146,42 @@ def test_mann_whitney_with_a_single_sample_per_group():
     assert mann_whitney([1.0], [2.0]) == (0.0, 1.0)
     u, p = mann_whitney([10.0], [1.0, 2.0, 3.0])
     assert u == 3.0 and p == pytest.approx(0.5)  # as extreme as observed (largest or smallest of 4) in 2 of 4 arrangements
+
+
+def _loop_reference(strata, statistic, n_resamples, seed):
+    """The former implementation: one resample at a time in Python."""
+    rng = np.random.default_rng(seed)
+    arrays = [np.asarray(s, dtype=float) for s in strata]
+    samples = [statistic(np.concatenate([a[rng.integers(0, a.size, a.size)] for a in arrays])) for _ in range(n_resamples)]
+    return np.quantile(samples, [0.025, 0.975])
+
+
+def test_vectorised_bootstrap_matches_the_former_loops_within_bootstrap_noise():
+    rng = np.random.default_rng(3)
+    strata = [rng.normal(1000, 300, 5), rng.normal(2500, 800, 5)]
+    for statistic in (np.mean, stats.iqm):
+        _, (low, high) = stats.stratified_bootstrap_ci(strata, statistic, n_resamples=20000, rng=np.random.default_rng(1))
+        ref_low, ref_high = _loop_reference(strata, statistic, 20000, 2)
+        width = ref_high - ref_low
+        assert abs(low - ref_low) < 0.03 * width and abs(high - ref_high) < 0.03 * width, (
+            statistic,
+            low,
+            ref_low,
+            high,
+            ref_high,
+        )
+    # a statistic without a vectorised form goes row by row, with the same draws
+    median = stats.bootstrap_ci(strata[0], np.median, n_resamples=500, rng=np.random.default_rng(4))
+    assert strata[0].min() <= median[1][0] <= median[1][1] <= strata[0].max()
+    a, b = rng.normal(1.0, 1.0, 6), rng.normal(0.0, 1.0, 5)
+    _, (low, high) = stats.difference_ci(a, b, n_resamples=20000, rng=np.random.default_rng(5))
+    ref = np.random.default_rng(6)
+    loop = [ref.choice(a, a.size).mean() - ref.choice(b, b.size).mean() for _ in range(20000)]
+    ref_low, ref_high = np.quantile(loop, [0.025, 0.975])
+    assert abs(low - ref_low) < 0.03 * (ref_high - ref_low) and abs(high - ref_high) < 0.03 * (ref_high - ref_low)
+    point, (low, high) = stats.probability_of_improvement_ci(a, b, n_resamples=20000, rng=np.random.default_rng(7))
+    ref = np.random.default_rng(8)
+    loop = [stats.probability_of_improvement(ref.choice(a, a.size), ref.choice(b, b.size)) for _ in range(20000)]
+    ref_low, ref_high = np.quantile(loop, [0.025, 0.975])
+    assert point == stats.probability_of_improvement(a, b)
+    assert abs(low - ref_low) <= 0.04 and abs(high - ref_high) <= 0.04

@@ -149,10 +149,17 @@ def stratified_bootstrap_ci(
     if not arrays or any(a.size == 0 for a in arrays):
         return float("nan"), (float("nan"), float("nan"))
     point = float(statistic(np.concatenate(arrays)))
-    samples = np.empty(n_resamples)
-    for i in range(n_resamples):
-        samples[i] = statistic(np.concatenate([a[rng.integers(0, a.size, a.size)] for a in arrays]))
-    return point, _percentile_interval(samples, confidence)
+    resamples = np.concatenate([a[rng.integers(0, a.size, (n_resamples, a.size))] for a in arrays], axis=1)
+    return point, _percentile_interval(_along_rows(statistic, resamples), confidence)
+
+
+def _along_rows(statistic: Callable[[NDArray[np.float64]], float], resamples: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``statistic`` of each row of ``(n_resamples, n)``: vectorised for the mean and the IQM, else row by row."""
+    if statistic is np.mean:
+        return resamples.mean(axis=1)
+    if statistic is iqm:
+        return np.asarray(sp_stats.trim_mean(resamples, 0.25, axis=1), dtype=np.float64)
+    return np.array([statistic(row) for row in resamples], dtype=np.float64)
 
 
 def difference_ci(
@@ -172,7 +179,8 @@ def difference_ci(
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
         return float("nan"), (float("nan"), float("nan"))
-    samples = np.array([rng.choice(x, x.size).mean() - rng.choice(y, y.size).mean() for _ in range(n_resamples)])
+    samples = x[rng.integers(0, x.size, (n_resamples, x.size))].mean(axis=1)
+    samples -= y[rng.integers(0, y.size, (n_resamples, y.size))].mean(axis=1)
     return float(x.mean() - y.mean()), _percentile_interval(samples, confidence)
 
 
@@ -369,7 +377,9 @@ def probability_of_improvement_ci(
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
         return float("nan"), (float("nan"), float("nan"))
-    samples = np.array([probability_of_improvement(rng.choice(x, x.size), rng.choice(y, y.size)) for _ in range(n_resamples)])
+    xs = x[rng.integers(0, x.size, (n_resamples, x.size))][:, :, None]
+    ys = y[rng.integers(0, y.size, (n_resamples, y.size))][:, None, :]
+    samples = (xs > ys).mean(axis=(1, 2)) + 0.5 * (xs == ys).mean(axis=(1, 2))
     return probability_of_improvement(x, y), _percentile_interval(samples, confidence)
 
 
