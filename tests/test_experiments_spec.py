@@ -183,3 +183,14 @@ def test_run_ids_do_not_depend_on_where_the_package_is_installed(tmp_path):
     own = tmp_path / "mine.yml"
     own.write_text("CartPole-v1:\n  policy: MlpPolicy\n")
     assert integration.load_entry("ppo", integration.ALGORITHMS["ppo"], "CartPole-v1", str(own))[1] == f"{own} [CartPole-v1]"
+
+
+def test_a_shipped_spec_runs_by_name_from_anywhere(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert "quick" in cli.shipped_specs() and "mujoco_v5" in cli.shipped_specs()
+    assert cli.main(["sweep", "run", "quick", "--dry-run", "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "using the shipped spec" in captured.err and "Sweep 'quick'" in captured.out
+    assert cli.main(["sweep", "run", "quik", "--dry-run"]) == 2
+    assert "neither a spec file nor a shipped spec" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shlex
 import sys
 from collections.abc import Callable, Sequence
@@ -46,7 +47,32 @@ def _spec_kind(path: str) -> Any:
     return data.get("kind") if isinstance(data, dict) else None
 
 
+#: The sweep specs shipped with the package (``sb3-ppodice sweep run quick`` runs ``sweeps/quick.yml``)
+SHIPPED_SPECS = Path(__file__).resolve().parents[1] / "sweeps"
+
+
+def shipped_specs() -> list[str]:
+    """:return: The names of the shipped sweep specs"""
+    return sorted(path.stem for path in SHIPPED_SPECS.glob("*.yml"))
+
+
+def _resolve_spec(text: str) -> str | None:
+    """A spec file, or the name of a shipped spec; None (after saying why) when neither."""
+    if Path(text).exists() or not re.fullmatch(r"[A-Za-z0-9_-]+", text):
+        return text
+    shipped = SHIPPED_SPECS / f"{text}.yml"
+    if shipped.is_file():
+        print(f"using the shipped spec {shipped}", file=sys.stderr)
+        return str(shipped)
+    print(f"error: {text!r} is neither a spec file nor a shipped spec; shipped: {shipped_specs()}", file=sys.stderr)
+    return None
+
+
 def _sweep_run(args: argparse.Namespace) -> int:
+    spec_path = _resolve_spec(args.spec)
+    if spec_path is None:
+        return EXIT_USAGE
+    args.spec = spec_path
     engine = kinds.engine(_spec_kind(args.spec))
     if engine is not None:
         return int(engine.run_command(args))
@@ -152,7 +178,7 @@ def add_sweep_commands(subparsers: Any) -> None:
     run = commands.add_parser(
         "run", help="run a sweep spec (resumable)", description="Run a sweep: finished runs are skipped."
     )
-    run.add_argument("spec", help="sweep spec YAML file (e.g. sweeps/quick.yml)")
+    run.add_argument("spec", help="sweep spec YAML file, or the name of a shipped spec (quick, mujoco_v5, stepsize_seed, ...)")
     run.add_argument("--workers", type=_positive_int, default=None, help="concurrent runs (default: number of cores)")
     run.add_argument("--executor", choices=("local", "ray"), default="local", help="local subprocesses or Ray tasks")
     run.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else a local Ray)")

@@ -21,19 +21,19 @@ algorithms:
     hyperparams: {disc_lr_factor: auto, disc_activation_fn: torch.nn.LeakyReLU}
   ppodice_paper:
     class: sb3_ppodice.PPODICE
-    hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml
+    hyperparams_file: ../hyperparams/ppodice.yml
     hyperparams: {n_disc_steps: 5, disc_lr_factor: 10.0, disc_lr_schedule: follow, disc_activation_fn: torch.nn.ReLU}
   ppodice_authors:
     class: sb3_ppodice.PPODICE
-    hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml
+    hyperparams_file: ../hyperparams/ppodice.yml
     hyperparams: {n_disc_steps: 1, disc_lr_factor: 1.0, disc_lr_schedule: constant, disc_activation_fn: torch.nn.ReLU}
   ppodice_leaky_c10:
     class: sb3_ppodice.PPODICE
-    hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml
+    hyperparams_file: ../hyperparams/ppodice.yml
     hyperparams: {disc_lr_factor: 10.0, disc_activation_fn: torch.nn.LeakyReLU}
   ppodice_relu_auto:
     class: sb3_ppodice.PPODICE
-    hyperparams_file: ../sb3_ppodice/hyperparams/ppodice.yml
+    hyperparams_file: ../hyperparams/ppodice.yml
     hyperparams: {disc_lr_factor: auto, disc_activation_fn: torch.nn.ReLU}
 comparisons:
   baseline: ppo
