@@ -22,26 +22,36 @@ def test_no_private_name_crosses_modules() -> None:
     assert _checker().private_imports() == []
 
 
-def test_the_checker_finds_private_imports(tmp_path: Path, monkeypatch) -> None:
+def _planted(tmp_path: Path, monkeypatch, modules: dict[str, str]):
+    """The checker pointed at a throw-away ``sb3_ppodice`` package made of ``modules`` (name -> source)."""
     checker = _checker()
     package = tmp_path / "sb3_ppodice"
     package.mkdir()
-    (package / "__init__.py").write_text("")
-    (package / "a.py").write_text("def _helper():\n    pass\n")
-    (package / "b.py").write_text("from sb3_ppodice.a import _helper\nfrom sb3_ppodice import a\na._helper()\n")
+    for name, source in {"__init__": "", **modules}.items():
+        (package / f"{name}.py").write_text(source)
     monkeypatch.setattr(checker, "ROOT", package)
+    return checker
+
+
+def test_the_checker_finds_private_imports(tmp_path: Path, monkeypatch) -> None:
+    checker = _planted(
+        tmp_path,
+        monkeypatch,
+        {
+            "a": "def _helper():\n    pass\n",
+            "b": "from sb3_ppodice.a import _helper\nfrom sb3_ppodice import a\na._helper()\n",
+        },
+    )
     assert checker.private_imports() == ["sb3_ppodice.b: a._helper", "sb3_ppodice.b: from sb3_ppodice.a import _helper"]
 
 
 def test_the_checker_finds_a_cycle_through_a_function_level_import(tmp_path: Path, monkeypatch) -> None:
-    checker = _checker()
-    package = tmp_path / "sb3_ppodice"
-    package.mkdir()
-    (package / "__init__.py").write_text("")
-    (package / "a.py").write_text("from sb3_ppodice import b\n")
-    (package / "b.py").write_text("def f():\n    from sb3_ppodice.c import g\n")
-    (package / "c.py").write_text("import sb3_ppodice.a\n")
-    (package / "d.py").write_text("from . import a\n")
-    monkeypatch.setattr(checker, "ROOT", package)
+    modules = {
+        "a": "from sb3_ppodice import b\n",
+        "b": "def f():\n    from sb3_ppodice.c import g\n",
+        "c": "import sb3_ppodice.a\n",
+        "d": "from . import a\n",
+    }
+    checker = _planted(tmp_path, monkeypatch, modules)
     assert checker.cycles(checker.graph()) == [["sb3_ppodice.a", "sb3_ppodice.b", "sb3_ppodice.c"]]
     assert checker.main() == 1
