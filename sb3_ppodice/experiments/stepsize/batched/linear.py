@@ -17,14 +17,12 @@ from sb3_ppodice.experiments.stepsize.batched.policies import (
     Params,
     Policy,
     categorical_draw,
-    log_softmax_at,
     softmax,
-    squashed_log_prob,
 )
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns
 from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
 
-__all__ = ["Steps", "collect_steps", "linear_gradients", "linear_output", "log_prob_steps"]
+__all__ = ["Steps", "collect_steps", "linear_gradients"]
 
 
 @dataclass
@@ -66,13 +64,6 @@ def _bag_rows(tiles: th.Tensor, agent: th.Tensor, n_agents: int, n_features: int
     """Each row's tiles in :func:`_bag_table` and, last, its agent's bias row"""
     offset = (agent * n_features)[:, None]
     return th.cat([tiles + offset, (n_agents * n_features + agent)[:, None]], dim=1)
-
-
-def linear_output(policy: Policy, params: Params, prefix: str, agent: th.Tensor, tiles: th.Tensor) -> th.Tensor:
-    """:return: The linear head ``prefix`` (``"pi_"`` or ``"vf_"``) on rows of ``(agent, tiles)``, ``(R, out)``"""
-    n_agents, n_features, _ = params[f"{prefix}w0"].shape
-    rows = _bag_rows(tiles.to(th.int64), agent, n_agents, n_features)
-    return F.embedding_bag(rows, _bag_table(params, prefix), mode="sum")
 
 
 def collect_steps(policy: Policy, world: TwoGoalWorld, params: Params, noise: th.Tensor) -> Steps:
@@ -175,11 +166,3 @@ def linear_gradients(policy: Policy, params: Params, steps: Steps, vf_coef: floa
         d_value = vf_coef * 2.0 * (steps.value - target) / n_steps[steps.agent]
         _scatter(grads, "vf_", policy, steps, d_value[:, None])
     return grads
-
-
-def log_prob_steps(policy: Policy, params: Params, steps: Steps) -> th.Tensor:
-    """:return: ``log pi(a | s)`` of each step under ``params`` (for tests and diagnostics), ``(S,)``"""
-    out = linear_output(policy, params, "pi_", steps.agent, policy.tiles.tiles(steps.cell))
-    if policy.discrete:
-        return log_softmax_at(out, steps.taken)
-    return squashed_log_prob(out, params["log_std"][steps.agent], steps.taken)

@@ -246,12 +246,6 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
     )
 
 
-def spec_kind(path: str | Path) -> str | None:
-    """:return: The ``kind`` of a spec file (None when the file is no mapping); the file is not validated"""
-    data = yaml.safe_load(Path(path).read_text())
-    return data.get("kind") if isinstance(data, Mapping) else None
-
-
 def load_batched_spec(path: str | Path) -> BatchedSpec:
     """:raises SpecError: If the file is missing, no YAML, or an invalid spec"""
     try:
