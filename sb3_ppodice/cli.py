@@ -3,7 +3,7 @@ The ``sb3-ppodice`` command line. Only this module touches argv and chooses fold
 
 ``sb3-ppodice sweep run SPEC [--workers N] [--executor local|ray] [--address ADDR] [--out DIR] [--dry-run]
 [--retry-failed] [--set [ALGO.]KEY=VALUE ...]`` and ``sb3-ppodice sweep report DIR``; also runnable as
-``python -m sb3_ppodice.experiments.cli ...``. Subcommands register through ``add_*_commands(subparsers)``
+``python -m sb3_ppodice.cli ...``. Subcommands register through ``add_*_commands(subparsers)``
 functions, so later commands (e.g. ``evaluate``) plug into :func:`build_parser` the same way.
 """
 
@@ -48,7 +48,7 @@ def _spec_kind(path: str) -> Any:
 
 
 #: The sweep specs shipped with the package (``sb3-ppodice sweep run quick`` runs ``sweeps/quick.yml``)
-SHIPPED_SPECS = Path(__file__).resolve().parents[1] / "sweeps"
+SHIPPED_SPECS = Path(__file__).resolve().parent / "sweeps"
 
 
 def shipped_specs() -> list[str]:
@@ -77,7 +77,8 @@ def _sweep_run(args: argparse.Namespace) -> int:
     if engine is not None:
         return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner
-    from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, plan_summary
+    from sb3_ppodice.experiments.spec import SpecError
+    from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, plan_summary
 
     try:
         spec = load_spec(args.spec)
@@ -173,7 +174,7 @@ def add_sweep_commands(subparsers: Any) -> None:
     :param subparsers: The top-level parser's subparsers
     """
     sweep = subparsers.add_parser("sweep", help="run and report comparison sweeps", description="Comparison sweeps.")
-    commands = sweep.add_subparsers(dest="sweep_command", required=True, metavar="{run,report}")
+    commands = sweep.add_subparsers(dest="sweep_command", required=True, metavar="{run,report,schema}")
 
     run = commands.add_parser(
         "run", help="run a sweep spec (resumable)", description="Run a sweep: finished runs are skipped."
@@ -205,6 +206,25 @@ def add_sweep_commands(subparsers: Any) -> None:
     report.add_argument("dir", help="sweep folder")
     report.add_argument("--n-resamples", type=_positive_int, default=None, help="bootstrap resamples (default: the spec's)")
     report.set_defaults(handler=_sweep_report)
+
+    schema = commands.add_parser("schema", help="print the keys of a sweep spec, from the spec's typed models")
+    schema.add_argument("--json", action="store_true", help="print the JSON schema instead of the table")
+    schema.set_defaults(handler=_sweep_schema)
+
+
+def _sweep_schema(args: argparse.Namespace) -> int:
+    import json
+
+    from sb3_ppodice.experiments.spec import SweepFile, schema_rows
+
+    if args.json:
+        print(json.dumps(SweepFile.model_json_schema(by_alias=True), indent=2))
+        return 0
+    rows = [("key", "expected", "default", "description"), *schema_rows()]
+    widths = [max(len(row[column]) for row in rows) for column in range(3)]
+    for row in rows:
+        print("  ".join(cell.ljust(width) for cell, width in zip(row[:3], widths)) + "  " + row[3])
+    return 0
 
 
 #: Registration functions of the top-level commands; a new command adds its own here.

@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
 
 def add_evaluate_command(subparsers: Any) -> None:
     """
-    Register ``sb3-ppodice evaluate`` (see ``sb3_ppodice.experiments.cli.COMMANDS``).
+    Register ``sb3-ppodice evaluate`` (see ``sb3_ppodice.cli.COMMANDS``).
 
     :param subparsers: The top-level parser's subparsers
     """

@@ -7,8 +7,8 @@ import pytest
 
 from experiments_helpers import child_env, write_spec
 
-from sb3_ppodice.experiments import cli
-from sb3_ppodice.experiments.spec import expand, load_spec
+from sb3_ppodice import cli
+from sb3_ppodice.experiments.plan import expand, load_spec
 
 
 def test_failing_and_crashing_runs(tmp_path, monkeypatch, capsys):

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from sb3_ppodice.experiments import plots
-from sb3_ppodice.experiments.report import markdown_table
+from sb3_ppodice.experiments.document import markdown_table
 
 CURVES = {"ppo": [([0, 10, 20], [1.0, 2.0, 3.0]), ([0, 10, 20], [2.0, 2.0, 4.0])], "ppodice": [([0, 20], [0.0, 5.0])]}
 
@@ -45,7 +45,10 @@ def test_learning_curve_band_is_mean_plus_minus_standard_error():
 
 def test_markdown_table():
     text = markdown_table(pd.DataFrame({"algo": ["ppo"], "value": [np.nan], "big": [12345.678]}))
-    assert text.splitlines()[2] == "| ppo | n/a | 12,345.7 |"
+    header, rule, row = text.splitlines()
+    cells = [[cell.strip() for cell in line.strip("|").split("|")] for line in (header, row)]
+    assert cells == [["algorithm", "value", "big"], ["ppo", "n/a", "12,345.7"]]
+    assert set(rule) == {"|", "-"}
 
 
 def test_label_colors_tell_algorithms_and_configurations_apart():
@@ -71,11 +74,11 @@ def test_diagnostic_lines_take_the_algorithm_colour_and_ticks_are_compact():
 
 
 def test_report_html_renders_the_markdown_of_its_texts_and_readable_headers():
-    from sb3_ppodice.experiments.report import _inline_html, header
+    from sb3_ppodice.experiments.document import header, inline_html
 
-    assert _inline_html("_(none)_ and **p < 0.05** in `runs/quick`") == (
+    assert inline_html("_(none)_ and **p < 0.05** in `runs/quick`") == (
         "<i>(none)</i> and <b>p &lt; 0.05</b> in <code>runs/quick</code>"
     )
-    assert _inline_html("run_id and hp.learning_rate stay") == "run_id and hp.learning_rate stay"
+    assert inline_html("run_id and hp.learning_rate stay") == "run_id and hp.learning_rate stay"
     assert header("mann_whitney_p_holm") == "MW p (Holm)" and header("hp.batch_size") == "batch_size"
     assert header("some_new_column") == "some new column"

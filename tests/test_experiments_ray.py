@@ -7,7 +7,7 @@ import pytest
 from experiments_helpers import write_spec
 
 from sb3_ppodice.experiments.report import build_report
-from sb3_ppodice.experiments.spec import expand, load_spec
+from sb3_ppodice.experiments.plan import expand, load_spec
 
 ray = pytest.importorskip("ray", reason="the Ray executor needs the ray extra: pip install 'sb3-ppodice[ray]'")
 

@@ -12,9 +12,9 @@ from pathlib import Path
 
 from experiments_helpers import write_spec
 
-from sb3_ppodice.experiments import cli
+from sb3_ppodice import cli
 from sb3_ppodice.experiments.report import build_report
-from sb3_ppodice.experiments.spec import expand, load_spec
+from sb3_ppodice.experiments.plan import expand, load_spec
 
 
 def _alive(pid: int) -> bool:
@@ -42,7 +42,7 @@ def test_sigkill_runner_then_resume(tmp_path):
     spec_path = write_spec(tmp_path, seeds=[0, 1, 2, 3], n_timesteps=8000, evaluation=evaluation, algorithms={"ppo": {}})
     runs = expand(load_spec(spec_path))
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "sb3_ppodice.experiments.cli", "sweep", "run", str(spec_path), "--out", str(out)]
+    command = [sys.executable, "-m", "sb3_ppodice.cli", "sweep", "run", str(spec_path), "--out", str(out)]
     runner = subprocess.Popen(
         [*command, "--workers", "2", "--quiet", "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )

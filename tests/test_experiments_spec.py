@@ -1,6 +1,7 @@
 """Sweep specs: expansion, deterministic run ids, precedence, and bad specs rejected before anything runs."""
 
 import copy
+import json
 import math
 from pathlib import Path
 
@@ -9,8 +10,10 @@ import pytest
 import yaml
 from scipy import stats as sp_stats
 
-from sb3_ppodice.experiments import cli, integration
-from sb3_ppodice.experiments.spec import SpecError, expand, load_spec, parse_overrides, parse_spec
+from sb3_ppodice import cli
+from sb3_ppodice.experiments import integration
+from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, parse_spec
 from sb3_ppodice.experiments.stats import smallest_p_value
 
 REPO = Path(__file__).resolve().parent.parent
@@ -97,6 +100,20 @@ def test_hash_covers_resolved_config_and_package_version(monkeypatch):
         ),
         ({"algorithm": {}}, "algorithm", "did you mean 'algorithms'"),
         ({"algorithms": {"ppo": {"class": "no_such_module.Algo"}}}, "algorithms.ppo.class", "cannot"),
+        # typed blocks: strict types (nothing coerced), unknown nested keys with a suggestion
+        ({"evaluation": {"freqq": 5}}, "evaluation.freqq", "did you mean 'freq'"),
+        ({"evaluation": {"deterministic": "yes"}}, "evaluation.deterministic", "'yes' is not true or false"),
+        ({"seeds": [True]}, "seeds[0]", "True is not a non-negative integer"),
+        ({"thresholds": {"CartPole-v1": float("nan")}}, "thresholds.CartPole-v1", "not a finite number"),
+        ({"thresholds": {"CartPole-v1": "4.5e2"}}, "thresholds.CartPole-v1", "!!float 4.5e2"),
+        ({"comparisons": {"metric": "auc"}}, "comparisons.metric", "not one of ['final_eval_return'"),
+        ({"bootstrap": {"n_resamples": 2.5}}, "bootstrap.n_resamples", "2.5 is not a positive integer"),
+        ({"bootstrap": {"seed": -1}}, "bootstrap.seed", "-1 is not a non-negative integer"),
+        ({"algorithms": {}}, "algorithms", "expected a non-empty mapping"),
+        ({"algorithms": {"ppo": {"hyperparam": {}}}}, "algorithms.ppo.hyperparam", "did you mean 'hyperparams'"),
+        ({"algorithms": {"ppo": {"hyperparams_file": ""}}}, "algorithms.ppo.hyperparams_file", "a non-empty string"),
+        ({"diagnostics": 1}, "diagnostics", "1 is not true or false"),
+        ({"algorithms": {"ppo": {"grid": {"n_steps": [64.5]}}}}, "algorithms.ppo.grid.n_steps[0]", "expected int"),
     ],
 )
 def test_bad_specs_are_rejected_naming_the_key(changes, key, words):
@@ -104,6 +121,12 @@ def test_bad_specs_are_rejected_naming_the_key(changes, key, words):
         parse_spec(spec(**changes))
     assert info.value.key == key
     assert words in str(info.value) and repr(key) in str(info.value)
+
+
+def test_whole_number_counts_are_read_as_integers():
+    sweep = parse_spec(spec(n_timesteps=1.0e4, evaluation={"freq": 5.0e3}))
+    assert sweep.n_timesteps == {"CartPole-v1": 10_000} and type(sweep.n_timesteps["CartPole-v1"]) is int
+    assert sweep.evaluation.freq == 5000 and type(sweep.evaluation.freq) is int
 
 
 def test_bad_spec_file_runs_nothing_and_writes_nothing(tmp_path, capsys):
@@ -194,3 +217,23 @@ def test_a_shipped_spec_runs_by_name_from_anywhere(tmp_path, monkeypatch, capsys
     assert cli.main(["sweep", "run", "quik", "--dry-run"]) == 2
     assert "neither a spec file nor a shipped spec" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_sweep_schema_lists_every_key_from_the_models(capsys):
+    from sb3_ppodice.experiments.spec import SweepFile
+
+    assert cli.main(["sweep", "schema"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    keys = {line.split()[0] for line in lines[1:]}
+    assert {field.alias or name for name, field in SweepFile.model_fields.items()} <= keys
+    assert {"evaluation.freq", "algorithms.<name>.class", "bootstrap.seed", "comparisons.metric"} <= keys
+    freq = next(line for line in lines if line.startswith("evaluation.freq "))
+    assert "a positive integer" in freq and "10000" in freq
+    assert cli.main(["sweep", "schema", "--json"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert schema["additionalProperties"] is False and set(schema["required"]) == {
+        "envs",
+        "seeds",
+        "n_timesteps",
+        "algorithms",
+    }

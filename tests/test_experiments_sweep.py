@@ -7,9 +7,9 @@ import pandas as pd
 from experiments_helpers import write_spec
 from stable_baselines3 import PPO
 
-from sb3_ppodice.experiments import cli
+from sb3_ppodice import cli
 from sb3_ppodice.experiments.collect import collect
-from sb3_ppodice.experiments.spec import expand, load_spec
+from sb3_ppodice.experiments.plan import expand, load_spec
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

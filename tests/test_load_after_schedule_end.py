@@ -16,8 +16,8 @@ from experiments_helpers import write_spec
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.evaluate import main as evaluate_main
-from sb3_ppodice.experiments import cli
-from sb3_ppodice.experiments.spec import expand, load_spec
+from sb3_ppodice import cli
+from sb3_ppodice.experiments.plan import expand, load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from sb3_ppodice.experiments.cli import main
+from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.report import optimum_table
 from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec, log_uniform
 from sb3_ppodice.experiments.stepsize.batched.store import curve_iterations, load_panels

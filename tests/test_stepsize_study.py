@@ -9,8 +9,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from sb3_ppodice.experiments import cli, study
-from sb3_ppodice.experiments.spec import RunSpec, SpecError, expand, load_spec, parse_spec
+from sb3_ppodice import cli
+from sb3_ppodice.experiments.stepsize import study
+from sb3_ppodice.experiments.spec import RunSpec, SpecError
+from sb3_ppodice.experiments.plan import expand, load_spec, parse_spec
 from sb3_ppodice.experiments.train import train_one
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -141,6 +143,8 @@ def test_shipped_study_specs_load_and_dry_run(capsys):
         ({"study.optimizers": ["adam", "adamw"]}, "study.optimizers[1]"),
         ({"study.parameterisations": ["softmx"]}, "study.parameterisations[0]"),
         ({"study.envs": {"softmax": "sb3_ppodice/TwoGoal-v0"}}, "study.envs.softmax"),
+        ({"study.envs": {"sofmax": "sb3_ppodice/TwoGoalDiscrete-v0"}}, "study.envs.sofmax"),
+        ({"study.optimizers": ["adam", "adam"]}, "study.optimizers"),
         ({"study.n_episodes": 1}, "study.n_episodes"),
         ({"study.max_iterations": -3}, "study.max_iterations"),
         ({"study.seed": -1}, "study.seed"),
@@ -163,6 +167,36 @@ def test_bad_study_keys_are_rejected_naming_the_key(changes, key):
         parse_spec(study_spec(**changes))
     assert info.value.key == key, str(info.value)
     assert f"key {key!r}" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        ({"study.optimizers": ["adamw"]}, "'adamw' is not one of ['sgd', 'rmsprop', 'adam'] (did you mean 'adam'?)"),
+        ({"study.envs": {"sofmax": "x"}}, "unknown key (did you mean 'softmax'?)"),
+        ({"study.n_episodes": 1}, "1 is not an integer >= 2"),
+        ({"study.step_sizes": {"low": "1e-4", "high": 1e-3, "n": 4}}, "!!float 1e-4"),
+        ({"study.thresold": 5.0}, "did you mean 'threshold'"),
+    ],
+)
+def test_study_block_messages_say_what_is_allowed(changes, words):
+    with pytest.raises(SpecError) as info:
+        parse_spec(study_spec(**changes))
+    assert words in str(info.value)
+
+
+def test_a_bad_value_in_a_study_fails_at_plan_time(tmp_path, capsys):
+    spec = study_spec()
+    spec["algorithms"]["ppodice"] = {"hyperparams": {**TINY_PPO, "n_disc_steps": 0}}
+    with pytest.raises(SpecError, match="n_disc_steps=0 must be an integer >= 1") as info:
+        expand(parse_spec(spec))
+    assert info.value.key == "algorithms.ppodice"
+    path = tmp_path / "study.yml"
+    path.write_text(yaml.safe_dump(spec))
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(path), "--dry-run", "--out", str(out)]) == 2
+    assert cli.main(["sweep", "run", str(path), "--out", str(out)]) == 2
+    assert not out.exists() and "n_disc_steps=0" in capsys.readouterr().err
 
 
 def test_study_block_only_with_the_study_kind():

@@ -21,6 +21,7 @@ model outside the zoo, as the zoo would).
 """
 
 import copy
+import difflib
 import importlib
 import inspect
 import re
@@ -51,6 +52,7 @@ __all__ = [
     "ZooSettings",
     "action_noise",
     "algorithm_keys",
+    "check_value",
     "get_algorithm_class",
     "hyperparams_path",
     "is_atari",
@@ -128,6 +130,7 @@ class ConfigError(ValueError):
         self.path = None if path is None else str(path)
         self.env = env
         self.key = key
+        self.message = message
         where = [
             part for part in (self.path, None if env is None else f"entry {env!r}", None if key is None else f"key {key!r}")
         ]
@@ -636,7 +639,11 @@ def _check_key(algo: str | type, allowed: dict[str, Any], key: str, value: Any, 
     if key in _SET_BY_ZOO:
         raise ConfigError("is set from the command line (--seed, --device, --verbose, -tb), not in the file", key=key, **where)
     if key not in allowed:
-        raise ConfigError(f"unknown key for {_algorithm_name(algo)} (known: {', '.join(sorted(allowed))})", key=key, **where)
+        close = difflib.get_close_matches(key, list(allowed), n=2)
+        hint = f"did you mean {' or '.join(map(repr, close))}? " if close else ""
+        raise ConfigError(
+            f"unknown key for {_algorithm_name(algo)} ({hint}known: {', '.join(sorted(allowed))})", key=key, **where
+        )
     annotation = allowed[key]
     if key in ZOO_SCHEDULE_KEYS and value is None:
         raise ConfigError("null is rejected by rl-zoo3's schedule parsing: omit the key instead", key=key, **where)
@@ -666,31 +673,43 @@ def validate_entry(
     :return: A deep copy of the entry (still raw)
     """
     where: dict[str, Any] = {"path": path, "env": env}
-    allowed = algorithm_keys(algo)
     for key in required:
         if key not in entry:
             raise ConfigError(f"missing (an entry needs {', '.join(map(repr, required))})", key=key, **where)
     for key, value in entry.items():
-        _check_key(algo, allowed, key, value, where)
-    n_timesteps = entry.get("n_timesteps")
-    if isinstance(n_timesteps, float) and not n_timesteps.is_integer():
-        raise ConfigError(f"{n_timesteps!r} is not a whole number", key="n_timesteps", **where)
+        check_value(algo, key, value, path=path, env=env)
     policy_class = _policy_class(algo, entry.get("policy", "MlpPolicy"), where)
     if "policy_kwargs" in entry:
         policy_keys = _policy_keys(policy_class)
         _check_mapping_keys("policy_kwargs", entry["policy_kwargs"], policy_keys, policy_class.__name__, where)
-    if isinstance(entry.get("normalize"), dict):
-        normalize_keys = _constructor_types(VecNormalize, ("venv",))
-        _check_mapping_keys("normalize", entry["normalize"], normalize_keys, "VecNormalize", where)
-    for key in ("env_wrapper", "vec_env_wrapper", "callback"):
-        if key in entry:
-            _check_wrappers(key, entry[key], where)
-    if "noise_type" in entry:
-        if entry["noise_type"] not in _NOISE_TYPES:
-            raise ConfigError(f"{entry['noise_type']!r} is not one of {_NOISE_TYPES}", key="noise_type", **where)
-        if "noise_std" not in entry:
-            raise ConfigError("noise_type needs noise_std", key="noise_std", **where)
+    if "noise_type" in entry and "noise_std" not in entry:
+        raise ConfigError("noise_type needs noise_std", key="noise_std", **where)
     return copy.deepcopy(dict(entry))
+
+
+def check_value(algo: str | type, key: str, value: Any, *, path: str | Path | None = None, env: str | None = None) -> None:
+    """
+    Check one key of an entry on its own: known for ``algo``, of the right type, its dotted names importable, its
+    schedule string well formed. What depends on other keys (``policy_kwargs`` against the entry's policy,
+    ``noise_std`` next to ``noise_type``) is left to :func:`validate_entry`.
+
+    :param algo: Algorithm name, dotted class name or class
+    :param key: The key
+    :param value: Its raw value (as read by YAML)
+    :param path: The file, for error messages
+    :param env: The entry's name, for error messages
+    :raises ConfigError: Naming the key, the value and what is allowed
+    """
+    where: dict[str, Any] = {"path": path, "env": env}
+    _check_key(algo, algorithm_keys(algo), key, value, where)
+    if key == "n_timesteps" and isinstance(value, float) and not value.is_integer():
+        raise ConfigError(f"{value!r} is not a whole number", key="n_timesteps", **where)
+    if key == "normalize" and isinstance(value, dict):
+        _check_mapping_keys("normalize", value, _constructor_types(VecNormalize, ("venv",)), "VecNormalize", where)
+    if key in ("env_wrapper", "vec_env_wrapper", "callback"):
+        _check_wrappers(key, value, where)
+    if key == "noise_type" and value not in _NOISE_TYPES:
+        raise ConfigError(f"{value!r} is not one of {_NOISE_TYPES}", key="noise_type", **where)
 
 
 def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None, conf_set: str = "default") -> dict[str, Any]:

@@ -7,6 +7,7 @@ Modules: :mod:`.spec` (sweep spec -> runs), :mod:`.train` (``train_one``), :mod:
 functions), :mod:`.analysis`, :mod:`.plots` (functions taking an ``ax``), :mod:`.report`, :mod:`.cli`.
 """
 
-from sb3_ppodice.experiments.spec import EvalSpec, RunSpec, SpecError, SweepSpec, expand, load_spec, parse_spec
+from sb3_ppodice.experiments.spec import EvalSpec, RunSpec, SpecError, SweepSpec
+from sb3_ppodice.experiments.plan import expand, load_spec, parse_spec
 
 __all__ = ["EvalSpec", "RunSpec", "SpecError", "SweepSpec", "expand", "load_spec", "parse_spec"]

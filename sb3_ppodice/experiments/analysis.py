@@ -21,9 +21,13 @@ from sb3_ppodice.experiments import stats
 from sb3_ppodice.experiments.stats import smallest_p_value
 
 __all__ = [
+    "BEST_COLUMNS",
+    "COMPARISON_COLUMNS",
+    "GROUP_COLUMNS",
     "answers",
     "best_configs",
     "comparison_table",
+    "group_columns",
     "group_rng",
     "group_table",
     "normalized_aggregate",
@@ -37,6 +41,20 @@ GROUP_KEYS = ["algo", "env_id", "config_hash"]
 def group_rng(seed: int, *key: Any) -> np.random.Generator:
     """A generator fixed by the sweep's bootstrap seed and the group's identity (independent of table order)."""
     return np.random.default_rng([seed, zlib.crc32("/".join(map(str, key)).encode())])
+
+
+#: The per-configuration table's columns as the report shows them (the grid's ``hp.*`` columns after the id)
+GROUP_COLUMNS = (
+    "n_runs n_ok n_failed eval_mean eval_std eval_cv eval_cv_flag eval_iqm eval_iqm_low eval_iqm_high "
+    "train_mean train_std t80_median threshold threshold_reached time_to_threshold_median "
+    "smoothness_std_mean smoothness_detrended_mean auc_train_mean normalized_final_eval_mean "
+    "wall_time_s_mean"
+).split()
+
+
+def group_columns(groups: pd.DataFrame) -> list[str]:
+    """:return: The columns of :func:`group_table` the report shows, in order: ids, the grid's keys, results"""
+    return ["env_id", "algo", "config_hash", *(c for c in groups.columns if c.startswith("hp.")), *GROUP_COLUMNS]
 
 
 def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
@@ -91,6 +109,13 @@ def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> p
     return pd.DataFrame(rows)
 
 
+#: The best-configuration table's columns as the report shows them
+BEST_COLUMNS = (
+    "env_id algo config n_ok eval_mean eval_std eval_cv eval_cv_flag eval_iqm eval_iqm_low eval_iqm_high "
+    "train_mean t80_median threshold_reached time_to_threshold_median"
+).split()
+
+
 def best_configs(groups: pd.DataFrame, metric: str = "final_eval_return") -> pd.DataFrame:
     """
     Per (algorithm, env): the configuration with the highest across-seed mean of ``metric`` (ties: lower std,
@@ -116,6 +141,14 @@ def run_values(runs: pd.DataFrame, algo: str, env_id: str, config_hash: str, met
         (runs["algo"] == algo) & (runs["env_id"] == env_id) & (runs["config_hash"] == config_hash) & (runs["status"] == "ok")
     )
     return runs.loc[mask, metric].to_numpy(dtype=float)
+
+
+#: The comparison table's columns as the report shows them
+COMPARISON_COLUMNS = (
+    "env_id algo baseline difference difference_low difference_high cohens_d hedges_g "
+    "probability_of_improvement mann_whitney_u mann_whitney_p mann_whitney_p_holm welch_t welch_p "
+    "welch_p_holm n_a n_b smallest_possible_p"
+).split()
 
 
 def comparison_table(

@@ -23,13 +23,10 @@ from sb3_ppodice.common.config import ALGORITHMS as _LOADER_ALGORITHMS
 
 __all__ = [
     "ALGORITHMS",
-    "INT_KEYS",
-    "SCHEDULE_KEYS",
     "algorithm_class",
     "build_training",
     "diagnostics_callback",
     "estimate_seconds",
-    "hyperparameter_defaults",
     "incompatibility",
     "load_entry",
     "package_version",
@@ -40,47 +37,6 @@ __all__ = [
 #: Algorithm names usable in a sweep spec without ``class`` (the zoo's names) and their classes: the loader's table.
 ALGORITHMS: dict[str, str] = _LOADER_ALGORITHMS
 
-#: Keys whose ``lin_<value>`` strings are linear schedules (as in rl-zoo3).
-SCHEDULE_KEYS = config.ZOO_SCHEDULE_KEYS
-#: Keys that must be integers.
-INT_KEYS = (
-    "n_steps",
-    "batch_size",
-    "n_epochs",
-    "n_envs",
-    "buffer_size",
-    "learning_starts",
-    "gradient_steps",
-    "policy_delay",
-    "n_disc_steps",
-    "frame_stack",
-    "n_timesteps",
-    "target_update_interval",
-    "initial_states_capacity",
-    "sde_sample_freq",
-)
-
-NUMBER = object()  # sentinel: "a number is expected" for zoo keys
-MAPPING = object()  # sentinel: "a mapping is expected"
-ANY = None
-
-# Zoo keys the harness understands (env construction, training length), with what they expect.
-_ZOO_KEYS: dict[str, Any] = {
-    "n_timesteps": NUMBER,
-    "n_envs": NUMBER,
-    "normalize": ANY,  # bool or a mapping of VecNormalize kwargs
-    "policy": "MlpPolicy",
-    "policy_kwargs": MAPPING,
-    "env_kwargs": MAPPING,
-    "monitor_kwargs": MAPPING,
-    "frame_stack": NUMBER,
-    "noise_type": "normal",
-    "noise_std": NUMBER,
-    "env_wrapper": ANY,  # the zoo's forms, checked by common/config.py
-    "vec_env_wrapper": ANY,
-    "callback": ANY,
-}
-_SET_BY_HARNESS = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model", "action_noise")
 _BOX_ONLY = ("TD3", "SAC", "DDPG")
 _DISCRETE_ONLY = ("DQN",)
 
@@ -119,30 +75,6 @@ def algorithm_class(class_name: str) -> type:
     :raises ValueError: If it is not importable or not an SB3 algorithm
     """
     return config.get_algorithm_class(class_name)
-
-
-@functools.cache
-def hyperparameter_defaults(class_name: str) -> dict[str, Any]:
-    """
-    The keys a sweep may set for an algorithm, with what their values should look like: the constructor's
-    default (a number means "a number", a bool "a bool"), or the sentinels for the zoo keys.
-
-    :param class_name: Dotted class name
-    :return: Key -> default or sentinel
-    """
-    cls = algorithm_class(class_name)
-    defaults: dict[str, Any] = {}
-    for name, parameter in inspect.signature(cls).parameters.items():
-        if name in _SET_BY_HARNESS or parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD):
-            continue
-        defaults[name] = None if parameter.default is inspect.Parameter.empty else parameter.default
-    for name in ("learning_rate", "batch_size", "n_steps"):
-        if name in defaults and defaults[name] is None:
-            defaults[name] = NUMBER
-    if "policy_kwargs" in defaults:
-        defaults["policy_kwargs"] = MAPPING
-    defaults.update(_ZOO_KEYS)
-    return defaults
 
 
 def registered_envs(env_id: str) -> set[str]:
@@ -224,7 +156,7 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
 def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, Any], env_id: str) -> dict[str, Any]:
     """
     Validate a merged entry (file entry < spec < grid point < overrides) with the zoo loader's rules where
-    available, reject zoo keys the harness does not reproduce, and turn integral floats into ints.
+    available, and turn a whole-number float ``n_timesteps`` into an int.
 
     :param algo: Algorithm name
     :param class_name: Its class
@@ -236,9 +168,8 @@ def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, A
     hyperparams = {"policy": "MlpPolicy", **hyperparams}
     config.validate_entry(algorithm_class(class_name), hyperparams, env=env_id)
     result = copy.deepcopy(dict(hyperparams))
-    for key in INT_KEYS:
-        if isinstance(result.get(key), float) and result[key].is_integer():
-            result[key] = int(result[key])
+    if isinstance(result.get("n_timesteps"), float):  # a whole number (checked), e.g. the zoo's !!float 1e6
+        result["n_timesteps"] = int(result["n_timesteps"])
     return result
 
 

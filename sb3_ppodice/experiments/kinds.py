@@ -2,28 +2,63 @@
 Sweep spec kinds as plug-ins, found by dotted module name (so that the harness never imports a study, and no
 import cycle runs through it).
 
-* :data:`STUDY_KINDS`: kinds that run on the per-run harness. Their module provides ``parse_study_block(data,
-  source)``, ``check_study_algorithms(algorithms, source)``, ``expand_study(sweep, overrides)``,
-  ``study_plan_lines(sweep, runs)`` and ``add_report_section(doc, tables, out_dir)``.
-* :data:`ENGINES`: kinds with their own engine. Their module provides ``run_command(args)`` and
-  ``report_command(folder)``; ``sb3-ppodice sweep run / report`` hand such specs and folders over whole.
+* :data:`STUDY_KINDS`: kinds that run on the per-run harness; their module implements :class:`StudyKind`.
+* :data:`ENGINES`: kinds with their own engine; their module implements :class:`EngineKind`, and
+  ``sb3-ppodice sweep run / report`` hand such specs and folders over whole.
 """
 
+from __future__ import annotations
+
+import argparse
 import importlib
-from types import ModuleType
-from typing import Any
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Protocol, cast
 
-__all__ = ["ENGINES", "STUDY_KINDS", "engine", "study"]
+__all__ = ["ENGINES", "STUDY_KINDS", "EngineKind", "StudyKind", "engine", "study"]
 
-STUDY_KINDS: dict[str, str] = {"stepsize_study": "sb3_ppodice.experiments.study"}
+STUDY_KINDS: dict[str, str] = {"stepsize_study": "sb3_ppodice.experiments.stepsize.study"}
 ENGINES: dict[str, str] = {"stepsize_batched": "sb3_ppodice.experiments.stepsize.batched.run"}
 
 
-def study(kind: Any) -> ModuleType | None:
+class StudyKind(Protocol):
+    """The hooks a study kind gives the per-run harness (parse, expand, plan, report)."""
+
+    def complete_spec(self, spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any], dict[str, Any]]:
+        """:return: The spec completed from its ``study`` block (envs, thresholds, ...), and the validated block"""
+
+    def check_study_algorithms(self, algorithms: Mapping[str, Mapping[str, Any]], source: str | None) -> None:
+        """Reject algorithm entries the study cannot run (raises ``SpecError``)."""
+
+    def expand_study(self, sweep: Any, overrides: Mapping[str, Mapping[str, Any]] | None) -> list[Any]:
+        """:return: The study's runs (``RunSpec``) of a ``SweepSpec`` (not imported here: the spec module imports this one)"""
+
+    def study_plan_lines(self, sweep: Any, runs: Sequence[Any]) -> list[str]:
+        """:return: Extra lines for the dry-run plan"""
+
+    def add_report_section(self, doc: Any, tables: Any, out_dir: str | Path) -> tuple[list[Path], dict[str, Path]]:
+        """:return: The section's figures and table files, after adding it to the report ``doc``"""
+
+
+class EngineKind(Protocol):
+    """A kind with its own engine: it takes over ``sweep run`` and ``sweep report``."""
+
+    def run_command(self, args: argparse.Namespace) -> int:
+        """:return: The exit code of ``sb3-ppodice sweep run`` for such a spec"""
+
+    def report_command(self, out_dir: Path) -> int:
+        """:return: The exit code of ``sb3-ppodice sweep report`` for such a folder"""
+
+
+def study(kind: Any) -> StudyKind | None:
     """:return: The plug-in module of a harness study kind, or None for a plain sweep (or an unknown kind)"""
-    return importlib.import_module(STUDY_KINDS[kind]) if isinstance(kind, str) and kind in STUDY_KINDS else None
+    if isinstance(kind, str) and kind in STUDY_KINDS:
+        return cast(StudyKind, importlib.import_module(STUDY_KINDS[kind]))
+    return None
 
 
-def engine(kind: Any) -> ModuleType | None:
+def engine(kind: Any) -> EngineKind | None:
     """:return: The module of a kind with its own engine, or None for the per-run harness"""
-    return importlib.import_module(ENGINES[kind]) if isinstance(kind, str) and kind in ENGINES else None
+    if isinstance(kind, str) and kind in ENGINES:
+        return cast(EngineKind, importlib.import_module(ENGINES[kind]))
+    return None

@@ -21,8 +21,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from sb3_ppodice.experiments.progress import Progress
 from sb3_ppodice.experiments.runner import (
-    Progress,
     SweepOutcome,
     execute_run,
     longest_first,
@@ -120,7 +120,7 @@ def run_sweep_ray(
     Run a sweep as Ray tasks. Every future is read; a task that raises (e.g. its node was lost after all retries)
     is recorded as a failed run with the error.
 
-    :param runs: From :func:`~sb3_ppodice.experiments.spec.expand`
+    :param runs: From :func:`~sb3_ppodice.experiments.plan.expand`
     :param out_dir: The sweep folder (on the driver; shared with the workers unless ``return_files``)
     :param address: Ray cluster address (default: ``RAY_ADDRESS``, else a local instance); ignored when Ray is
         already initialised in this process

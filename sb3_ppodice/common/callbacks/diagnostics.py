@@ -110,49 +110,11 @@ class PolicyDiagnosticsCallback(EventCallback):
       values describe (written to every output format, TensorBoard included, so that curves can be
       realigned; see below).
 
-    Timing. SB3 has no hook after ``train()``. At ``_on_rollout_end`` this callback keeps the rollout's
-    states, actions and log-probabilities and the old distribution's parameters (the buffer's arrays are
-    rebound by ``reset()`` before the next ``_on_rollout_start``), and computes after the update at the
-    next ``_on_rollout_start``, or at ``_on_training_end`` for the last update. Update ``k`` (the
-    ``train()`` after rollout ``k``, which ended at ``T_k`` timesteps) is recorded with
-    ``diagnostics/timesteps = T_k``, ``diagnostics/iteration = k`` and ``diagnostics/n_updates`` (SB3's
-    ``train/n_updates`` after it).
-
-    Where the values land. On-policy, SB3 dumps the logger after collecting a rollout and *before*
-    ``train()``, with ``step = num_timesteps``. Its ``train/*`` values of update ``k`` and these
-    ``diagnostics/*`` values are both recorded between the dump after rollout ``k`` and the one after
-    rollout ``k + 1``, so both land one rollout late, in the dump at ``T_{k+1}``: the ``progress.csv``
-    row with ``time/total_timesteps = T_{k+1}`` (and ``time/iterations = k + 1``), and the TensorBoard
-    event at step ``T_{k+1}``. In one row (or at one TensorBoard step) the ``train/*`` and
-    ``diagnostics/*`` values describe the same update, ``k``. The last update, which SB3 never writes,
-    is written by this callback: at ``_on_training_end`` it dumps the logger with ``step = T_K``, the
-    timestep of that update itself (a ``progress.csv`` row without ``time/*`` values). So:
-
-    - to plot against the timestep of the update a value describes (``train/*`` as well as
-      ``diagnostics/*``), use ``diagnostics/timesteps`` from the same row / TensorBoard step as the x
-      axis, not the dump step; do not shift by a constant ``n_steps * n_envs``, which is wrong for the
-      last point (and for ``log_interval > 1``);
-    - to join a ``progress.csv`` row with SB3's ``train/*``, match ``train/n_updates ==
-      diagnostics/n_updates`` (SB3 keeps ``train/n_updates`` out of TensorBoard, where the shared step
-      of one dump already pairs them);
-    - with ``log_interval > 1`` SB3 dumps only every ``log_interval``-th rollout and the logger keeps only
-      the latest values, so only the update just before each dump is written there; ``csv_path`` still
-      gets one row per diagnosed update, with ``timesteps = T_k``.
-
-    Off-policy, ``T_k`` is the timestep of the ``train()`` call; SB3 dumps at episode ends, at whatever
-    ``num_timesteps`` that is, so ``diagnostics/timesteps`` is again the value to plot against.
-
-    Reuse. A ``learn()`` call that starts a fresh run (``reset_num_timesteps=True``, so
-    ``num_timesteps == 0`` at ``_on_training_start``) resets this callback as if it were new:
-    ``history``, ``last_diagnostics``, ``initial_discretized_entropy`` (the collapse reference, taken again
-    from the new run's first policy), the update and rollout counters and the private random generators;
-    a child :class:`EntropyCollapseCallback` resets its detector too. A continued run
-    (``reset_num_timesteps=False``) keeps all of it: ``history`` grows, ``diagnostics/iteration`` keeps
-    counting rollouts from the start of the run (SB3's ``time/iterations`` restarts at 1 in each
-    ``learn()`` call), the collapse reference stays that of the first policy. An explicit ``csv_path`` is
-    appended to in both cases (a fresh run's rows then start again at small ``timesteps``); with
-    ``csv_path="auto"`` the file follows the logger's folder, which SB3 changes for a fresh run that logs
-    to TensorBoard (``PPO_1``, ``PPO_2``, ...).
+    The values of update ``k`` are computed after it (at the next ``_on_rollout_start``, or at
+    ``_on_training_end`` for the last one) and land in the logger dump one rollout later, next to SB3's own
+    ``train/*`` values of the same update: plot against ``diagnostics/timesteps``. ``docs/diagnostics.md`` gives
+    the timing, where the values land (``progress.csv``, TensorBoard, ``log_interval > 1``) and what a second
+    ``learn()`` call resets.
 
     Cost: two forward passes of the actor on the states and ``n_states * action_dim * n_bins`` CDF
     evaluations per diagnosed update; the training itself is untouched (subsampling and Monte Carlo use
@@ -207,7 +169,7 @@ class PolicyDiagnosticsCallback(EventCallback):
         self._reset_run()
 
     def _reset_run(self) -> None:
-        """Forget everything about the previous run (see "Reuse" in the class docstring)."""
+        """Forget everything about the previous run (docs/diagnostics.md, "A second learn() call")."""
         self.last_diagnostics: UpdateDiagnostics | None = None
         self.history: list[UpdateDiagnostics] = []
         # Discretised entropy of the policy before the first update (the reference of EntropyCollapseCallback)

@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from sb3_ppodice.experiments.report import Document
+from sb3_ppodice.experiments.document import Document
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.store import load_panels
 from sb3_ppodice.experiments.layout import read_json

@@ -1,0 +1,41 @@
+"""
+The per-run step-size study as a plug-in kind of the harness (``kind: stepsize_study`` in a sweep spec): the hooks
+of :class:`sb3_ppodice.experiments.kinds.StudyKind` and the study's public names.
+
+* :mod:`~sb3_ppodice.experiments.stepsize.study_spec`: the spec block and its expansion into harness runs;
+* :mod:`~sb3_ppodice.experiments.stepsize.study_tables`: outcomes (success or censored), summaries, cliffs, tables;
+* :mod:`~sb3_ppodice.experiments.stepsize.study_report`: the report section (figures, tables, findings).
+"""
+
+from sb3_ppodice.experiments.stepsize.study_report import add_report_section, study_findings
+from sb3_ppodice.experiments.stepsize.study_spec import (
+    OPTIMIZERS,
+    PARAMETERISATIONS,
+    STUDY_KEYS,
+    check_study_algorithms,
+    complete_spec,
+    expand_study,
+    log_uniform_step_sizes,
+    parse_study_block,
+    study_plan_lines,
+)
+from sb3_ppodice.experiments.stepsize.study_tables import StudyTables, collect_study, find_cliffs, outcomes, summarise
+
+__all__ = [
+    "OPTIMIZERS",
+    "PARAMETERISATIONS",
+    "STUDY_KEYS",
+    "StudyTables",
+    "add_report_section",
+    "check_study_algorithms",
+    "collect_study",
+    "complete_spec",
+    "expand_study",
+    "find_cliffs",
+    "log_uniform_step_sizes",
+    "outcomes",
+    "parse_study_block",
+    "study_findings",
+    "study_plan_lines",
+    "summarise",
+]

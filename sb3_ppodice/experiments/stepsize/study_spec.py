@@ -1,0 +1,289 @@
+"""
+The step-size study's spec block and its expansion into harness runs (``kind: stepsize_study``).
+
+Step sizes (learning rates) are drawn log-uniformly in ``[low, high]`` from the study's seed; every
+algorithm x optimiser (SGD / RMSprop / Adam) x policy parameterisation (softmax on a Discrete env, squashed
+Gaussian on a Box env) x step size x seed is one run of the ordinary harness (same runner, run folders,
+``result.json``, resume and collect). Each run trains until the return lower bound
+``mean - 3 sd / sqrt(n)`` of its last ``n`` training returns reaches the threshold
+(:class:`~sb3_ppodice.common.callbacks.StopTrainingOnRewardLowerBound`) or until an iteration / timestep cap.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping, Sequence
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BeforeValidator, Field, ValidationError
+
+from sb3_ppodice.common import config
+from sb3_ppodice.experiments import integration
+from sb3_ppodice.experiments.plan import configuration_runs
+from sb3_ppodice.experiments.spec import (
+    Block,
+    Count,
+    RunSpec,
+    SpecError,
+    SweepSpec,
+    as_mapping,
+    check_env,
+    validation_error,
+    whole_number,
+)
+
+__all__ = [
+    "OPTIMIZERS",
+    "PARAMETERISATIONS",
+    "STUDY_KEYS",
+    "check_study_algorithms",
+    "complete_spec",
+    "expand_study",
+    "log_uniform_step_sizes",
+    "parse_study_block",
+    "study_plan_lines",
+]
+
+#: Optimiser name -> the class PPO / PPODICE get as ``policy_kwargs.optimizer_class`` (REINFORCE: ``optimizer``).
+OPTIMIZERS: dict[str, str] = {"sgd": "torch.optim.SGD", "rmsprop": "torch.optim.RMSprop", "adam": "torch.optim.Adam"}
+
+#: Parameterisation -> the policy (alias or dotted class), the action space it needs and the default env.
+PARAMETERISATIONS: dict[str, dict[str, str]] = {
+    "softmax": {"policy": "MlpPolicy", "action_space": "Discrete", "env": "sb3_ppodice/TwoGoalDiscrete-v0"},
+    "squashed_gaussian": {
+        "policy": "sb3_ppodice.common.policies.SquashedGaussianActorCriticPolicy",
+        "action_space": "Box",
+        "env": "sb3_ppodice/TwoGoal-v0",
+    },
+}
+
+_Optimizer = Literal["sgd", "rmsprop", "adam"]
+_Parameterisation = Literal["softmax", "squashed_gaussian"]
+_StepSize = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class StepSizes(Block):
+    """``study.step_sizes``: ``n`` step sizes drawn log-uniformly in ``[low, high]``."""
+
+    low: _StepSize = Field(description="the smallest step size (> 0)")
+    high: _StepSize = Field(description="the largest step size (> low)")
+    n: Count = Field(description="how many step sizes")
+
+
+class StudyBlock(Block):
+    """The ``study`` block of a ``kind: stepsize_study`` spec."""
+
+    step_sizes: StepSizes = Field(description="mapping {low, high, n}: n step sizes drawn log-uniformly in [low, high]")
+    seed: Annotated[int, BeforeValidator(whole_number), Field(ge=0)] = Field(0, description="seed of the step-size draws")
+    optimizers: Annotated[list[_Optimizer], Field(min_length=1)] = Field(["adam"], description="optimisers, each a panel")
+    parameterisations: Annotated[list[_Parameterisation], Field(min_length=1)] = Field(
+        ["softmax"], description="policies: softmax on a Discrete env, squashed_gaussian on a Box env"
+    )
+    envs: dict[_Parameterisation, str] | None = Field(
+        None, description="parameterisation -> env id (default: TwoGoalDiscrete for softmax, TwoGoal for squashed_gaussian)"
+    )
+    threshold: Annotated[float, Field(allow_inf_nan=False)] = Field(
+        description="return threshold of the lower-bound rule mean - 3 sd / sqrt(n) >= threshold"
+    )
+    n_episodes: Annotated[int, BeforeValidator(whole_number), Field(ge=2)] = Field(
+        20, description="n, the number of most recent training episodes in the lower bound"
+    )
+    max_iterations: Count | None = Field(
+        None, description="iteration cap (policy updates per run); null: only the timestep cap"
+    )
+
+
+#: The study block's keys and what they mean (from :class:`StudyBlock`)
+STUDY_KEYS: dict[str, str] = {name: field.description or "" for name, field in StudyBlock.model_fields.items()}
+# Hyperparameters the study sets itself (per run), so a spec or --set may not.
+_SET_BY_STUDY = ("learning_rate", "policy", "optimizer")
+_SIGNIFICANT_DIGITS = 4
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Spec
+
+
+def log_uniform_step_sizes(low: float, high: float, n: int, seed: int) -> list[float]:
+    """
+    ``n`` step sizes drawn log-uniformly in ``[low, high]`` with ``numpy.random.default_rng(seed)``, sorted, each
+    rounded to 4 significant digits (readable run labels) and kept inside the range.
+
+    :param low: Smallest step size, > 0
+    :param high: Largest step size, > low
+    :param n: Number of draws, >= 1
+    :param seed: Seed of the generator
+    :return: The step sizes, ascending
+    """
+    if not 0 < low < high:
+        raise ValueError(f"need 0 < low < high, got low={low!r}, high={high!r}")
+    if n < 1:
+        raise ValueError(f"n={n!r}: need at least one step size")
+    u = np.sort(np.random.default_rng(seed).uniform(size=n))
+    values = np.exp(math.log(low) + u * (math.log(high) - math.log(low)))
+    return [min(high, max(low, float(f"{value:.{_SIGNIFICANT_DIGITS}g}"))) for value in values]
+
+
+def _parse_envs(data: Any, parameterisations: Sequence[str], source: str | None) -> dict[str, str]:
+    """``study.envs``: each chosen parameterisation's env (default or given), registered, with the right actions."""
+    env_data = dict(data or {})
+    envs = {name: str(env_data.get(name, PARAMETERISATIONS[name]["env"])) for name in parameterisations}
+    for name, env_id in envs.items():
+        key = f"study.envs.{name}"
+        check_env(env_id, key, source)
+        kind, needed = integration.action_space_kind(env_id), PARAMETERISATIONS[name]["action_space"]
+        if kind != needed:
+            raise SpecError(key, f"{name} needs a {needed} action space, {env_id} has {kind}", source)
+    if len(set(envs.values())) != len(envs):
+        raise SpecError("study.envs", "each parameterisation needs its own env", source)
+    return envs
+
+
+def complete_spec(spec: dict[str, Any], source: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    Parse a ``stepsize_study`` spec's ``study`` block and derive ``envs``, ``thresholds`` and ``diagnostics`` from it
+    (each an error if also given, naming the key).
+
+    :return: ``(the spec completed, the study block)``
+    """
+    if "study" not in spec:
+        raise SpecError("study", "missing: kind stepsize_study needs a study block", source)
+    for key, why in (("envs", "study.parameterisations and study.envs"), ("thresholds", "study.threshold")):
+        if key in spec:
+            raise SpecError(key, f"not allowed in a stepsize_study: it is derived from {why}", source)
+    if spec.get("diagnostics", True) is not True:
+        raise SpecError("diagnostics", "a stepsize_study records the entropy trace: diagnostics must be true", source)
+    study = parse_study_block(spec["study"], source)
+    envs = list(dict.fromkeys(study["envs"][name] for name in study["parameterisations"]))
+    completed = {**spec, "envs": envs, "diagnostics": True, "thresholds": {env_id: study["threshold"] for env_id in envs}}
+    return completed, study
+
+
+def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:
+    """
+    Validate a spec's ``study`` block (:class:`StudyBlock`) and draw its step sizes.
+
+    :param data: The block (plain data)
+    :param source: The spec file, for messages
+    :return: Plain data: the block with its defaults filled in and ``learning_rates`` (the drawn step sizes)
+    :raises SpecError: Naming the key (``study.step_sizes.high``, ``study.optimizers[1]``, ...)
+    """
+    block = as_mapping(data, "study", source)
+    try:
+        study = StudyBlock.model_validate(block)
+    except ValidationError as error:
+        raise validation_error(error, source, StudyBlock, ("study",)) from None
+    steps = study.step_sizes
+    if not steps.high > steps.low:
+        raise SpecError("study.step_sizes.high", f"{steps.high!r} must be greater than low ({steps.low!r})", source)
+    for key in ("optimizers", "parameterisations"):
+        names = getattr(study, key)
+        if len(set(names)) != len(names):
+            raise SpecError(f"study.{key}", f"duplicates in {names}", source)
+    envs = _parse_envs(study.envs, study.parameterisations, source)
+    learning_rates = log_uniform_step_sizes(steps.low, steps.high, steps.n, study.seed)
+    if len(set(learning_rates)) != steps.n:
+        raise SpecError("study.step_sizes", f"{steps.n} draws collide after rounding: widen [low, high] or lower n", source)
+    return {**study.model_dump(), "envs": envs, "learning_rates": learning_rates}
+
+
+def _takes_optimizer_name(class_name: str) -> bool:
+    """REINFORCE-style algorithms take the optimiser as ``optimizer="sgd"|...``; SB3's through policy_kwargs."""
+    return "optimizer" in config.algorithm_keys(class_name)
+
+
+def check_study_algorithms(algorithms: Mapping[str, Mapping[str, Any]], source: str | None = None) -> None:
+    """
+    The study's rules on ``algorithms``: on-policy algorithms only, no ``grid`` (the study is the grid), and none
+    of the hyperparameters the study sets per run (learning_rate, policy, the optimiser).
+
+    :param algorithms: Parsed ``algorithms`` block
+    :param source: The spec file, for messages
+    :raises SpecError: Naming the key
+    """
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    for algo, entry in algorithms.items():
+        where = f"algorithms.{algo}"
+        if not issubclass(integration.algorithm_class(entry["class"]), OnPolicyAlgorithm):
+            raise SpecError(where, "a stepsize_study needs an on-policy algorithm (e.g. ppo, ppodice, reinforce)", source)
+        if entry.get("grid"):
+            raise SpecError(where + ".grid", "not allowed in a stepsize_study: the study sweeps the step size", source)
+        for name, value in entry.get("hyperparams", {}).items():
+            _check_not_study_key(name, value, f"{where}.hyperparams.{name}", source)
+
+
+def _check_not_study_key(name: str, value: Any, key: str, source: str | None) -> None:
+    if name in _SET_BY_STUDY:
+        raise SpecError(key, f"{name!r} is set by the study (study.step_sizes / optimizers / parameterisations)", source)
+    if name == "policy_kwargs" and isinstance(value, Mapping) and "optimizer_class" in value:
+        raise SpecError(key + ".optimizer_class", "set by the study (study.optimizers)", source)
+
+
+def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> list[RunSpec]:
+    """
+    One :class:`RunSpec` per algorithm x parameterisation x optimiser x step size x seed (in that nesting order),
+    each with the study's stopping rule. Hyperparameters: the selected file entry < the spec's fixed
+    ``hyperparams`` < ``overrides`` < the study's (policy, learning_rate, optimiser).
+
+    :param sweep: A validated spec of kind ``stepsize_study``
+    :param overrides: Command-line overrides (may not touch what the study sets)
+    :return: The runs; ids are unique
+    :raises SpecError: If a resolved configuration is invalid
+    """
+    study = sweep.study
+    version = integration.package_version()
+    stopping = {key: study[key] for key in ("threshold", "n_episodes", "max_iterations")}
+    runs: list[RunSpec] = []
+    for algo, entry in sweep.algorithms.items():
+        extra = copy.deepcopy(dict((overrides or {}).get(algo, {})))
+        for name, value in extra.items():
+            _check_not_study_key(name, value, f"--set {algo}.{name}", None)
+        by_name = _takes_optimizer_name(entry["class"])
+        for parameterisation in study["parameterisations"]:
+            env_id = study["envs"][parameterisation]
+            base, source = integration.load_entry(algo, entry["class"], env_id, entry["hyperparams_file"])
+            for optimizer in study["optimizers"]:
+                for learning_rate in study["learning_rates"]:
+                    hyperparams = copy.deepcopy(base)
+                    hyperparams.update(copy.deepcopy(entry["hyperparams"]))
+                    hyperparams.update(copy.deepcopy(extra))
+                    hyperparams["policy"] = PARAMETERISATIONS[parameterisation]["policy"]
+                    hyperparams["learning_rate"] = learning_rate
+                    if by_name:
+                        hyperparams["optimizer"] = optimizer
+                    else:
+                        policy_kwargs = dict(hyperparams.get("policy_kwargs") or {})
+                        hyperparams["policy_kwargs"] = {**policy_kwargs, "optimizer_class": OPTIMIZERS[optimizer]}
+                    hyperparams["n_timesteps"] = sweep.n_timesteps[env_id]
+                    point = {"learning_rate": learning_rate, "optimizer": optimizer, "parameterisation": parameterisation}
+                    runs += configuration_runs(
+                        sweep, algo, env_id, hyperparams, point, source, version, diagnostics=True, stopping=stopping
+                    )
+    ids = [run.run_id for run in runs]
+    assert len(set(ids)) == len(ids), "run ids must be unique"
+    return runs
+
+
+def study_plan_lines(sweep: SweepSpec, runs: Sequence[RunSpec]) -> list[str]:
+    """
+    :param sweep: A spec of kind ``stepsize_study``
+    :param runs: Its runs
+    :return: The dry run's lines about the study (its product, the drawn step sizes, the stopping rule)
+    """
+    study = sweep.study
+    steps = study["step_sizes"]
+    cap = f"{study['max_iterations']} iterations" if study["max_iterations"] else "no iteration cap"
+    return [
+        f"  step-size study: {len(sweep.algorithms)} algorithms {list(sweep.algorithms)} x {len(study['optimizers'])} "
+        f"optimisers {study['optimizers']} x {len(study['parameterisations'])} parameterisations "
+        f"{study['parameterisations']} x {steps['n']} step sizes x {len(sweep.seeds)} seeds {sweep.seeds} = {len(runs)} runs",
+        f"  step sizes, log-uniform in [{steps['low']:g}, {steps['high']:g}] (seed {study['seed']}): "
+        + ", ".join(f"{value:.4g}" for value in study["learning_rates"]),
+        f"  envs: {study['envs']}",
+        f"  each run stops when mean - 3 sd / sqrt(n) of its last n = {study['n_episodes']} training returns >= "
+        f"{study['threshold']:g}, else at {cap} or the timestep cap below; the cost below assumes every run "
+        "reaches the timestep cap (an upper bound)",
+    ]

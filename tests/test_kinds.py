@@ -1,0 +1,45 @@
+"""The plug-in kinds implement their protocols: every hook is there, with the protocol's parameters."""
+
+import inspect
+
+import pytest
+
+from sb3_ppodice.experiments import kinds
+
+
+def _hooks(protocol: type) -> dict[str, list[str]]:
+    return {
+        name: list(inspect.signature(member).parameters)[1:]
+        for name, member in vars(protocol).items()
+        if inspect.isfunction(member) and not name.startswith("_")
+    }
+
+
+@pytest.mark.parametrize(
+    "kind, finder, protocol",
+    [
+        *((kind, kinds.study, kinds.StudyKind) for kind in kinds.STUDY_KINDS),
+        *((kind, kinds.engine, kinds.EngineKind) for kind in kinds.ENGINES),
+    ],
+)
+def test_kind_implements_protocol(kind, finder, protocol):
+    module = finder(kind)
+    assert module is not None
+    hooks = _hooks(protocol)
+    assert hooks, protocol
+    for name, parameters in hooks.items():
+        hook = getattr(module, name, None)
+        assert callable(hook), f"{kind}: {name} missing"
+        assert list(inspect.signature(hook).parameters) == parameters, (kind, name)
+
+
+def test_unknown_kinds_are_none():
+    assert kinds.study("sweep") is None and kinds.study(None) is None and kinds.study(["x"]) is None
+    assert kinds.engine("stepsize_study") is None and kinds.engine(3) is None
+
+
+def test_protocol_check_can_fail(monkeypatch):
+    module = kinds.study("stepsize_study")
+    monkeypatch.delattr(module, "study_plan_lines")
+    with pytest.raises(AssertionError, match="study_plan_lines missing"):
+        test_kind_implements_protocol("stepsize_study", kinds.study, kinds.StudyKind)
