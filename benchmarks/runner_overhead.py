@@ -28,7 +28,7 @@ from pathlib import Path
 
 from sb3_ppodice.experiments import runner
 from sb3_ppodice.experiments.runner import run_sweep
-from sb3_ppodice.experiments.spec import expand, parse_spec
+from sb3_ppodice.experiments.plan import expand, parse_spec
 
 
 def _sweep(n_runs: int, n_timesteps: int) -> dict:
