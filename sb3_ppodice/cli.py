@@ -209,18 +209,28 @@ def add_sweep_commands(subparsers: Any) -> None:
 
     schema = commands.add_parser("schema", help="print the keys of a sweep spec, from the spec's typed models")
     schema.add_argument("--json", action="store_true", help="print the JSON schema instead of the table")
+    schema.add_argument(
+        "--kind", choices=["sweep", *kinds.STUDY_KINDS, *kinds.ENGINES], default="sweep", help="the spec's kind"
+    )
     schema.set_defaults(handler=_sweep_schema)
 
 
 def _sweep_schema(args: argparse.Namespace) -> int:
     import json
 
-    from sb3_ppodice.experiments.spec import SweepFile, schema_rows
+    from sb3_ppodice.experiments.spec import SweepFile
+    from sb3_ppodice.experiments.spec_checks import schema_rows
 
+    engine, study = kinds.engine(args.kind), kinds.study(args.kind)
+    model = engine.SCHEMA if engine is not None else SweepFile
     if args.json:
-        print(json.dumps(SweepFile.model_json_schema(by_alias=True), indent=2))
+        schema = model.model_json_schema(by_alias=True)
+        if study is not None:
+            schema = {**schema, "properties": {**schema["properties"], "study": study.SCHEMA.model_json_schema()}}
+        print(json.dumps(schema, indent=2))
         return 0
-    rows = [("key", "expected", "default", "description"), *schema_rows()]
+    rows = schema_rows(model) + (schema_rows(study.SCHEMA, "study.") if study is not None else [])
+    rows = [("key", "expected", "default", "description"), *rows]
     widths = [max(len(row[column]) for row in rows) for column in range(3)]
     for row in rows:
         print("  ".join(cell.ljust(width) for cell, width in zip(row[:3], widths)) + "  " + row[3])

@@ -27,6 +27,7 @@ def test_kind_implements_protocol(kind, finder, protocol):
     assert module is not None
     hooks = _hooks(protocol)
     assert hooks, protocol
+    assert isinstance(module.SCHEMA, type) and "model_fields" in dir(module.SCHEMA), kind
     for name, parameters in hooks.items():
         hook = getattr(module, name, None)
         assert callable(hook), f"{kind}: {name} missing"

@@ -10,7 +10,8 @@ import yaml
 
 from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.report import optimum_table
-from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec, log_uniform
+from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec, log_uniform, parse_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import curve_iterations, load_panels
 
 SPEC = {
@@ -42,6 +43,10 @@ def _write(tmp_path: Path, spec: dict, name: str = "spec.yml") -> Path:
         ({"n_episodes": 1}, "study.n_episodes", "integer >= 2"),
         ({"max_iteration": 5}, "study.max_iteration", "did you mean 'max_iterations'"),
         ({"baseline": "yes"}, "study.baseline", "true or false"),
+        ({"step_sizes": {"low": 1.0e-3, "high": 1.0}}, "study.step_sizes.n", "missing"),
+        ({"seed": 1.5}, "study.seed", "1.5 is not a non-negative integer"),
+        ({"policies": []}, "study.policies", "expected a non-empty list"),
+        ({"policies": ["softmax", "softmax"]}, "study.policies", "duplicates"),
     ],
 )
 def test_bad_spec_exits_2_before_writing_anything(tmp_path, capsys, change, key, fragment):
@@ -53,6 +58,13 @@ def test_bad_spec_exits_2_before_writing_anything(tmp_path, capsys, change, key,
         err = capsys.readouterr().err
         assert f"key {key!r}" in err and fragment in err
         assert not out.exists()
+
+
+def test_bad_top_level_names_the_key():
+    with pytest.raises(SpecError, match="key 'name': 'a/b': expected the sweep's name"):
+        parse_batched_spec({**SPEC, "name": "a/b"})
+    with pytest.raises(SpecError, match="key 'extra': unknown key"):
+        parse_batched_spec({**SPEC, "extra": 1})
 
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):

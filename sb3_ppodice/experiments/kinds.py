@@ -15,6 +15,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol, cast
 
+from pydantic import BaseModel
+
 __all__ = ["ENGINES", "STUDY_KINDS", "EngineKind", "StudyKind", "engine", "study"]
 
 STUDY_KINDS: dict[str, str] = {"stepsize_study": "sb3_ppodice.experiments.stepsize.study"}
@@ -23,6 +25,9 @@ ENGINES: dict[str, str] = {"stepsize_batched": "sb3_ppodice.experiments.stepsize
 
 class StudyKind(Protocol):
     """The hooks a study kind gives the per-run harness (parse, expand, plan, report)."""
+
+    #: The typed model of the spec's ``study`` block (``sb3-ppodice sweep schema --kind ...``)
+    SCHEMA: type[BaseModel]
 
     def complete_spec(self, spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any], dict[str, Any]]:
         """:return: The spec completed from its ``study`` block (envs, thresholds, ...), and the validated block"""
@@ -42,6 +47,9 @@ class StudyKind(Protocol):
 
 class EngineKind(Protocol):
     """A kind with its own engine: it takes over ``sweep run`` and ``sweep report``."""
+
+    #: The typed model of the whole spec file (``sb3-ppodice sweep schema --kind ...``)
+    SCHEMA: type[BaseModel]
 
     def run_command(self, args: argparse.Namespace) -> int:
         """:return: The exit code of ``sb3-ppodice sweep run`` for such a spec"""

@@ -36,13 +36,15 @@ from sb3_ppodice.experiments.spec import (
     SpecError,
     SweepFile,
     SweepSpec,
+    config_hash,
+    safe_name,
+)
+from sb3_ppodice.experiments.spec_checks import (
     allowed_keys,
     as_mapping,
     check_env,
     check_keys,
-    config_hash,
     positive_int,
-    safe_name,
     validation_error,
 )
 from sb3_ppodice.experiments.stats import smallest_p_value

@@ -11,7 +11,7 @@ from sb3_ppodice.experiments.stepsize.study_report import add_report_section, st
 from sb3_ppodice.experiments.stepsize.study_spec import (
     OPTIMIZERS,
     PARAMETERISATIONS,
-    STUDY_KEYS,
+    StudyBlock,
     check_study_algorithms,
     complete_spec,
     expand_study,
@@ -21,10 +21,14 @@ from sb3_ppodice.experiments.stepsize.study_spec import (
 )
 from sb3_ppodice.experiments.stepsize.study_tables import StudyTables, collect_study, find_cliffs, outcomes, summarise
 
+#: The ``study`` block's typed model
+SCHEMA = StudyBlock
+
 __all__ = [
     "OPTIMIZERS",
     "PARAMETERISATIONS",
-    "STUDY_KEYS",
+    "SCHEMA",
+    "StudyBlock",
     "StudyTables",
     "add_report_section",
     "check_study_algorithms",

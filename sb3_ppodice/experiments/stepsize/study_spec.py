@@ -28,16 +28,19 @@ from sb3_ppodice.experiments.spec import (
     RunSpec,
     SpecError,
     SweepSpec,
+    whole_number,
+)
+from sb3_ppodice.experiments.spec_checks import (
     as_mapping,
     check_env,
     validation_error,
-    whole_number,
 )
 
 __all__ = [
     "OPTIMIZERS",
     "PARAMETERISATIONS",
-    "STUDY_KEYS",
+    "StepSizes",
+    "StudyBlock",
     "check_study_algorithms",
     "complete_spec",
     "expand_study",
@@ -95,8 +98,6 @@ class StudyBlock(Block):
     )
 
 
-#: The study block's keys and what they mean (from :class:`StudyBlock`)
-STUDY_KEYS: dict[str, str] = {name: field.description or "" for name, field in StudyBlock.model_fields.items()}
 # Hyperparameters the study sets itself (per run), so a spec or --set may not.
 _SET_BY_STUDY = ("learning_rate", "policy", "optimizer")
 _SIGNIFICANT_DIGITS = 4

@@ -20,10 +20,13 @@ from typing import Any
 from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, sweep_lock
 from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
-from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedSpec, Panel, load_batched_spec
+from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedFile, BatchedSpec, Panel, load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import panel_done, write_panel
 
-__all__ = ["STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "run_command"]
+__all__ = ["SCHEMA", "STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "run_command"]
+
+#: The spec file's typed model
+SCHEMA = BatchedFile
 
 EXIT_USAGE = 2
 #: Agent-steps per second of one panel on one core of the 2-core machine of BENCHMARKS.md (REINFORCE, 800 agents),

@@ -21,84 +21,84 @@ A spec names the grid of panels (algorithm x policy x approximator x optimiser) 
 Every key of ``study`` but ``step_sizes`` has the default shown above.
 """
 
-import difflib
 import hashlib
 import json
 import math
-import re
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
+from pydantic import Field, ValidationError
 
-from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments.spec import Block, SpecError
+from sb3_ppodice.experiments.spec_checks import validation_error
 from sb3_ppodice.experiments.stepsize.batched.engine import ALGORITHMS, PanelConfig, agent_seeds
 from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS
 from sb3_ppodice.experiments.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
 
-__all__ = ["KIND", "STUDY_KEYS", "BatchedSpec", "Panel", "load_batched_spec", "log_uniform", "parse_batched_spec"]
+__all__ = [
+    "KIND",
+    "BatchedFile",
+    "BatchedSpec",
+    "BatchedStudy",
+    "Panel",
+    "load_batched_spec",
+    "log_uniform",
+    "parse_batched_spec",
+]
 
 KIND = "stepsize_batched"
 #: Bumped whenever the engine's numbers change, so that a resumed sweep reruns panels computed before
 ENGINE_VERSION = 1
-TOP_KEYS = ("name", "kind", "description", "study")
-#: The keys of the ``study`` block and what each allows
-STUDY_KEYS: dict[str, str] = {
-    "algorithms": f"non-empty list of {list(ALGORITHMS)}; default [reinforce] (ppo: softmax or Gaussian, 10 epochs of"
-    " minibatches of 64, clip 0.2, GAE lambda 1)",
-    "policies": f"non-empty list of {list(POLICIES)}; default both",
-    "approximators": f"non-empty list of {list(APPROXIMATORS)}; default both",
-    "optimizers": f"non-empty list of {list(OPTIMIZERS)}; default all three",
-    "step_sizes": "mapping {low, high, n}: n step sizes drawn log-uniformly in [low, high] (0 < low < high), required",
-    "seed": "non-negative integer: seed of the step-size draws and of the agents; default 0",
-    "n_episodes": "episodes per iteration, an integer >= 2; default 50",
-    "threshold": "return threshold of the rule mean - 3 sd / sqrt(n_episodes) >= threshold; default 5.0",
-    "max_iterations": "iteration cap, a positive integer; default 2000",
-    "baseline": "true or false: a learned state-value baseline for REINFORCE (same approximator); default false"
-    " (PPO always learns its value function)",
-}
+
+_StepSize = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
-def _hint(value: Any) -> str:
-    if isinstance(value, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", value.strip()):
-        return f" (YAML 1.1 reads {value} as a string: write it with a dot and a signed exponent, e.g. 1.0e-8)"
-    return ""
+def _names(allowed: tuple[str, ...], what: str) -> Any:
+    """A non-empty list of ``allowed`` names (each a panel axis), defaulting to all of them."""
+    return Field(list(allowed), min_length=1, description=f"the {what} of the panels (one panel per combination)")
 
 
-def _unknown(data: Mapping[str, Any], allowed: Any, where: str, source: str | None) -> None:
-    for key in data:
-        if key not in allowed:
-            close = difflib.get_close_matches(str(key), list(allowed), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise SpecError(f"{where}{key}", f"unknown key{hint}; allowed: {sorted(allowed)}", source)
+class StepSizes(Block):
+    """``study.step_sizes``: ``n`` step sizes drawn log-uniformly in ``[low, high]``, the same in every panel."""
+
+    low: _StepSize = Field(description="the smallest step size (> 0)")
+    high: _StepSize = Field(description="the largest step size (> low)")
+    n: Annotated[int, Field(ge=1)] = Field(description="agents per panel")
 
 
-def _number(value: Any, key: str, source: str | None, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (positive and value <= 0):
-        raise SpecError(key, f"{value!r} is not a {'positive ' if positive else ''}finite number{_hint(value)}", source)
-    return float(value)
+class BatchedStudy(Block):
+    """The ``study`` block of a ``kind: stepsize_batched`` spec."""
+
+    algorithms: list[Literal[ALGORITHMS]] = Field(  # type: ignore[valid-type]
+        ["reinforce"],
+        min_length=1,
+        description="the algorithms of the panels (ppo: 10 epochs of minibatches of 64, clip 0.2, GAE lambda 1)",
+    )
+    policies: list[Literal[POLICIES]] = _names(POLICIES, "policies")  # type: ignore[valid-type]
+    approximators: list[Literal[APPROXIMATORS]] = _names(APPROXIMATORS, "approximators")  # type: ignore[valid-type]
+    optimizers: list[Literal[tuple(OPTIMIZERS)]] = _names(tuple(OPTIMIZERS), "optimizers")  # type: ignore[valid-type]
+    step_sizes: StepSizes = Field(description="mapping {low, high, n}, required")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the step-size draws and of the agents")
+    n_episodes: Annotated[int, Field(ge=2)] = Field(50, description="episodes per iteration")
+    threshold: Annotated[float, Field(allow_inf_nan=False)] = Field(
+        5.0, description="return threshold of the rule mean - 3 sd / sqrt(n_episodes) >= threshold"
+    )
+    max_iterations: Annotated[int, Field(ge=1)] = Field(2000, description="iteration cap")
+    baseline: bool = Field(
+        False, description="a learned state-value baseline for REINFORCE (same approximator); PPO always learns one"
+    )
 
 
-def _integer(value: Any, key: str, source: str | None, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise SpecError(key, f"{value!r} is not an integer >= {minimum}{_hint(value)}", source)
-    return value
+class BatchedFile(Block):
+    """A ``kind: stepsize_batched`` spec file."""
 
-
-def _names(value: Any, key: str, allowed: tuple[str, ...], source: str | None) -> tuple[str, ...]:
-    if not isinstance(value, list) or not value:
-        raise SpecError(key, f"{value!r}: expected a non-empty list of {list(allowed)}", source)
-    for index, name in enumerate(value):
-        if name not in allowed:
-            close = difflib.get_close_matches(str(name), list(allowed), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise SpecError(f"{key}[{index}]", f"{name!r}{hint}; allowed: {list(allowed)}", source)
-    if len(set(value)) != len(value):
-        raise SpecError(key, f"duplicates in {value}", source)
-    return tuple(value)
+    name: Annotated[str, Field(min_length=1, pattern=r"^[^/]+$")] = Field(description="the sweep's name (no '/')")
+    kind: Literal["stepsize_batched"] = Field(description="stepsize_batched")
+    description: str = Field("", description="free text")
+    study: BatchedStudy = Field(description="the panels and their agents")
 
 
 def log_uniform(low: float, high: float, n: int, seed: int) -> tuple[float, ...]:
@@ -200,49 +200,32 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
     :param source: The file, for messages
     :raises SpecError: Naming the key, the bad value and what is allowed
     """
-    if not isinstance(data, Mapping):
-        raise SpecError("(top level)", f"expected a mapping, got {type(data).__name__}", source)
-    _unknown(data, TOP_KEYS, "", source)
-    if data.get("kind") != KIND:
-        raise SpecError("kind", f"{data.get('kind')!r}; this parser reads kind: {KIND}", source)
-    name = data.get("name")
-    if not isinstance(name, str) or not name or "/" in name:
-        raise SpecError("name", f"{name!r}: expected a non-empty string without '/'", source)
-    study = data.get("study")
-    if not isinstance(study, Mapping):
-        raise SpecError("study", f"expected a mapping with the keys {sorted(STUDY_KEYS)}, got {study!r}", source)
-    _unknown(study, STUDY_KEYS, "study.", source)
-    if "step_sizes" not in study:
-        raise SpecError("study.step_sizes", "missing: give {low, high, n}", source)
-    steps = study["step_sizes"]
-    if not isinstance(steps, Mapping):
-        raise SpecError("study.step_sizes", f"expected a mapping {{low, high, n}}, got {steps!r}", source)
-    _unknown(steps, ("low", "high", "n"), "study.step_sizes.", source)
-    for key in ("low", "high", "n"):
-        if key not in steps:
-            raise SpecError(f"study.step_sizes.{key}", "missing", source)
-    low = _number(steps["low"], "study.step_sizes.low", source, positive=True)
-    high = _number(steps["high"], "study.step_sizes.high", source, positive=True)
-    if not low < high:
-        raise SpecError("study.step_sizes", f"need low < high, got low={low!r}, high={high!r}", source)
-    baseline = study.get("baseline", False)
-    if not isinstance(baseline, bool):
-        raise SpecError("study.baseline", f"{baseline!r}: expected true or false", source)
+    try:
+        spec = BatchedFile.model_validate(data)
+    except ValidationError as error:
+        raise validation_error(error, source, BatchedFile) from None
+    study, steps = spec.study, spec.study.step_sizes
+    if not steps.low < steps.high:
+        raise SpecError("study.step_sizes", f"need low < high, got low={steps.low!r}, high={steps.high!r}", source)
+    for axis in ("algorithms", "policies", "approximators", "optimizers"):
+        names = getattr(study, axis)
+        if len(set(names)) != len(names):
+            raise SpecError(f"study.{axis}", f"duplicates in {names}", source)
     return BatchedSpec(
-        name=name,
-        description=str(data.get("description", "")),
-        algorithms=_names(study.get("algorithms", ["reinforce"]), "study.algorithms", ALGORITHMS, source),
-        policies=_names(study.get("policies", list(POLICIES)), "study.policies", POLICIES, source),
-        approximators=_names(study.get("approximators", list(APPROXIMATORS)), "study.approximators", APPROXIMATORS, source),
-        optimizers=_names(study.get("optimizers", list(OPTIMIZERS)), "study.optimizers", tuple(OPTIMIZERS), source),
-        low=low,
-        high=high,
-        n=_integer(steps["n"], "study.step_sizes.n", source, 1),
-        seed=_integer(study.get("seed", 0), "study.seed", source, 0),
-        n_episodes=_integer(study.get("n_episodes", 50), "study.n_episodes", source, 2),
-        threshold=_number(study.get("threshold", 5.0), "study.threshold", source),
-        max_iterations=_integer(study.get("max_iterations", 2000), "study.max_iterations", source, 1),
-        baseline=baseline,
+        name=spec.name,
+        description=spec.description,
+        algorithms=tuple(study.algorithms),
+        policies=tuple(study.policies),
+        approximators=tuple(study.approximators),
+        optimizers=tuple(study.optimizers),
+        low=float(steps.low),
+        high=float(steps.high),
+        n=steps.n,
+        seed=study.seed,
+        n_episodes=study.n_episodes,
+        threshold=float(study.threshold),
+        max_iterations=study.max_iterations,
+        baseline=study.baseline,
     )
 
 

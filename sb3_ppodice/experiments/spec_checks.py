@@ -1,0 +1,227 @@
+"""
+What a bad spec is told: pydantic validation errors of the spec models turned into :class:`SpecError` messages
+(the dotted key, the bad value, what is allowed, the YAML 1.1 hint, "did you mean"), the checks that need more
+than a type (registered env ids, training lengths per env), and the key table of ``sb3-ppodice sweep schema``,
+all read from the models.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import re
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
+
+from sb3_ppodice.experiments import integration
+from sb3_ppodice.experiments.spec import SpecError, SweepFile
+
+__all__ = [
+    "allowed_keys",
+    "as_mapping",
+    "check_env",
+    "check_keys",
+    "positive_int",
+    "schema_rows",
+    "spec_key",
+    "string_hint",
+    "validation_error",
+]
+
+
+def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
+    """``Annotated[X | None, ...]`` -> ``(X, metadata)``."""
+    metadata: list[Any] = []
+    while True:
+        if typing.get_origin(annotation) is Annotated:
+            annotation, *extra = typing.get_args(annotation)
+            for item in extra:  # constraints, or a FieldInfo holding them
+                metadata.extend(item.metadata if isinstance(item, FieldInfo) else [item])
+        elif typing.get_origin(annotation) in (typing.Union, types.UnionType):
+            members = [arg for arg in typing.get_args(annotation) if arg is not type(None)]
+            if len(members) != 1:
+                return annotation, metadata
+            annotation = members[0]
+        else:
+            return annotation, metadata
+
+
+def _field_at(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> tuple[Any, list[Any], str]:
+    """The annotation, constraints and description of the key at ``loc`` (a pydantic error location) in ``model``."""
+    annotation: Any = model
+    metadata: list[Any] = []
+    description = ""
+    for part in loc:
+        annotation, _ = _unwrap(annotation)
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            field = next((f for n, f in annotation.model_fields.items() if part in (n, f.alias)), None)
+            if field is None:
+                return Any, [], ""
+            annotation, metadata, description = field.annotation, list(field.metadata), field.description or ""
+        elif typing.get_origin(annotation) in (dict, list):
+            annotation, metadata = typing.get_args(annotation)[-1], []
+        else:
+            return Any, [], description
+    annotation, more = _unwrap(annotation)
+    return annotation, metadata + more, description
+
+
+def _expected(annotation: Any, metadata: Sequence[Any]) -> str:
+    """What a value at a key should be, in words."""
+    bounds = {type(item).__name__: item for item in metadata}
+    number = {int: "an integer", float: "a finite number"}.get(annotation)
+    if number is not None:
+        low = bounds["Gt"].gt if "Gt" in bounds else bounds["Ge"].ge if "Ge" in bounds else None
+        if low == 0:
+            return f"a {'positive' if 'Gt' in bounds else 'non-negative'} {number.split(' ', 1)[1]}"
+        return number if low is None else f"{number} {'>' if 'Gt' in bounds else '>='} {low}"
+    if typing.get_origin(annotation) is Literal:
+        return f"one of {list(typing.get_args(annotation))}"
+    if typing.get_origin(annotation) is list:
+        inner, _ = _unwrap(typing.get_args(annotation)[0])
+        names = f" of {list(typing.get_args(inner))}" if typing.get_origin(inner) is Literal else ""
+        return ("a non-empty list" if "MinLen" in bounds else "a list") + names
+    if typing.get_origin(annotation) is dict or (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+        return "a non-empty mapping" if "MinLen" in bounds else "a mapping"
+    if annotation is str and "MinLen" in bounds:
+        return "a non-empty string"
+    return {bool: "true or false", str: "a string"}.get(annotation, "a value of another type")
+
+
+def allowed_keys(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> list[str]:
+    """:return: The keys allowed in the block at ``loc`` of ``model`` (``()``: its top level), sorted"""
+    annotation, _, _ = _field_at(loc, model)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return sorted(field.alias or name for name, field in annotation.model_fields.items())
+    return []
+
+
+def spec_key(loc: Sequence[str | int]) -> str:
+    """``("seeds", 1)`` -> ``"seeds[1]"``, ``("evaluation", "freq")`` -> ``"evaluation.freq"``."""
+    key = ""
+    for part in loc:
+        key += f"[{part}]" if isinstance(part, int) else (f".{part}" if key else str(part))
+    return key or "<top level>"
+
+
+def validation_error(
+    error: ValidationError, source: str | None, model: type[BaseModel] = SweepFile, prefix: Sequence[str | int] = ()
+) -> SpecError:
+    """
+    The first problem of a pydantic validation as a :class:`SpecError`: the dotted key, the bad value, what is
+    allowed, the YAML 1.1 hint for numbers read as strings, and "did you mean" for unknown keys and names.
+
+    :param error: From validating ``model``
+    :param source: The spec file
+    :param model: The validated model
+    :param prefix: Its location in the spec (``("study",)``)
+    :return: The error to raise
+    """
+    first = error.errors()[0]
+    loc, value, kind = tuple(first["loc"]), first["input"], first["type"]
+    key = spec_key((*prefix, *loc))
+    if loc and loc[-1] == "[key]":  # a mapping's key outside its Literal: an unknown key, like an extra one
+        key = spec_key((*prefix, *loc[:-1]))
+        mapping, _, _ = _field_at(loc[:-2], model)
+        allowed = [str(arg) for arg in typing.get_args(typing.get_args(mapping)[0])]
+        close = difflib.get_close_matches(str(value), allowed, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        return SpecError(key, f"unknown key{hint}; allowed: {allowed}", source)
+    if kind == "extra_forbidden":
+        allowed = allowed_keys(loc[:-1], model)
+        close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        return SpecError(key, f"unknown key{hint}; allowed: {allowed}", source)
+    annotation, metadata, description = _field_at(loc, model)
+    if kind == "missing":
+        return SpecError(key, f"missing; expected {description}", source)
+    if kind == "string_pattern_mismatch":
+        return SpecError(key, f"{value!r}: expected {description}", source)
+    expected = _expected(annotation, metadata)
+    if kind == "too_short":
+        return SpecError(key, f"{value!r}: expected {expected}", source)
+    hint = string_hint(value)
+    if typing.get_origin(annotation) is Literal and isinstance(value, str):
+        close = difflib.get_close_matches(value, [str(arg) for arg in typing.get_args(annotation)], n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return SpecError(key, f"{value!r} is not {expected}{hint}", source)
+
+
+def schema_rows(model: type[BaseModel] = SweepFile, prefix: str = "") -> list[tuple[str, str, str, str]]:
+    """
+    The spec's keys, read from the models (``sb3-ppodice sweep schema``).
+
+    :param model: A spec model
+    :param prefix: Its dotted location in the spec
+    :return: ``(key, expected value, default, description)`` per key, nested blocks after their key
+    """
+    rows: list[tuple[str, str, str, str]] = []
+    for name, info in model.model_fields.items():
+        key = prefix + (info.alias or name)
+        annotation, metadata = _unwrap(info.annotation)
+        metadata = list(info.metadata) + metadata
+        inner = typing.get_args(annotation)[-1] if typing.get_origin(annotation) is dict else annotation
+        inner, _ = _unwrap(inner)
+        expected = "see the description" if annotation is Any else _expected(annotation, metadata)
+        default = "required" if info.is_required() else json.dumps(info.default)
+        rows.append((key, expected, default, info.description or ""))
+        if isinstance(inner, type) and issubclass(inner, BaseModel):
+            rows.extend(schema_rows(inner, key + (".<name>." if inner is not annotation else ".")))
+    return rows
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Parsing and validation
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_int(value: Any) -> bool:
+    return (isinstance(value, int) and not isinstance(value, bool)) or (isinstance(value, float) and value.is_integer())
+
+
+def string_hint(value: Any) -> str:
+    if isinstance(value, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", value.strip()):
+        return (
+            f" (YAML 1.1 reads {value} as a string: write it with a dot and a signed exponent, e.g. 3.0e-4, "
+            f"or !!float {value})"
+        )
+    return ""
+
+
+def positive_int(value: Any, key: str, source: str | None) -> int:
+    if not _is_number(value) or not _is_int(value) or value <= 0:
+        raise SpecError(key, f"{value!r} is not a positive integer{string_hint(value)}", source)
+    return int(value)
+
+
+def check_keys(data: Mapping[str, Any], allowed: Mapping[str, str] | Sequence[str], where: str, source: str | None) -> None:
+    for key in data:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), list(allowed), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise SpecError(f"{where}{key}", f"unknown key{hint}; allowed: {sorted(allowed)}", source)
+
+
+def as_mapping(value: Any, key: str, source: str | None) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise SpecError(key, f"expected a mapping, got {type(value).__name__} {value!r}", source)
+    return dict(value)
+
+
+def check_env(env_id: Any, key: str, source: str | None) -> str:
+    if not isinstance(env_id, str) or not env_id:
+        raise SpecError(key, f"{env_id!r} is not an env id (a string such as 'CartPole-v1')", source)
+    known = integration.registered_envs(env_id)
+    if env_id.split(":")[-1] not in known:
+        close = difflib.get_close_matches(env_id.split(":")[-1], list(known), n=3)
+        raise SpecError(key, f"unknown env {env_id!r}; close registered ids: {close or 'none'}", source)
+    return env_id
