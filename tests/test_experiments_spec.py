@@ -237,3 +237,19 @@ def test_sweep_schema_lists_every_key_from_the_models(capsys):
         "n_timesteps",
         "algorithms",
     }
+
+
+@pytest.mark.parametrize(
+    "kind, rows",
+    [
+        ("stepsize_study", {"algorithms", "study.step_sizes.low", "study.threshold", "study.optimizers"}),
+        ("stepsize_batched", {"name", "study.step_sizes.n", "study.baseline", "study.approximators"}),
+    ],
+)
+def test_sweep_schema_of_each_kind(capsys, kind, rows):
+    assert cli.main(["sweep", "schema", "--kind", kind]) == 0
+    keys = {line.split()[0] for line in capsys.readouterr().out.splitlines()[1:]}
+    assert rows <= keys
+    assert cli.main(["sweep", "schema", "--kind", kind, "--json"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert "study" in schema["properties"]
