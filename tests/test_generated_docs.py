@@ -1,4 +1,4 @@
-"""The generated blocks of docs/defaults.md and docs/results.md are exactly what their scripts rebuild from the
+"""The generated blocks of docs/defaults.md, docs/results.md and docs/stepsize_study.md are exactly what their scripts rebuild from the
 committed run folders, and each check can fail."""
 
 from pathlib import Path
@@ -8,7 +8,11 @@ from experiments_helpers import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 #: script -> the sweep folders it reads
-SCRIPTS = {"defaults_report": ["defaults_cartpole", "defaults_hopper"], "results_report": ["mujoco_v5"]}
+SCRIPTS = {
+    "defaults_report": ["defaults_cartpole", "defaults_hopper"],
+    "results_report": ["mujoco_v5"],
+    "stepsize_report": ["stepsize_seed"],
+}
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
@@ -36,3 +40,9 @@ def test_every_finished_mujoco_run_is_counted() -> None:
         if '"status": "ok"' in path.read_text()
     )
     assert f"\n{finished} of 30 planned runs finished" in module.generated_block(figures=False)
+
+
+def test_every_finished_stepsize_panel_is_counted() -> None:
+    module = load_script("stepsize_report")
+    finished = len(list((REPO / "benchmarks" / "results" / "stepsize_seed" / "panels").glob("*/panel.json")))
+    assert f"\n{finished} of 12 panels finished" in module.generated_block()

@@ -94,7 +94,7 @@ def load_panels(out_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame
         panel's ``algorithm, policy, approximator, optimizer`` split out
     """
     agents, curves, infos = [], [], []
-    root = out_dir / PANELS_DIR
+    root = Path(out_dir) / PANELS_DIR
     for folder in sorted(root.iterdir()) if root.is_dir() else []:
         info = read_json(folder / PANEL_FILE)
         if folder.name.startswith(".") or info is None:
