@@ -96,7 +96,8 @@ def generated_block(figures: bool = False) -> str:
     for panel in done:
         row, meta = table.loc[panel], info.loc[panel]
         lines.append(
-            f"| {_short(panel)} | {row.success_rate:.2f} | {_g(row.optimal_step_size)} | {_g(row.optimal_median_iterations)} | "
+            f"| {_short(panel)} | {row.success_rate:.2f} | {_g(row.optimal_step_size)} | "
+            f"{_g(row.optimal_median_iterations)} | "
             f"{row.success_at_optimum:.2f} / {row.success_below:.2f} / {row.success_above:.2f} | "
             f"{_g(row.cliff_step_size)} | {_g(row.success_past_cliff)} | {int(row.diverged)} | "
             f"{meta.wall_s / 60:.0f} min | {meta.agent_steps:.2g} |"

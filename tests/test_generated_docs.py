@@ -1,5 +1,5 @@
-"""The generated blocks of docs/defaults.md, docs/results.md and docs/stepsize_study.md are exactly what their scripts rebuild from the
-committed run folders, and each check can fail."""
+"""The generated blocks of docs/defaults.md, docs/results.md and docs/stepsize_study.md are exactly what their
+scripts rebuild from the committed run folders and panels, and each check can fail."""
 
 from pathlib import Path
 
