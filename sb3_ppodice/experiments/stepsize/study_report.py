@@ -27,7 +27,7 @@ def _study_figures(study: StudyTables, folder: Path) -> list[tuple[Path, str]]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_ppodice.experiments import plots
+    from sb3_ppodice.experiments.stepsize import study_plots
 
     folder.mkdir(parents=True, exist_ok=True)
     runs = study.runs[study.runs["status"] == "ok"]
@@ -51,7 +51,7 @@ def _study_figures(study: StudyTables, folder: Path) -> list[tuple[Path, str]]:
     for i, algo in enumerate(algos):
         for j, (optimizer, parameterisation) in enumerate(cells):
             part = runs[(runs.algo == algo) & (runs.optimizer == optimizer) & (runs.parameterisation == parameterisation)]
-            plots.plot_iterations_to_threshold(
+            study_plots.plot_iterations_to_threshold(
                 axes[i][j],
                 part["learning_rate"],
                 part["iterations_to_threshold"],
@@ -80,7 +80,7 @@ def _study_figures(study: StudyTables, folder: Path) -> list[tuple[Path, str]]:
                 algo: (group["learning_rate"].to_numpy(float), group[column].to_numpy(float))
                 for algo, group in part.groupby("algo", sort=True)
             }
-            draw = plots.plot_final_return if column == "final_return" else plots.plot_final_entropy
+            draw = study_plots.plot_final_return if column == "final_return" else study_plots.plot_final_entropy
             draw(axes[0][j], series, title=f"{optimizer} / {parameterisation}", ylabel=ylabel)
         save(fig, name, caption + " (one dot per seed, line: median)")
 
@@ -99,7 +99,7 @@ def _study_figures(study: StudyTables, folder: Path) -> list[tuple[Path, str]]:
                 )
                 for _, group in part.groupby("run_id", sort=True)
             ]
-            plots.plot_entropy_traces(axes[i][j], traces, title=f"{algo} / {optimizer} / {parameterisation}")
+            study_plots.plot_entropy_traces(axes[i][j], traces, title=f"{algo} / {optimizer} / {parameterisation}")
     save(fig, "study_entropy", "Discretised entropy (normalised) over iterations, one line per run, coloured by step size")
     return written
 
