@@ -3,7 +3,12 @@
 import os
 
 from sb3_ppodice.common import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
-from sb3_ppodice.common.callbacks import EntropyCollapseCallback, PolicyDiagnosticsCallback, StopTrainingOnRewardLowerBound
+from sb3_ppodice.common.callbacks import (
+    EntropyCollapseCallback,
+    PolicyDiagnosticsCallback,
+    StopTrainingOnMaxIterations,
+    StopTrainingOnRewardLowerBound,
+)
 from sb3_ppodice.ppodice import PPODICE, DiceDictRolloutBuffer, DiceRolloutBuffer
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
@@ -15,6 +20,7 @@ __all__ = [
     "DiceRolloutBuffer",
     "EntropyCollapseCallback",
     "PolicyDiagnosticsCallback",
+    "StopTrainingOnMaxIterations",
     "StopTrainingOnRewardLowerBound",
     "__version__",
 ]

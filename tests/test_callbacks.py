@@ -578,3 +578,16 @@ def test_lower_bound_does_not_stop_below_threshold() -> None:
     model.learn(100, callback=stop)
     assert not stop.reached and stop.threshold_timestep is None and model.num_timesteps == 100
     assert stop.lower_bound == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("cap", [1, 3])
+def test_stop_training_on_max_iterations_runs_exactly_cap_updates(cap):
+    from sb3_ppodice.common.callbacks import StopTrainingOnMaxIterations
+
+    model = PPO("MlpPolicy", "CartPole-v1", n_steps=32, batch_size=32, n_epochs=2, seed=0, device="cpu")
+    callback = StopTrainingOnMaxIterations(cap)
+    model.learn(10_000, callback=callback)
+    assert callback.completed == cap and model._n_updates == 2 * cap  # n_epochs updates per iteration
+    assert model.num_timesteps == 32 * cap + 1  # stopped at the first step of the next rollout
+    with pytest.raises(ValueError, match="max_iterations"):
+        StopTrainingOnMaxIterations(0)

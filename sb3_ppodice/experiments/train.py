@@ -159,29 +159,6 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     return {**summary, "diagnostics": note}
 
 
-def _iteration_cap_callback(max_iterations: int) -> Any:
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class IterationCap(BaseCallback):
-        """Stop at the first step of rollout ``max_iterations + 1``: at most ``max_iterations`` updates."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.started = 0
-            self.completed = 0
-
-        def _on_rollout_start(self) -> None:
-            self.started += 1
-
-        def _on_rollout_end(self) -> None:
-            self.completed += 1
-
-        def _on_step(self) -> bool:
-            return self.started <= max_iterations
-
-    return IterationCap()
-
-
 def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
     """
     A step-size study run's stopping rules (none for a plain sweep run): the return lower bound
@@ -190,7 +167,7 @@ def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
     """
     if not run.stopping:
         return []
-    from sb3_ppodice.common.callbacks import StopTrainingOnRewardLowerBound
+    from sb3_ppodice.common.callbacks import StopTrainingOnMaxIterations, StopTrainingOnRewardLowerBound
 
     lower_bound = StopTrainingOnRewardLowerBound(
         float(run.stopping["threshold"]),
@@ -198,7 +175,7 @@ def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
         csv_path=str(folder / "reward_lower_bound.csv"),
     )
     cap = run.stopping.get("max_iterations")
-    return [lower_bound, _iteration_cap_callback(int(cap) if cap else 2**62)]
+    return [lower_bound, StopTrainingOnMaxIterations(int(cap) if cap else 2**62)]
 
 
 def _stopping_summary(run: RunSpec, callbacks: list[Any], timesteps: int) -> dict[str, Any] | None:

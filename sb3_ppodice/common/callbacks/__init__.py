@@ -8,7 +8,7 @@ detection, and the reward lower-bound stopping rule of the step-size study.
 - :class:`EntropyCollapseCallback`: child of :class:`PolicyDiagnosticsCallback`; warns (and can stop
   training) when the discretised entropy stays below a fraction of its initial value.
 - :class:`StopTrainingOnRewardLowerBound`: stops when ``mean(G) - 3 std(G) / sqrt(n) >= threshold`` over
-  the last ``n`` episode returns.
+  the last ``n`` episode returns; :class:`StopTrainingOnMaxIterations`: stops after ``n`` rollouts.
 
 Each can also append its rows to a CSV file (``csv_path``; ``"auto"``: a file in the logger's folder),
 so that a harness can read them without TensorBoard. The maths lives in :mod:`sb3_ppodice.common.distributions`.
@@ -16,13 +16,18 @@ so that a harness can read them without TensorBoard. The maths lives in :mod:`sb
 
 from sb3_ppodice.common.callbacks.collapse import EntropyCollapseCallback, EntropyCollapseDetector, EntropyCollapseWarning
 from sb3_ppodice.common.callbacks.diagnostics import PolicyDiagnosticsCallback, UpdateDiagnostics
-from sb3_ppodice.common.callbacks.stopping import StopTrainingOnRewardLowerBound, reward_lower_bound
+from sb3_ppodice.common.callbacks.stopping import (
+    StopTrainingOnMaxIterations,
+    StopTrainingOnRewardLowerBound,
+    reward_lower_bound,
+)
 
 __all__ = [
     "EntropyCollapseCallback",
     "EntropyCollapseDetector",
     "EntropyCollapseWarning",
     "PolicyDiagnosticsCallback",
+    "StopTrainingOnMaxIterations",
     "StopTrainingOnRewardLowerBound",
     "UpdateDiagnostics",
     "reward_lower_bound",

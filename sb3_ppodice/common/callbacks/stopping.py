@@ -1,6 +1,7 @@
 """
 :class:`StopTrainingOnRewardLowerBound`: stops when ``mean(G) - 3 std(G) / sqrt(n) >= threshold`` over the last
-``n`` episode returns (the step-size study's rule).
+``n`` episode returns (the step-size study's rule); :class:`StopTrainingOnMaxIterations`: stops after a number of
+policy updates (rollouts).
 """
 
 import math
@@ -13,7 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows, check_int, check_real
 
-__all__ = ["StopTrainingOnRewardLowerBound", "reward_lower_bound"]
+__all__ = ["StopTrainingOnMaxIterations", "StopTrainingOnRewardLowerBound", "reward_lower_bound"]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -147,3 +148,31 @@ class StopTrainingOnRewardLowerBound(BaseCallback):
             )
         if episodes and not math.isnan(self.lower_bound):
             self.logger.record("diagnostics/return_lower_bound", self.lower_bound)
+
+
+class StopTrainingOnMaxIterations(BaseCallback):
+    """
+    Stop an on-policy algorithm after ``max_iterations`` rollouts, and so after at most ``max_iterations`` policy
+    updates: training ends at the first environment step of rollout ``max_iterations + 1`` (as SB3's
+    ``StopTrainingOnMaxEpisodes`` ends at an episode count).
+
+    :param max_iterations: Rollouts (iterations) to collect, >= 1
+    :param verbose: Verbosity level
+    """
+
+    def __init__(self, max_iterations: int, verbose: int = 0) -> None:
+        check_int("max_iterations", max_iterations, 1)
+        super().__init__(verbose=verbose)
+        self.max_iterations = int(max_iterations)
+        #: Rollouts started and completed so far (completed: the iterations whose update ran or will run)
+        self.started = 0
+        self.completed = 0
+
+    def _on_rollout_start(self) -> None:
+        self.started += 1
+
+    def _on_rollout_end(self) -> None:
+        self.completed += 1
+
+    def _on_step(self) -> bool:
+        return self.started <= self.max_iterations
