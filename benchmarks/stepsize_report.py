@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.report import optimum_table
+from sb3_ppodice.experiments.stepsize.batched.report import optimum_table, window_size
 from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import load_panels
 
@@ -85,7 +85,11 @@ def generated_block(figures: bool = False) -> str:
         f"{len(done)} of {len(planned)} panels finished and committed"
         + (f"; still to run: {', '.join(_short(p) for p in planned if p not in done)}." if len(done) < len(planned) else ".")
     )
-    lines += ["", "Per panel (800 agents each; windows of 50 agents; iterations of the successful agents):", ""]
+    lines += [
+        "",
+        f"Per panel ({spec.n} agents each; windows of {window_size(spec.n)} agents; iterations of the successful agents):",
+        "",
+    ]
     lines.append(
         "| panel | success | optimum (median step size of the window) | median iterations there | success at / just "
         "below / just above | cliff | success past it | diverged | wall time | agent-steps |"

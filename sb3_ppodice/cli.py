@@ -169,7 +169,7 @@ def _sweep_report(args: argparse.Namespace) -> int:
 
 def add_sweep_commands(subparsers: Any) -> None:
     """
-    Register ``sweep run`` and ``sweep report``.
+    Register ``sweep run``, ``sweep report`` and ``sweep schema``.
 
     :param subparsers: The top-level parser's subparsers
     """
@@ -225,8 +225,10 @@ def _sweep_schema(args: argparse.Namespace) -> int:
     model = engine.SCHEMA if engine is not None else SweepFile
     if args.json:
         schema = model.model_json_schema(by_alias=True)
-        if study is not None:
-            schema = {**schema, "properties": {**schema["properties"], "study": study.SCHEMA.model_json_schema()}}
+        if study is not None:  # the study block's own definitions join the file's, so that every $ref resolves
+            block = study.SCHEMA.model_json_schema(by_alias=True)
+            definitions = {**schema.get("$defs", {}), **block.pop("$defs", {})}
+            schema = {**schema, "properties": {**schema["properties"], "study": block}, "$defs": definitions}
         print(json.dumps(schema, indent=2))
         return 0
     rows = schema_rows(model) + (schema_rows(study.SCHEMA, "study.") if study is not None else [])

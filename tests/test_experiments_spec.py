@@ -114,6 +114,28 @@ def test_hash_covers_resolved_config_and_package_version(monkeypatch):
         ({"algorithms": {"ppo": {"hyperparams_file": ""}}}, "algorithms.ppo.hyperparams_file", "a non-empty string"),
         ({"diagnostics": 1}, "diagnostics", "1 is not true or false"),
         ({"algorithms": {"ppo": {"grid": {"n_steps": [64.5]}}}}, "algorithms.ppo.grid.n_steps[0]", "expected int"),
+        ({"algorithms": {"ppo": {"hyperparams": {"gamma": float("nan")}}}}, "algorithms.ppo.hyperparams.gamma", "finite"),
+        (
+            {"algorithms": {"ppo": {"grid": {"learning_rate": [float("inf")]}}}},
+            "algorithms.ppo.grid.learning_rate[0]",
+            "finite",
+        ),
+        (
+            {"algorithms": {"ppo": {"hyperparams": {"normalize": {"norm_ob": True}}}}},
+            "algorithms.ppo.hyperparams.normalize.norm_ob",
+            "VecNormalize",
+        ),
+        ({"algorithms": {1: {}}}, "algorithms.1", "not a string (quote it"),
+        ({"thresholds": {1: 3.0}}, "thresholds.1", "not a string (quote it"),
+        (
+            {"algorithms": {"ppo": {"class_name": "stable_baselines3.PPO"}}},
+            "algorithms.ppo.class_name",
+            "did you mean 'class'",
+        ),
+        ({"comparisons": {"baseline": ""}}, "comparisons.baseline", "not one of the sweep's algorithms"),
+        ({"kind": ["sweep"]}, "kind", "is not a string"),
+        ({"seeds": "0"}, "seeds", "(a non-negative integer each)"),
+        ({"evaluation": 5}, "evaluation", "5 is not a mapping or null"),
     ],
 )
 def test_bad_specs_are_rejected_naming_the_key(changes, key, words):
@@ -124,7 +146,8 @@ def test_bad_specs_are_rejected_naming_the_key(changes, key, words):
 
 
 def test_whole_number_counts_are_read_as_integers():
-    sweep = parse_spec(spec(n_timesteps=1.0e4, evaluation={"freq": 5.0e3}))
+    sweep = parse_spec(spec(n_timesteps=1.0e4, evaluation={"freq": 5.0e3}, bootstrap={"seed": 1.0}))
+    assert sweep.bootstrap == {"n_resamples": 2000, "seed": 1} and type(sweep.bootstrap["seed"]) is int
     assert sweep.n_timesteps == {"CartPole-v1": 10_000} and type(sweep.n_timesteps["CartPole-v1"]) is int
     assert sweep.evaluation.freq == 5000 and type(sweep.evaluation.freq) is int
 
@@ -253,3 +276,15 @@ def test_sweep_schema_of_each_kind(capsys, kind, rows):
     assert cli.main(["sweep", "schema", "--kind", kind, "--json"]) == 0
     schema = json.loads(capsys.readouterr().out)
     assert "study" in schema["properties"]
+
+    def refs(node):  # every $ref of the schema, anywhere
+        if isinstance(node, dict):
+            yield from ([node["$ref"]] if "$ref" in node else [])
+            for value in node.values():
+                yield from refs(value)
+        elif isinstance(node, list):
+            for value in node:
+                yield from refs(value)
+
+    for ref in refs(schema):
+        assert ref.split("/")[-1] in schema["$defs"], ref

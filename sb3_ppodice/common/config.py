@@ -24,6 +24,7 @@ import copy
 import difflib
 import importlib
 import inspect
+import math
 import re
 import types
 import typing
@@ -701,6 +702,8 @@ def check_value(algo: str | type, key: str, value: Any, *, path: str | Path | No
     :raises ConfigError: Naming the key, the value and what is allowed
     """
     where: dict[str, Any] = {"path": path, "env": env}
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{value!r} is not a finite number", key=key, **where)
     _check_key(algo, algorithm_keys(algo), key, value, where)
     if key == "n_timesteps" and isinstance(value, float) and not value.is_integer():
         raise ConfigError(f"{value!r} is not a whole number", key="n_timesteps", **where)

@@ -67,8 +67,9 @@ def check_hyperparam(algo: str, class_name: str, name: str, value: Any, key: str
     """
     try:
         config.check_value(class_name, name, value)
-    except config.ConfigError as error:
-        raise SpecError(key, f"{algo}: {error.message}", source) from None
+    except config.ConfigError as error:  # a nested key (policy_kwargs.net_arch) goes on the spec's key
+        nested = error.key[len(name) :] if error.key and error.key.startswith(name + ".") else ""
+        raise SpecError(key + nested, f"{algo}: {error.message}", source) from None
 
 
 def _parse_algorithms(blocks: Mapping[str, AlgorithmBlock | None], source: str | None) -> dict[str, dict[str, Any]]:
@@ -170,7 +171,9 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     thresholds = dict(typed.thresholds or {})
     check_keys(thresholds, envs, "thresholds.", source)
     comparisons = typed.comparisons or ComparisonsBlock()
-    baseline = comparisons.baseline or ("ppodice" if "ppodice" in algorithms else next(iter(algorithms)))
+    baseline = comparisons.baseline
+    if baseline is None:
+        baseline = "ppodice" if "ppodice" in algorithms else next(iter(algorithms))
     if baseline not in algorithms:
         raise SpecError(
             "comparisons.baseline", f"{baseline!r} is not one of the sweep's algorithms {sorted(algorithms)}", source
@@ -204,6 +207,8 @@ def _apply_kind(spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any
     :return: ``(spec, kind, study block)``, the spec completed for a study
     """
     kind = spec.get("kind", "sweep")
+    if not isinstance(kind, str):
+        raise SpecError("kind", f"{kind!r} is not a string; allowed: {[*KINDS, *kinds.ENGINES]}", source)
     if kind in kinds.ENGINES:
         raise SpecError("kind", f"{kind!r} has its own engine: run the spec with `sb3-ppodice sweep run`", source)
     if kind not in KINDS:

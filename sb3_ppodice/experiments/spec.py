@@ -1,7 +1,7 @@
 """
 Sweep specs as data: the spec file's typed models (:class:`SweepFile` and its blocks: pydantic, strict types, no
-unknown keys) with their error messages, the validated :class:`SweepSpec`, the frozen :class:`RunSpec` and its
-hash. Parsing and expansion are in :mod:`sb3_ppodice.experiments.plan`.
+unknown keys), the validated :class:`SweepSpec`, the frozen :class:`RunSpec` and its hash. Parsing and expansion
+are in :mod:`sb3_ppodice.experiments.plan`, the error messages in :mod:`sb3_ppodice.experiments.spec_checks`.
 
 A sweep spec names algorithms, envs, a grid of hyperparameters per algorithm, explicit seeds, the training
 length, the evaluation protocol and the diagnostics switch. Each run has a deterministic id
@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
-from sb3_ppodice.experiments import kinds
+from sb3_ppodice.experiments import integration, kinds
 
 __all__ = [
     "KINDS",
@@ -82,7 +82,7 @@ _Seed = Annotated[int, Field(ge=0)]
 class Block(BaseModel):
     """A block of a spec file: strict types (nothing coerced), no unknown keys, frozen."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
 class EvaluationBlock(Block):
@@ -122,13 +122,17 @@ class BootstrapBlock(Block):
     """``bootstrap``: resamples and seed of every confidence interval."""
 
     n_resamples: Count = Field(2000, description="bootstrap resamples")
-    seed: _Seed = Field(0, description="seed of the resampling (numpy Generator)")
+    seed: Annotated[int, BeforeValidator(whole_number), Field(ge=0)] = Field(0, description="seed of the resampling")
 
 
 class SweepFile(Block):
     """A sweep spec file (``yaml.safe_load``-ed); the fields are its top-level keys."""
 
-    kind: str = Field("sweep", description=f"sweep (algorithms x envs x grid x seeds) or a study: {list(kinds.STUDY_KINDS)}")
+    kind: str = Field(
+        "sweep",
+        description=f"sweep (algorithms x envs x grid x seeds), a study {list(kinds.STUDY_KINDS)} or an engine's kind "
+        f"{list(kinds.ENGINES)} (see sweep schema --kind)",
+    )
     study: dict[str, Any] | None = Field(None, description="the study block of a study kind (see its docs)")
     name: str | None = Field(None, description="a short name: letters, digits, '.', '_', '-' (default: the file's stem)")
     envs: Annotated[list[str], Field(min_length=1)] = Field(description="a non-empty list of gymnasium env ids")
@@ -137,7 +141,8 @@ class SweepFile(Block):
     evaluation: EvaluationBlock | None = Field(None, description="the evaluation protocol")
     diagnostics: bool = Field(False, description="attach the policy diagnostics callback")
     algorithms: Annotated[dict[str, AlgorithmBlock | None], Field(min_length=1)] = Field(
-        description="algorithm name (a zoo name, or any name with 'class') -> its entry"
+        description="algorithm name (a zoo name: " + ", ".join(sorted(integration.ALGORITHMS)) + "; or any name with 'class') "
+        "-> its entry"
     )
     thresholds: dict[str, Annotated[float, Field(allow_inf_nan=False)]] | None = Field(
         None, description="env id -> return for time-to-threshold (default: the built-in table)"
@@ -165,7 +170,8 @@ class EvalSpec:
 @dataclass(frozen=True)
 class SweepSpec:
     """
-    A validated sweep spec (plain data). Build it with :func:`parse_spec` or :func:`load_spec`.
+    A validated sweep spec (plain data). Build it with :func:`~sb3_ppodice.experiments.plan.parse_spec` or
+    :func:`~sb3_ppodice.experiments.plan.load_spec`.
 
     :param name: Short name
     :param algorithms: Algorithm name -> ``{"class", "hyperparams_file", "hyperparams", "grid"}``
@@ -267,7 +273,7 @@ class RunSpec:
 
 
 # --------------------------------------------------------------------------------------------------------------------
-# Expansion
+# The run's hash
 
 
 def _canonical(data: Any) -> str:

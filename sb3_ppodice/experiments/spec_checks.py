@@ -52,24 +52,36 @@ def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
             return annotation, metadata
 
 
-def _field_at(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> tuple[Any, list[Any], str]:
-    """The annotation, constraints and description of the key at ``loc`` (a pydantic error location) in ``model``."""
+def _optional(annotation: Any) -> bool:
+    """Whether ``None`` (YAML ``null``) is allowed by ``annotation``."""
+    while typing.get_origin(annotation) is Annotated:
+        annotation = typing.get_args(annotation)[0]
+    return typing.get_origin(annotation) in (typing.Union, types.UnionType) and type(None) in typing.get_args(annotation)
+
+
+def _field_at(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> tuple[Any, list[Any], str, bool]:
+    """
+    The annotation, constraints and description of the key at ``loc`` (a pydantic error location) in ``model``, and
+    whether it may be null.
+    """
     annotation: Any = model
     metadata: list[Any] = []
     description = ""
+    optional = False
     for part in loc:
         annotation, _ = _unwrap(annotation)
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
             field = next((f for n, f in annotation.model_fields.items() if part in (n, f.alias)), None)
             if field is None:
-                return Any, [], ""
+                return Any, [], "", False
             annotation, metadata, description = field.annotation, list(field.metadata), field.description or ""
         elif typing.get_origin(annotation) in (dict, list):
             annotation, metadata = typing.get_args(annotation)[-1], []
         else:
-            return Any, [], description
+            return Any, [], description, False
+        optional = _optional(annotation)
     annotation, more = _unwrap(annotation)
-    return annotation, metadata + more, description
+    return annotation, metadata + more, description, optional
 
 
 def _expected(annotation: Any, metadata: Sequence[Any]) -> str:
@@ -84,9 +96,12 @@ def _expected(annotation: Any, metadata: Sequence[Any]) -> str:
     if typing.get_origin(annotation) is Literal:
         return f"one of {list(typing.get_args(annotation))}"
     if typing.get_origin(annotation) is list:
-        inner, _ = _unwrap(typing.get_args(annotation)[0])
-        names = f" of {list(typing.get_args(inner))}" if typing.get_origin(inner) is Literal else ""
-        return ("a non-empty list" if "MinLen" in bounds else "a list") + names
+        inner, inner_metadata = _unwrap(typing.get_args(annotation)[0])
+        if typing.get_origin(inner) is Literal:
+            items = f" of {list(typing.get_args(inner))}"
+        else:
+            items = "" if inner is Any else f" ({_expected(inner, inner_metadata)} each)"
+        return ("a non-empty list" if "MinLen" in bounds else "a list") + items
     if typing.get_origin(annotation) is dict or (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
         return "a non-empty mapping" if "MinLen" in bounds else "a mapping"
     if annotation is str and "MinLen" in bounds:
@@ -96,7 +111,7 @@ def _expected(annotation: Any, metadata: Sequence[Any]) -> str:
 
 def allowed_keys(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> list[str]:
     """:return: The keys allowed in the block at ``loc`` of ``model`` (``()``: its top level), sorted"""
-    annotation, _, _ = _field_at(loc, model)
+    annotation = _field_at(loc, model)[0]
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return sorted(field.alias or name for name, field in annotation.model_fields.items())
     return []
@@ -126,10 +141,12 @@ def validation_error(
     first = error.errors()[0]
     loc, value, kind = tuple(first["loc"]), first["input"], first["type"]
     key = spec_key((*prefix, *loc))
-    if loc and loc[-1] == "[key]":  # a mapping's key outside its Literal: an unknown key, like an extra one
-        key = spec_key((*prefix, *loc[:-1]))
-        mapping, _, _ = _field_at(loc[:-2], model)
-        allowed = [str(arg) for arg in typing.get_args(typing.get_args(mapping)[0])]
+    if loc and loc[-1] == "[key]":  # a mapping's key: outside its Literal, or not a string
+        key = ".".join([spec_key((*prefix, *loc[:-2])), str(loc[-2])])
+        key_type = typing.get_args(_field_at(loc[:-2], model)[0])[0]
+        if typing.get_origin(key_type) is not Literal:
+            return SpecError(key, f"the key {value!r} is not a string (quote it in the YAML)", source)
+        allowed = [str(arg) for arg in typing.get_args(key_type)]
         close = difflib.get_close_matches(str(value), allowed, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         return SpecError(key, f"unknown key{hint}; allowed: {allowed}", source)
@@ -138,14 +155,14 @@ def validation_error(
         close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         return SpecError(key, f"unknown key{hint}; allowed: {allowed}", source)
-    annotation, metadata, description = _field_at(loc, model)
+    annotation, metadata, description, optional = _field_at(loc, model)
     if kind == "missing":
         return SpecError(key, f"missing; expected {description}", source)
     if kind == "string_pattern_mismatch":
         return SpecError(key, f"{value!r}: expected {description}", source)
-    expected = _expected(annotation, metadata)
+    expected = _expected(annotation, metadata) + (" or null" if optional else "")
     if kind == "too_short":
-        return SpecError(key, f"{value!r}: expected {expected}", source)
+        return SpecError(key, f"{value!r}: expected {expected}" + (f": {description}" if description else ""), source)
     hint = string_hint(value)
     if typing.get_origin(annotation) is Literal and isinstance(value, str):
         close = difflib.get_close_matches(value, [str(arg) for arg in typing.get_args(annotation)], n=1)

@@ -1,6 +1,6 @@
 """
-The step-size study's report section: its figures (drawn by :mod:`sb3_ppodice.experiments.plots`), its tables and
-the findings in words.
+The step-size study's report section: its figures (drawn by :mod:`sb3_ppodice.experiments.stepsize.study_plots`),
+its tables and the findings in words.
 """
 
 from __future__ import annotations

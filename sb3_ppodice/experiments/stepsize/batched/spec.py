@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 from pydantic import Field, ValidationError
 
-from sb3_ppodice.experiments.spec import Block, SpecError
+from sb3_ppodice.experiments.spec import Block, Count, SpecError
 from sb3_ppodice.experiments.spec_checks import validation_error
 from sb3_ppodice.experiments.stepsize.batched.engine import ALGORITHMS, PanelConfig, agent_seeds
 from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS
@@ -66,7 +66,7 @@ class StepSizes(Block):
 
     low: _StepSize = Field(description="the smallest step size (> 0)")
     high: _StepSize = Field(description="the largest step size (> low)")
-    n: Annotated[int, Field(ge=1)] = Field(description="agents per panel")
+    n: Count = Field(description="agents per panel")
 
 
 class BatchedStudy(Block):
