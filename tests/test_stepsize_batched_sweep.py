@@ -92,6 +92,14 @@ def test_run_resume_rerun_on_change_and_report(tmp_path, capsys):
     assert main(["sweep", "run", str(spec_path), "--out", str(out), "--no-report"]) == 0
     assert "2 panels finished before, 0 to run" in capsys.readouterr().out
     assert stamp == {p: (out / "panels" / p / "panel.json").stat().st_mtime_ns for p in panels["panel"]}
+    # the dry run of a larger grid estimates its new panels from the finished ones of the same kind
+    larger = json.loads(json.dumps(SPEC))
+    larger["study"]["optimizers"] = ["adam", "sgd"]
+    assert main(["sweep", "run", str(_write(tmp_path, larger, "larger.yml")), "--out", str(out), "--dry-run"]) == 0
+    walls = sorted(float(panels.loc[panels["panel"] == p, "wall_s"].iloc[0]) for p in panels["panel"])
+    text = capsys.readouterr().out
+    assert "finished: 2 of 4 panels" in text and "for 2 of the 2 panels left" in text
+    assert f"about {sum(walls):.0f} s of one worker's time" in text
     # a changed setting reruns the panels it changes
     changed = json.loads(json.dumps(SPEC))
     changed["study"]["threshold"] = 4.0

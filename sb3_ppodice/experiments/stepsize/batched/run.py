@@ -17,11 +17,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, sweep_lock
+import numpy as np
+
+from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, read_json, sweep_lock
 from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
 from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedFile, BatchedSpec, Panel, load_batched_spec
-from sb3_ppodice.experiments.stepsize.batched.store import panel_done, write_panel
+from sb3_ppodice.experiments.stepsize.batched.store import PANEL_FILE, panel_done, panel_folder, write_panel
 
 __all__ = ["SCHEMA", "STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "run_command"]
 
@@ -65,15 +67,30 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
         "  panel                                      time if every agent ran to the cap with 200-step episodes",
     ]
     total = 0.0
+    measured: dict[tuple[str, str, str], list[float]] = {}
+    for panel in done:
+        info = read_json(panel_folder(out_dir, panel) / PANEL_FILE) or {}
+        if "wall_s" in info:
+            measured.setdefault((panel.algorithm, panel.approximator, panel.policy), []).append(float(info["wall_s"]))
+    expected, n_expected = 0.0, 0
     for panel in panels:
-        seconds = cap_steps / STEPS_PER_SECOND[(panel.algorithm, panel.approximator, panel.policy)]
+        kind = (panel.algorithm, panel.approximator, panel.policy)
+        seconds = cap_steps / STEPS_PER_SECOND[kind]
         if panel not in done:
             total += seconds
+            if kind in measured:
+                expected, n_expected = expected + float(np.median(measured[kind])), n_expected + 1
         lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{'  (finished)' if panel in done else ''}")
+    parallel = max(1, min(workers, len(panels) - len(done) or 1))
     lines.append(
-        f"  left: at most {_duration(total / max(1, min(workers, len(panels) - len(done) or 1)))} with {workers} worker(s)"
+        f"  left: at most {_duration(total / parallel)} with {workers} worker(s)"
         " (an upper bound: agents that reach the threshold, collapse onto short episodes or freeze leave early)"
     )
+    if n_expected:
+        lines.append(
+            f"  from the finished panels of the same algorithm, policy and approximator: about {_duration(expected)} of"
+            f" one worker's time for {n_expected} of the {len(panels) - len(done)} panels left"
+        )
     return lines
 
 

@@ -27,7 +27,7 @@ from sb3_ppodice.experiments.stepsize.batched.spec import BatchedSpec, Panel
 from sb3_ppodice.experiments.layout import atomic_write_json, read_json
 from sb3_ppodice.experiments.train import package_versions
 
-__all__ = ["PANELS_DIR", "curve_iterations", "load_panels", "panel_done", "write_panel"]
+__all__ = ["PANELS_DIR", "PANEL_FILE", "curve_iterations", "load_panels", "panel_done", "panel_folder", "write_panel"]
 
 PANELS_DIR = "panels"
 AGENTS_FILE = "agents.parquet"
