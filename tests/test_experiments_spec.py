@@ -288,3 +288,18 @@ def test_sweep_schema_of_each_kind(capsys, kind, rows):
 
     for ref in refs(schema):
         assert ref.split("/")[-1] in schema["$defs"], ref
+
+
+@pytest.mark.parametrize("name", cli.shipped_specs())
+def test_every_shipped_spec_plans(name, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", name, "--dry-run", "--out", str(out)]) == 0
+    assert "nothing was written" in capsys.readouterr().out and not out.exists()
+
+
+def test_the_wall_time_of_a_dry_run_is_at_least_its_longest_run(tmp_path, capsys):
+    assert cli.main(["sweep", "run", "bipedal_ppodice", "--dry-run", "--workers", "2", "--out", str(tmp_path / "o")]) == 0
+    line = next(line for line in capsys.readouterr().out.splitlines() if "wall time with 2 worker(s)" in line)
+    core_hours = float(line.split("about ")[1].split(" core-hours")[0])
+    wall = line.split("wall time with 2 worker(s): about ")[1]
+    assert wall.endswith(" h") and abs(float(wall[:-2]) - core_hours) < 0.06  # one run: no speed-up from 2 workers

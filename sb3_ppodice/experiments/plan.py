@@ -398,6 +398,9 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     lines.append(f"  {'algorithm':<10} {'env':<26} {'configs':>7} {'runs':>5} {'timesteps':>14} {'est. core-h':>11}")
     total_seconds = 0.0
     total_steps = 0
+    longest = max(
+        (integration.estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs), default=0.0
+    )
     for algo in sweep.algorithms:
         for env_id in sweep.envs:
             chosen = [run for run in runs if run.algo == algo and run.env_id == env_id]
@@ -413,7 +416,7 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     lines.append(
         f"  total {total_steps:,} timesteps, about {total_seconds / 3600:.2f} core-hours "
         f"(rough, per-algorithm rates measured on a 2-core laptop); "
-        f"wall time with {workers} worker(s): about {_duration(total_seconds / max(1, workers))}"
+        f"wall time with {workers} worker(s): about {_duration(max(longest, total_seconds / max(1, workers)))}"
     )
     if finished or failed:
         lines.append(f"  already in the output folder: {finished} finished (skipped), {failed} failed; {to_run} to run")
