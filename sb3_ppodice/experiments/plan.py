@@ -398,9 +398,8 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     lines.append(f"  {'algorithm':<10} {'env':<26} {'configs':>7} {'runs':>5} {'timesteps':>14} {'est. core-h':>11}")
     total_seconds = 0.0
     total_steps = 0
-    longest = max(
-        (integration.estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs), default=0.0
-    )
+    costs = [integration.estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs]
+    longest = max(costs, default=0.0)
     for algo in sweep.algorithms:
         for env_id in sweep.envs:
             chosen = [run for run in runs if run.algo == algo and run.env_id == env_id]
