@@ -12,6 +12,7 @@ SCRIPTS = {
     "defaults_report": ["defaults_cartpole", "defaults_hopper"],
     "results_report": ["mujoco_v5"],
     "stepsize_report": ["stepsize_seed"],
+    "spec_keys_doc": [],
 }
 
 
