@@ -22,7 +22,8 @@ def check_or_write(
     parser.add_argument("--check", action="store_true", help="compare the committed block with a regeneration")
     args = parser.parse_args(argv)
     text = doc.read_text()
-    start, stop = text.index(begin), text.index(end) + len(end)
+    start = text.index(begin)
+    stop = text.index(end, start) + len(end)  # the end marker after this block's begin (a doc may hold several)
     fresh = block(not args.check)
     if args.check:
         if text[start:stop] != fresh:
