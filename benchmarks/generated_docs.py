@@ -1,6 +1,7 @@
 """
 The one command behind each generated doc block: rewrite the block between two markers, or check that the committed
-block equals a regeneration (what the tests run). Used by ``defaults_report.py`` and ``results_report.py``.
+block equals a regeneration (what the tests run). Used by every ``*_report.py`` / ``*_doc.py`` script here that
+writes a doc block.
 """
 
 from __future__ import annotations

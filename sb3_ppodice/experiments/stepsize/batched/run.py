@@ -89,7 +89,8 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     if n_expected:
         lines.append(
             f"  from the finished panels of the same algorithm, policy and approximator: about {_duration(expected)} of"
-            f" one worker's time for {n_expected} of the {len(panels) - len(done)} panels left"
+            f" one worker's time for {n_expected} of the {len(panels) - len(done)} panels left (rough: the optimiser"
+            " and step sizes change the work, and only SGD and RMSprop agents can be fast-forwarded)"
         )
     return lines
 
