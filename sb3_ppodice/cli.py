@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -94,7 +93,7 @@ def _sweep_run(args: argparse.Namespace) -> int:
         print(plan_summary(spec, runs, workers, finished=counts["ok"], failed=failed))
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
-    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "sb3-ppodice"
+    command = layout.command_line()
     settings = {
         key: value
         for key, value in spec.to_dict().items()

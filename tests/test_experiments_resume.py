@@ -104,3 +104,11 @@ def test_sigkill_runner_then_resume(tmp_path):
     files = build_report(out, n_resamples=200)
     assert files.n_runs == len(runs) and files.status["ok"] == len(runs)
     assert f"{len(runs)} planned runs (each counted once): {len(runs)} ok" in files.markdown.read_text()
+
+
+def test_the_recorded_command_is_what_a_user_types():
+    from sb3_ppodice.experiments.layout import command_line
+
+    assert command_line(["/x/bin/sb3-ppodice", "sweep", "run", "quick"]) == "sb3-ppodice sweep run quick"
+    assert command_line(["/x/sb3_ppodice/cli.py", "sweep", "run", "a b.yml"]) == "sb3-ppodice sweep run 'a b.yml'"
+    assert command_line([]) == "sb3-ppodice"

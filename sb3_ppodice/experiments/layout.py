@@ -15,6 +15,8 @@ import contextlib
 import fcntl
 import json
 import os
+import shlex
+import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -36,6 +38,7 @@ __all__ = [
     "SweepBusy",
     "atomic_write_json",
     "classify",
+    "command_line",
     "folder_lock",
     "load_plan",
     "lock_file",
@@ -192,3 +195,18 @@ def load_plan(out_dir: Path) -> tuple[list[RunSpec], dict[str, Any]]:
     if plan is None:
         raise FileNotFoundError(f"{out_dir} holds no readable {PLAN_NAME}: is it a sweep folder (sweep run --out DIR)?")
     return [RunSpec.from_dict(run) for run in plan["runs"]], dict(plan.get("sweep", {}))
+
+
+def command_line(argv: Sequence[str] | None = None) -> str:
+    """
+    :param argv: The process's arguments (default: ``sys.argv``)
+    :return: The command as a user would type it: ``sb3-ppodice sweep run ...``, also when it ran as
+        ``python -m sb3_ppodice.cli`` (whose ``argv[0]`` is the module's file)
+    """
+    argv = list(sys.argv if argv is None else argv)
+    if not argv:
+        return "sb3-ppodice"
+    program = Path(argv[0]).name
+    if program in ("cli.py", "__main__.py", "-c", ""):
+        program = "sb3-ppodice"
+    return shlex.join([program, *argv[1:]])

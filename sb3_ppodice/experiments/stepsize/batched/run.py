@@ -7,7 +7,6 @@ and ``sb3-ppodice sweep report DIR`` a folder of this kind to :func:`report_comm
 import argparse
 import multiprocessing
 import os
-import shlex
 import signal
 import sys
 import threading
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, read_json, sweep_lock
+from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, command_line, read_json, sweep_lock
 from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
 from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedFile, BatchedSpec, Panel, load_batched_spec
@@ -168,7 +167,7 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
     print("\n".join(plan_lines(spec, out_dir, workers)), file=sys.stderr)
-    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "sb3-ppodice"
+    command = command_line()
     try:
         run_batched(spec, out_dir, workers, command, Path(args.spec).read_text())
     except SweepBusy as error:
