@@ -1,9 +1,6 @@
 """
-The harness's only coupling to the rest of the package and to SB3: algorithm registry, hyperparameter loading
-(through the zoo-format YAML loader :mod:`sb3_ppodice.common.config`), model and env construction with the zoo's
-semantics, the diagnostics callback, cost estimates.
-
-Everything that might be rewired when a sibling module changes its API lives here, in small functions.
+The harness's only coupling to the rest of the package and to SB3: algorithm registry, hyperparameter loading and
+model / env construction with the zoo's semantics (:mod:`sb3_ppodice.common.config`), diagnostics, cost estimates.
 """
 
 from __future__ import annotations
@@ -12,6 +9,7 @@ import copy
 import functools
 import importlib
 import inspect
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -19,7 +17,6 @@ from typing import Any
 import gymnasium as gym
 
 from sb3_ppodice.common import config
-from sb3_ppodice.common.config import ALGORITHMS as _LOADER_ALGORITHMS
 
 __all__ = [
     "ALGORITHMS",
@@ -35,27 +32,20 @@ __all__ = [
 ]
 
 #: Algorithm names usable in a sweep spec without ``class`` (the zoo's names) and their classes: the loader's table.
-ALGORITHMS: dict[str, str] = _LOADER_ALGORITHMS
+ALGORITHMS: dict[str, str] = config.ALGORITHMS
 
-_BOX_ONLY = ("TD3", "SAC", "DDPG")
-_DISCRETE_ONLY = ("DQN",)
+#: Algorithm class -> the action space it needs
+_ACTION_SPACES = {"TD3": "Box", "SAC": "Box", "DDPG": "Box", "DQN": "Discrete"}
 
 # Steps per second of one run on one core of a 2-core laptop (ECOSYSTEM.md and our measurements), for estimates.
-_RATES: dict[tuple[str, str], float] = {
-    ("PPO", "classic"): 2500.0,
-    ("PPO", "box2d"): 1000.0,
-    ("PPO", "mujoco"): 1300.0,
-    ("PPODICE", "classic"): 1100.0,
-    ("PPODICE", "box2d"): 550.0,
-    ("PPODICE", "mujoco"): 650.0,
-    ("A2C", "classic"): 1500.0,
-    ("TD3", "classic"): 150.0,
-    ("TD3", "box2d"): 110.0,
-    ("TD3", "mujoco"): 90.0,
-    ("SAC", "classic"): 100.0,
-    ("SAC", "mujoco"): 60.0,
-    ("DQN", "classic"): 800.0,
-    ("REINFORCE", "classic"): 2500.0,
+_RATES: dict[str, dict[str, float]] = {
+    "PPO": {"classic": 2500.0, "box2d": 1000.0, "mujoco": 1300.0},
+    "PPODICE": {"classic": 1100.0, "box2d": 550.0, "mujoco": 650.0},
+    "A2C": {"classic": 1500.0},
+    "TD3": {"classic": 150.0, "box2d": 110.0, "mujoco": 90.0},
+    "SAC": {"classic": 100.0, "mujoco": 60.0},
+    "DQN": {"classic": 800.0},
+    "REINFORCE": {"classic": 2500.0},
 }
 _STARTUP_SECONDS = 4.0  # interpreter + imports + env construction, per run
 
@@ -107,23 +97,17 @@ def incompatibility(class_name: str, env_id: str) -> str | None:
     :return: Why the algorithm cannot run on the env (action space), or None
     """
     short = class_name.replace(":", ".").rsplit(".", 1)[-1]
-    if short not in _BOX_ONLY + _DISCRETE_ONLY:
+    needed = _ACTION_SPACES.get(short)
+    if needed is None or action_space_kind(env_id) == needed:
         return None
-    kind = action_space_kind(env_id)
-    if short in _BOX_ONLY and kind != "Box":
-        return f"{short} needs a continuous (Box) action space, {env_id} has {kind}"
-    if short in _DISCRETE_ONLY and kind != "Discrete":
-        return f"{short} needs a Discrete action space, {env_id} has {kind}"
-    return None
+    space = "continuous (Box)" if needed == "Box" else needed
+    return f"{short} needs a {space} action space, {env_id} has {action_space_kind(env_id)}"
 
 
 def portable_path(path: Path) -> str:
     """
-    A file's name as it enters run ids: relative to the package for the shipped files, so that a run's id does not
-    depend on where sb3-ppodice is installed (a resumed sweep on another checkout finds its runs).
-
     :param path: A hyperparameter file
-    :return: ``sb3_ppodice/...`` for a file inside the package, else the path as given
+    :return: ``sb3_ppodice/...`` for a file inside the package (run ids do not depend on the install), else ``path``
     """
     package = Path(__file__).resolve().parents[1]
     try:
@@ -155,8 +139,7 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
 
 def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, Any], env_id: str) -> dict[str, Any]:
     """
-    Validate a merged entry (file entry < spec < grid point < overrides) with the zoo loader's rules where
-    available, and turn a whole-number float ``n_timesteps`` into an int.
+    Validate a merged entry with the zoo loader's rules; a whole-number float ``n_timesteps`` becomes an int.
 
     :param algo: Algorithm name
     :param class_name: Its class
@@ -177,10 +160,8 @@ def build_training(
     class_name: str, env_id: str, hyperparams: Mapping[str, Any], seed: int, monitor_dir: str | None
 ) -> tuple[Any, Any, Any, list[Any]]:
     """
-    Build the model, its training env (``Monitor`` files in ``monitor_dir``, flushed per episode), an evaluation
-    env wrapped the same way (``VecNormalize`` frozen; ``EvalCallback`` syncs its statistics) and the entry's own
-    callbacks, all through :mod:`sb3_ppodice.common.config` (the zoo's semantics: wrappers, normalisation, frame
-    stacking, exploration noise, callbacks).
+    Build the model, its training env, an evaluation env wrapped the same way (``VecNormalize`` frozen) and the
+    entry's own callbacks, with the zoo's semantics (:mod:`sb3_ppodice.common.config`).
 
     :param class_name: Dotted algorithm class
     :param env_id: Env id
@@ -202,18 +183,14 @@ def build_training(
 
 def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -> None:
     """
-    Construct the algorithm on the env, as a run would, without building its networks
-    (``_init_setup_model=False``) and without training: its own checks of every value (e.g. PPODICE's
-    ``n_disc_steps >= 1``) then fail at plan time instead of in every run. Classes whose constructor takes no
-    ``_init_setup_model`` are not constructed (building them could be arbitrarily costly).
+    Let the algorithm's constructor check the entry at plan time: construct it on the env without networks
+    (``_init_setup_model=False``; classes without that argument are skipped) and without training.
 
     :param class_name: Dotted algorithm class
     :param env_id: Env id
     :param hyperparams: The run's entry
     :raises ValueError: Naming what the algorithm refused
     """
-    import warnings
-
     cls = algorithm_class(class_name)
     if "_init_setup_model" not in inspect.signature(cls).parameters:
         return
@@ -233,10 +210,8 @@ def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -
 
 def diagnostics_callback(folder: Path) -> tuple[Any, str]:
     """
-    The policy diagnostics callback, writing its CSV into the run folder.
-
     :param folder: The run folder
-    :return: ``(callback, note)``
+    :return: ``(the policy diagnostics callback writing diagnostics.csv there, a note)``
     """
     from sb3_ppodice.common.callbacks import PolicyDiagnosticsCallback
 
@@ -244,17 +219,6 @@ def diagnostics_callback(folder: Path) -> tuple[Any, str]:
         PolicyDiagnosticsCallback(csv_path=str(folder / "diagnostics.csv")),
         "PolicyDiagnosticsCallback(csv_path=diagnostics.csv)",
     )
-
-
-def _env_family(env_id: str) -> str:
-    try:
-        entry_point = str(gym.spec(env_id).entry_point)
-    except gym.error.Error:
-        return "classic"
-    for family in ("mujoco", "box2d"):
-        if family in entry_point:
-            return family
-    return "classic"
 
 
 def estimate_seconds(class_name: str, env_id: str, n_timesteps: int, evaluation: Any) -> float:
@@ -267,12 +231,13 @@ def estimate_seconds(class_name: str, env_id: str, n_timesteps: int, evaluation:
     :param evaluation: An ``EvalSpec``
     :return: Seconds
     """
-    short = class_name.replace(":", ".").rsplit(".", 1)[-1]
-    family = _env_family(env_id)
-    rate = _RATES.get((short, family), _RATES.get((short, "classic"), 500.0))
     try:
-        episode = gym.spec(env_id).max_episode_steps or 1000
+        env_spec = gym.spec(env_id)
+        entry_point, episode = str(env_spec.entry_point), env_spec.max_episode_steps or 1000
     except gym.error.Error:
-        episode = 1000
+        entry_point, episode = "", 1000
+    rates = _RATES.get(class_name.replace(":", ".").rsplit(".", 1)[-1], {})
+    family = next((family for family in ("mujoco", "box2d") if family in entry_point), "classic")
+    rate = rates.get(family, rates.get("classic", 500.0))
     eval_steps = (n_timesteps // max(1, evaluation.freq)) * evaluation.n_episodes * episode
     return _STARTUP_SECONDS + n_timesteps / rate + eval_steps / 4000.0

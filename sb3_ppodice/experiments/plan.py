@@ -1,18 +1,13 @@
 """
-Planning a sweep: a spec file -> a validated :class:`~sb3_ppodice.experiments.spec.SweepSpec` (:func:`load_spec`,
-:func:`parse_spec`) -> one :class:`~sb3_ppodice.experiments.spec.RunSpec` per run (:func:`expand`), and the
-dry-run plan (:func:`plan_summary`). Study kinds plug in through :mod:`sb3_ppodice.experiments.kinds`.
-
-Precedence of hyperparameters, frozen per run: code defaults < the selected entry of the hyperparameter file
-(zoo semantics) < the algorithm's fixed ``hyperparams`` in the spec < the grid point < command-line overrides.
-Every hyperparameter is checked by :mod:`sb3_ppodice.common.config` (the zoo loader's rules), and every resolved
-configuration by the algorithm's own constructor, before anything runs.
+Planning a sweep: spec file -> validated :class:`~sb3_ppodice.experiments.spec.SweepSpec` -> one ``RunSpec`` per run,
+and the dry-run plan. Hyperparameter precedence: code defaults < the hyperparameter file's selected entry < the spec's
+fixed ``hyperparams`` < the grid point < command-line overrides; all are checked (the zoo loader's rules, then the
+algorithm's constructor) before anything runs.
 """
 
 from __future__ import annotations
 
 import copy
-import difflib
 import itertools
 import json
 import math
@@ -24,7 +19,7 @@ import yaml
 from pydantic import ValidationError
 
 from sb3_ppodice.common import config
-from sb3_ppodice.experiments import integration, kinds
+from sb3_ppodice.experiments import integration, kinds, spec_checks
 from sb3_ppodice.experiments.spec import (
     KINDS,
     AlgorithmBlock,
@@ -39,14 +34,6 @@ from sb3_ppodice.experiments.spec import (
     config_hash,
     safe_name,
 )
-from sb3_ppodice.experiments.spec_checks import (
-    allowed_keys,
-    as_mapping,
-    check_env,
-    check_keys,
-    positive_int,
-    validation_error,
-)
 from sb3_ppodice.experiments.stats import smallest_p_value
 
 __all__ = ["check_hyperparam", "configuration_runs", "expand", "load_spec", "parse_overrides", "parse_spec", "plan_summary"]
@@ -54,8 +41,7 @@ __all__ = ["check_hyperparam", "configuration_runs", "expand", "load_spec", "par
 
 def check_hyperparam(algo: str, class_name: str, name: str, value: Any, key: str, source: str | None) -> None:
     """
-    Check one hyperparameter with the zoo loader's own rules (:func:`sb3_ppodice.common.config.check_value`, the
-    package's only hyperparameter checks), naming the spec's key.
+    Check one hyperparameter with the zoo loader's rules (:func:`sb3_ppodice.common.config.check_value`).
 
     :param algo: Algorithm name in the spec
     :param class_name: Its class
@@ -81,13 +67,9 @@ def _parse_algorithms(blocks: Mapping[str, AlgorithmBlock | None], source: str |
         class_name = block.class_name
         if class_name is None:
             if algo not in integration.ALGORITHMS:
-                close = difflib.get_close_matches(str(algo), list(integration.ALGORITHMS), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise SpecError(
-                    where,
-                    f"unknown algorithm {algo!r}{hint}; allowed: {sorted(integration.ALGORITHMS)} or set 'class'",
-                    source,
-                )
+                hint = spec_checks.did_you_mean(str(algo), list(integration.ALGORITHMS))
+                allowed = f"allowed: {sorted(integration.ALGORITHMS)} or set 'class'"
+                raise SpecError(where, f"unknown algorithm {algo!r}{hint}; {allowed}", source)
             class_name = integration.ALGORITHMS[algo]
         try:
             integration.algorithm_class(class_name)
@@ -124,38 +106,37 @@ def _parse_algorithms(blocks: Mapping[str, AlgorithmBlock | None], source: str |
 def _training_lengths(raw: Any, envs: Sequence[str], source: str | None) -> dict[str, int]:
     """``n_timesteps``: one positive integer for every env, or one per env."""
     if not isinstance(raw, Mapping):
-        steps = positive_int(raw, "n_timesteps", source)
+        steps = spec_checks.positive_int(raw, "n_timesteps", source)
         return {env_id: steps for env_id in envs}
-    check_keys(raw, envs, "n_timesteps.", source)
+    spec_checks.check_keys(raw, envs, "n_timesteps.", source)
     missing = [env_id for env_id in envs if env_id not in raw]
     if missing:
         raise SpecError("n_timesteps", f"no training length for {missing}", source)
-    return {env_id: positive_int(raw[env_id], f"n_timesteps.{env_id}", source) for env_id in envs}
+    return {env_id: spec_checks.positive_int(raw[env_id], f"n_timesteps.{env_id}", source) for env_id in envs}
 
 
 def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     """
-    Validate a sweep spec (plain data, e.g. from ``yaml.safe_load``): its form by :class:`SweepFile`, then what
-    needs the registries (env ids, algorithm classes, hyperparameters). Pure apart from registry look-ups.
+    Validate a sweep spec: its form by :class:`SweepFile`, then what needs the registries (envs, classes, values).
 
-    :param data: The spec
+    :param data: The spec (plain data, e.g. from ``yaml.safe_load``)
     :param source: The file it came from (for messages and relative hyperparameter files)
     :return: The validated spec
     :raises SpecError: Naming the key, the bad value and what is allowed
     """
-    spec = as_mapping(data, "<top level>", source)
-    check_keys(spec, allowed_keys(()), "", source)
+    spec = spec_checks.as_mapping(data, "<top level>", source)
+    spec_checks.check_keys(spec, spec_checks.allowed_keys(()), "", source)
     spec, kind, study = _apply_kind(spec, source)
     try:
         typed = SweepFile.model_validate(spec)
     except ValidationError as error:
-        raise validation_error(error, source) from None
+        raise spec_checks.validation_error(error, source) from None
     name = typed.name if typed.name is not None else Path(source).stem if source else "sweep"
     if not name or safe_name(name) != name:
         raise SpecError("name", f"{name!r}: use letters, digits, '.', '_' or '-'", source)
     envs = list(typed.envs)
     for index, env_id in enumerate(envs):
-        check_env(env_id, f"envs[{index}]", source)
+        spec_checks.check_env(env_id, f"envs[{index}]", source)
     if len(set(envs)) != len(envs):
         raise SpecError("envs", f"duplicate env ids in {envs}", source)
     seeds = list(typed.seeds)
@@ -169,7 +150,7 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     if plugin is not None:
         plugin.check_study_algorithms(algorithms, source)
     thresholds = dict(typed.thresholds or {})
-    check_keys(thresholds, envs, "thresholds.", source)
+    spec_checks.check_keys(thresholds, envs, "thresholds.", source)
     comparisons = typed.comparisons or ComparisonsBlock()
     baseline = comparisons.baseline
     if baseline is None:
@@ -178,8 +159,12 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
         raise SpecError(
             "comparisons.baseline", f"{baseline!r} is not one of the sweep's algorithms {sorted(algorithms)}", source
         )
-    bootstrap = typed.bootstrap or BootstrapBlock()
-    sweep = SweepSpec(
+    for algo, entry in algorithms.items():  # action spaces (e.g. TD3 needs Box actions)
+        for env_id in envs:
+            problem = integration.incompatibility(entry["class"], env_id)
+            if problem:
+                raise SpecError(f"algorithms.{algo}", f"cannot run on {env_id!r}: {problem}", source)
+    return SweepSpec(
         name=name,
         algorithms=algorithms,
         envs=envs,
@@ -189,23 +174,16 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
         diagnostics=typed.diagnostics,
         thresholds={env_id: float(value) for env_id, value in thresholds.items()},
         comparisons={"baseline": baseline, "metric": comparisons.metric},
-        bootstrap=bootstrap.model_dump(),
+        bootstrap=(typed.bootstrap or BootstrapBlock()).model_dump(),
         description=typed.description,
         source=source,
         kind=kind,
         study=study,
     )
-    _check_compatibility(sweep)
-    return sweep
 
 
 def _apply_kind(spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any], str, dict[str, Any]]:
-    """
-    The spec's kind; for a step-size study, parse its ``study`` block and derive ``envs``, ``thresholds`` and
-    ``diagnostics`` from it (each an error if also given, naming the key).
-
-    :return: ``(spec, kind, study block)``, the spec completed for a study
-    """
+    """:return: ``(spec, kind, study block)``, the spec completed from the study block of a study kind"""
     kind = spec.get("kind", "sweep")
     if not isinstance(kind, str):
         raise SpecError("kind", f"{kind!r} is not a string; allowed: {[*KINDS, *kinds.ENGINES]}", source)
@@ -220,15 +198,6 @@ def _apply_kind(spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any
         return spec, kind, {}
     completed, study = plugin.complete_spec(spec, source)
     return completed, kind, study
-
-
-def _check_compatibility(sweep: SweepSpec) -> None:
-    """Action-space compatibility (e.g. TD3 needs Box actions), before any run starts."""
-    for algo, entry in sweep.algorithms.items():
-        for env_id in sweep.envs:
-            problem = integration.incompatibility(entry["class"], env_id)
-            if problem:
-                raise SpecError(f"algorithms.{algo}", f"cannot run on {env_id!r}: {problem}", sweep.source)
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -289,8 +258,7 @@ def configuration_runs(
     stopping: Mapping[str, Any] | None = None,
 ) -> list[RunSpec]:
     """
-    Check one resolved configuration, by the zoo loader's rules and then by the algorithm's own constructor (on
-    the env's spaces, without networks or training), and make its runs, one per seed.
+    Check one resolved configuration (the zoo loader's rules, then the algorithm's constructor); make its runs.
 
     :param sweep: The spec
     :param algo: Algorithm name
@@ -334,10 +302,7 @@ def configuration_runs(
 
 def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> list[RunSpec]:
     """
-    One :class:`RunSpec` per (algorithm, env, grid point, seed), in that nesting order (deterministic).
-
-    The selected entry of each algorithm's hyperparameter file is merged with the spec's fixed hyperparameters,
-    the grid point and ``overrides`` (in that precedence) and validated by the zoo loader where available.
+    One :class:`RunSpec` per (algorithm, env, grid point, seed), in that nesting order.
 
     :param sweep: A validated spec
     :param overrides: Command-line overrides (see :func:`parse_overrides`), applied last
@@ -356,19 +321,13 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
         for env_id in sweep.envs:
             base, source = integration.load_entry(algo, entry["class"], env_id, entry["hyperparams_file"])
             for point in points:
-                hyperparams = copy.deepcopy(base)
-                hyperparams.update(copy.deepcopy(entry["hyperparams"]))
-                hyperparams.update(copy.deepcopy(point))
-                hyperparams.update(copy.deepcopy(dict((overrides or {}).get(algo, {}))))
-                hyperparams["n_timesteps"] = sweep.n_timesteps[env_id]
+                extra = (overrides or {}).get(algo, {})
+                merged = {**base, **entry["hyperparams"], **point, **extra, "n_timesteps": sweep.n_timesteps[env_id]}
+                hyperparams = copy.deepcopy(merged)
                 runs += configuration_runs(sweep, algo, env_id, hyperparams, point, source, version)
     ids = [run.run_id for run in runs]
     assert len(set(ids)) == len(ids), "run ids must be unique"
     return runs
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Dry run
 
 
 def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finished: int = 0, failed: int = 0) -> str:
@@ -395,27 +354,25 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
             f"  {len(sweep.algorithms)} algorithms x {len(sweep.envs)} envs x configs {n_configs} x {len(sweep.seeds)} seeds "
             f"{sweep.seeds}"
         )
-    lines.append(f"  {'algorithm':<10} {'env':<26} {'configs':>7} {'runs':>5} {'timesteps':>14} {'est. core-h':>11}")
-    total_seconds = 0.0
-    total_steps = 0
+    width = max([10, *map(len, sweep.algorithms)])
+    lines.append(f"  {'algorithm':<{width}} {'env':<26} {'configs':>7} {'runs':>5} {'timesteps':>14} {'est. core-h':>11}")
     costs = [integration.estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs]
-    longest = max(costs, default=0.0)
+    total_seconds = 0.0
     for algo in sweep.algorithms:
         for env_id in sweep.envs:
-            chosen = [run for run in runs if run.algo == algo and run.env_id == env_id]
-            steps = sum(run.n_timesteps for run in chosen)
-            seconds = sum(
-                integration.estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in chosen
-            )
+            chosen = [(run, cost) for run, cost in zip(runs, costs) if run.algo == algo and run.env_id == env_id]
+            seconds = sum(cost for _, cost in chosen)
             total_seconds += seconds
-            total_steps += steps
-            n_hash = len({run.config_hash for run in chosen})
-            lines.append(f"  {algo:<10} {env_id:<26} {n_hash:>7} {len(chosen):>5} {steps:>14,} {seconds / 3600:>11.2f}")
+            steps = sum(run.n_timesteps for run, _ in chosen)
+            n_hash = len({run.config_hash for run, _ in chosen})
+            lines.append(f"  {algo:<{width}} {env_id:<26} {n_hash:>7} {len(chosen):>5} {steps:>14,} {seconds / 3600:>11.2f}")
+    total_steps = sum(run.n_timesteps for run in runs)
+    wall = max(max(costs, default=0.0), total_seconds / max(1, workers))
     to_run = max(0, len(runs) - finished - failed)
     lines.append(
         f"  total {total_steps:,} timesteps, about {total_seconds / 3600:.2f} core-hours "
         f"(rough, per-algorithm rates measured on a 2-core laptop); "
-        f"wall time with {workers} worker(s): about {_duration(max(longest, total_seconds / max(1, workers)))}"
+        f"wall time with {workers} worker(s): about {_duration(wall)}"
     )
     if finished or failed:
         lines.append(f"  already in the output folder: {finished} finished (skipped), {failed} failed; {to_run} to run")

@@ -1,12 +1,7 @@
 """
-Sweep specs as data: the spec file's typed models (:class:`SweepFile` and its blocks: pydantic, strict types, no
-unknown keys), the validated :class:`SweepSpec`, the frozen :class:`RunSpec` and its hash. Parsing and expansion
-are in :mod:`sb3_ppodice.experiments.plan`, the error messages in :mod:`sb3_ppodice.experiments.spec_checks`.
-
-A sweep spec names algorithms, envs, a grid of hyperparameters per algorithm, explicit seeds, the training
-length, the evaluation protocol and the diagnostics switch. Each run has a deterministic id
-``algo/env/hash/seed_N``: the hash covers the fully resolved configuration and the package version, so a resume
-never reuses a stale result. Everything here is pure (no folders, no argv).
+Sweep specs as data (pure): the spec file's typed models (:class:`SweepFile` and its blocks), the validated
+:class:`SweepSpec`, and the frozen :class:`RunSpec` with its id ``algo/env/hash/seed_N``, whose hash covers the
+resolved configuration and the package version (a resume never reuses a stale result).
 """
 
 from __future__ import annotations
@@ -42,17 +37,16 @@ __all__ = [
 
 #: Spec kinds: a plain grid sweep, or the step-size study (:mod:`sb3_ppodice.experiments.stepsize.study`).
 KINDS = ("sweep", *kinds.STUDY_KINDS)
-_UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
 
 def safe_name(text: str) -> str:
     """:return: ``text`` with every run of characters other than letters, digits, '.', '_' and '-' replaced by '_'"""
-    return _UNSAFE.sub("_", text)
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text)
 
 
 class SpecError(ValueError):
     """
-    A sweep spec is invalid. Raised before any run starts; the message names the key and what is allowed.
+    A sweep spec is invalid (raised before any run starts).
 
     :param key: Dotted path of the offending key (``algorithms.ppo.grid.learning_rate[1]``)
     :param message: What is wrong and what is allowed
@@ -63,10 +57,6 @@ class SpecError(ValueError):
         self.key = key
         prefix = f"{source}: " if source else ""
         super().__init__(f"{prefix}key {key!r}: {message}")
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# The spec file, typed: pydantic models with strict types and no unknown keys (a string "3e-4" stays a string)
 
 
 def whole_number(value: Any) -> Any:
@@ -155,7 +145,7 @@ class SweepFile(Block):
 @dataclass(frozen=True)
 class EvalSpec:
     """
-    Deterministic (by default) evaluation every ``freq`` timesteps for ``n_episodes`` episodes.
+    The evaluation protocol (:class:`EvaluationBlock`, validated).
 
     :param freq: Timesteps between evaluations (counted over all envs)
     :param n_episodes: Episodes per evaluation
@@ -170,8 +160,7 @@ class EvalSpec:
 @dataclass(frozen=True)
 class SweepSpec:
     """
-    A validated sweep spec (plain data). Build it with :func:`~sb3_ppodice.experiments.plan.parse_spec` or
-    :func:`~sb3_ppodice.experiments.plan.load_spec`.
+    A validated sweep spec (plain data), from :func:`~sb3_ppodice.experiments.plan.parse_spec`.
 
     :param name: Short name
     :param algorithms: Algorithm name -> ``{"class", "hyperparams_file", "hyperparams", "grid"}``
@@ -227,9 +216,8 @@ class RunSpec:
     :param hyperparams_source: Where the entry came from (file and selected entry, or ``builtin``)
     :param package_version: sb3-ppodice version, part of the hash
     :param config_hash: Hash of everything above except ``sweep`` and ``seed``
-    :param stopping: Early stop of a step-size study run: ``{"threshold", "n_episodes", "max_iterations"}``
-        (return lower bound, iteration cap); empty: train for ``n_timesteps`` (not part of the hash when empty,
-        so plain sweeps keep their ids)
+    :param stopping: A step-size study run's early stop ``{"threshold", "n_episodes", "max_iterations"}``; empty (and
+        then not hashed): train for ``n_timesteps``
     """
 
     sweep: str
@@ -263,21 +251,8 @@ class RunSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
-        """
-        :param data: From :meth:`to_dict`
-        :return: The run spec
-        """
-        values = dict(data)
-        values["evaluation"] = EvalSpec(**values["evaluation"])
-        return cls(**values)
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# The run's hash
-
-
-def _canonical(data: Any) -> str:
-    return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+        """:return: The run spec of :meth:`to_dict`'s ``data``"""
+        return cls(**{**data, "evaluation": EvalSpec(**data["evaluation"])})
 
 
 def config_hash(run: Mapping[str, Any]) -> str:
@@ -288,4 +263,5 @@ def config_hash(run: Mapping[str, Any]) -> str:
     payload = {key: value for key, value in run.items() if key not in ("sweep", "seed", "config_hash")}
     if not payload.get("stopping"):
         payload.pop("stopping", None)  # plain sweeps: the same ids as before the field existed
-    return hashlib.sha256(_canonical(payload).encode()).hexdigest()[:10]
+    canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:10]

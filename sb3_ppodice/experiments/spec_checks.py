@@ -1,32 +1,31 @@
 """
-What a bad spec is told: pydantic validation errors of the spec models turned into :class:`SpecError` messages
-(the dotted key, the bad value, what is allowed, the YAML 1.1 hint, "did you mean"), the checks that need more
-than a type (registered env ids, training lengths per env), and the key table of ``sb3-ppodice sweep schema``,
-all read from the models.
+What a bad spec is told: pydantic errors of the spec models as :class:`SpecError` messages (key, bad value, what is
+allowed, the YAML 1.1 hint, "did you mean"), the checks that need more than a type, and the key table of
+``sb3-ppodice sweep schema``, all read from the models.
 """
 
 from __future__ import annotations
 
 import difflib
 import json
-import math
 import re
 import types
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 from pydantic.fields import FieldInfo
 
 from sb3_ppodice.experiments import integration
-from sb3_ppodice.experiments.spec import SpecError, SweepFile
+from sb3_ppodice.experiments.spec import Count, SpecError, SweepFile
 
 __all__ = [
     "allowed_keys",
     "as_mapping",
     "check_env",
     "check_keys",
+    "did_you_mean",
     "positive_int",
     "schema_rows",
     "spec_key",
@@ -35,9 +34,16 @@ __all__ = [
 ]
 
 
-def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
-    """``Annotated[X | None, ...]`` -> ``(X, metadata)``."""
+def did_you_mean(word: str, options: Sequence[str]) -> str:
+    """:return: `` (did you mean 'option'?)`` for the closest of ``options``, or ``""``"""
+    close = difflib.get_close_matches(word, options, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _unwrap(annotation: Any) -> tuple[Any, list[Any], bool]:
+    """``Annotated[X | None, ...]`` -> ``(X, constraints, whether None, YAML null, is allowed)``."""
     metadata: list[Any] = []
+    optional = False
     while True:
         if typing.get_origin(annotation) is Annotated:
             annotation, *extra = typing.get_args(annotation)
@@ -45,31 +51,21 @@ def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
                 metadata.extend(item.metadata if isinstance(item, FieldInfo) else [item])
         elif typing.get_origin(annotation) in (typing.Union, types.UnionType):
             members = [arg for arg in typing.get_args(annotation) if arg is not type(None)]
+            optional = optional or len(members) < len(typing.get_args(annotation))
             if len(members) != 1:
-                return annotation, metadata
+                return annotation, metadata, optional
             annotation = members[0]
         else:
-            return annotation, metadata
-
-
-def _optional(annotation: Any) -> bool:
-    """Whether ``None`` (YAML ``null``) is allowed by ``annotation``."""
-    while typing.get_origin(annotation) is Annotated:
-        annotation = typing.get_args(annotation)[0]
-    return typing.get_origin(annotation) in (typing.Union, types.UnionType) and type(None) in typing.get_args(annotation)
+            return annotation, metadata, optional
 
 
 def _field_at(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> tuple[Any, list[Any], str, bool]:
-    """
-    The annotation, constraints and description of the key at ``loc`` (a pydantic error location) in ``model``, and
-    whether it may be null.
-    """
+    """The annotation, constraints, description and nullability of the key at ``loc`` (a pydantic error location)."""
     annotation: Any = model
     metadata: list[Any] = []
     description = ""
-    optional = False
     for part in loc:
-        annotation, _ = _unwrap(annotation)
+        annotation = _unwrap(annotation)[0]
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
             field = next((f for n, f in annotation.model_fields.items() if part in (n, f.alias)), None)
             if field is None:
@@ -79,8 +75,7 @@ def _field_at(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> t
             annotation, metadata = typing.get_args(annotation)[-1], []
         else:
             return Any, [], description, False
-        optional = _optional(annotation)
-    annotation, more = _unwrap(annotation)
+    annotation, more, optional = _unwrap(annotation)
     return annotation, metadata + more, description, optional
 
 
@@ -96,7 +91,7 @@ def _expected(annotation: Any, metadata: Sequence[Any]) -> str:
     if typing.get_origin(annotation) is Literal:
         return f"one of {list(typing.get_args(annotation))}"
     if typing.get_origin(annotation) is list:
-        inner, inner_metadata = _unwrap(typing.get_args(annotation)[0])
+        inner, inner_metadata, _ = _unwrap(typing.get_args(annotation)[0])
         if typing.get_origin(inner) is Literal:
             items = f" of {list(typing.get_args(inner))}"
         else:
@@ -129,8 +124,7 @@ def validation_error(
     error: ValidationError, source: str | None, model: type[BaseModel] = SweepFile, prefix: Sequence[str | int] = ()
 ) -> SpecError:
     """
-    The first problem of a pydantic validation as a :class:`SpecError`: the dotted key, the bad value, what is
-    allowed, the YAML 1.1 hint for numbers read as strings, and "did you mean" for unknown keys and names.
+    The first problem of a pydantic validation as a :class:`SpecError`.
 
     :param error: From validating ``model``
     :param source: The spec file
@@ -147,14 +141,10 @@ def validation_error(
         if typing.get_origin(key_type) is not Literal:
             return SpecError(key, f"the key {value!r} is not a string (quote it in the YAML)", source)
         allowed = [str(arg) for arg in typing.get_args(key_type)]
-        close = difflib.get_close_matches(str(value), allowed, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        return SpecError(key, f"unknown key{hint}; allowed: {allowed}", source)
+        return SpecError(key, f"unknown key{did_you_mean(str(value), allowed)}; allowed: {allowed}", source)
     if kind == "extra_forbidden":
         allowed = allowed_keys(loc[:-1], model)
-        close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        return SpecError(key, f"unknown key{hint}; allowed: {allowed}", source)
+        return SpecError(key, f"unknown key{did_you_mean(str(loc[-1]), allowed)}; allowed: {allowed}", source)
     annotation, metadata, description, optional = _field_at(loc, model)
     if kind == "missing":
         return SpecError(key, f"missing; expected {description}", source)
@@ -165,8 +155,7 @@ def validation_error(
         return SpecError(key, f"{value!r}: expected {expected}" + (f": {description}" if description else ""), source)
     hint = string_hint(value)
     if typing.get_origin(annotation) is Literal and isinstance(value, str):
-        close = difflib.get_close_matches(value, [str(arg) for arg in typing.get_args(annotation)], n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        hint = did_you_mean(value, [str(arg) for arg in typing.get_args(annotation)])
     return SpecError(key, f"{value!r} is not {expected}{hint}", source)
 
 
@@ -181,11 +170,9 @@ def schema_rows(model: type[BaseModel] = SweepFile, prefix: str = "") -> list[tu
     rows: list[tuple[str, str, str, str]] = []
     for name, info in model.model_fields.items():
         key = prefix + (info.alias or name)
-        annotation, metadata = _unwrap(info.annotation)
-        metadata = list(info.metadata) + metadata
-        inner = typing.get_args(annotation)[-1] if typing.get_origin(annotation) is dict else annotation
-        inner, _ = _unwrap(inner)
-        expected = "see the description" if annotation is Any else _expected(annotation, metadata)
+        annotation, metadata, _ = _unwrap(info.annotation)
+        inner = _unwrap(typing.get_args(annotation)[-1] if typing.get_origin(annotation) is dict else annotation)[0]
+        expected = "see the description" if annotation is Any else _expected(annotation, [*info.metadata, *metadata])
         default = "required" if info.is_required() else json.dumps(info.default)
         rows.append((key, expected, default, info.description or ""))
         if isinstance(inner, type) and issubclass(inner, BaseModel):
@@ -193,19 +180,8 @@ def schema_rows(model: type[BaseModel] = SweepFile, prefix: str = "") -> list[tu
     return rows
 
 
-# --------------------------------------------------------------------------------------------------------------------
-# Parsing and validation
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _is_int(value: Any) -> bool:
-    return (isinstance(value, int) and not isinstance(value, bool)) or (isinstance(value, float) and value.is_integer())
-
-
 def string_hint(value: Any) -> str:
+    """:return: The YAML 1.1 hint for a number read as a string (``3e-4``), or ``""``"""
     if isinstance(value, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", value.strip()):
         return (
             f" (YAML 1.1 reads {value} as a string: write it with a dot and a signed exponent, e.g. 3.0e-4, "
@@ -214,17 +190,22 @@ def string_hint(value: Any) -> str:
     return ""
 
 
+_COUNT: TypeAdapter[int] = TypeAdapter(Count, config=ConfigDict(strict=True))
+
+
 def positive_int(value: Any, key: str, source: str | None) -> int:
-    if not _is_number(value) or not _is_int(value) or value <= 0:
-        raise SpecError(key, f"{value!r} is not a positive integer{string_hint(value)}", source)
-    return int(value)
+    """:return: ``value``, a :data:`~sb3_ppodice.experiments.spec.Count`, as an int; else raises :class:`SpecError`"""
+    try:
+        return _COUNT.validate_python(value)
+    except ValidationError:
+        raise SpecError(key, f"{value!r} is not a positive integer{string_hint(value)}", source) from None
 
 
-def check_keys(data: Mapping[str, Any], allowed: Mapping[str, str] | Sequence[str], where: str, source: str | None) -> None:
+def check_keys(data: Mapping[str, Any], allowed: Sequence[str], where: str, source: str | None) -> None:
+    """Raise :class:`SpecError` on the first key of ``data`` not in ``allowed`` (``where``: the key's prefix)."""
     for key in data:
         if key not in allowed:
-            close = difflib.get_close_matches(str(key), list(allowed), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(str(key), allowed)
             raise SpecError(f"{where}{key}", f"unknown key{hint}; allowed: {sorted(allowed)}", source)
 
 
