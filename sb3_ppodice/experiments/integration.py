@@ -104,18 +104,6 @@ def incompatibility(class_name: str, env_id: str) -> str | None:
     return f"{short} needs a {space} action space, {env_id} has {action_space_kind(env_id)}"
 
 
-def portable_path(path: Path) -> str:
-    """
-    :param path: A hyperparameter file
-    :return: ``sb3_ppodice/...`` for a file inside the package (run ids do not depend on the install), else ``path``
-    """
-    package = Path(__file__).resolve().parents[1]
-    try:
-        return (Path(package.name) / path.resolve().relative_to(package)).as_posix()
-    except ValueError:
-        return str(path)
-
-
 def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tuple[dict[str, Any], str]:
     """
     The selected hyperparameter entry for ``algo`` on ``env_id`` (zoo semantics: exact id, else ``atari``, else
@@ -131,7 +119,10 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
     if file is not None and file.is_file():
         entries = config.read_hyperparams_file(file)
         selected = config.select_entry(entries, env_id, file)
-        return copy.deepcopy(dict(entries[selected])), f"{portable_path(file)} [{selected}]"
+        name, package = str(file), Path(__file__).resolve().parents[1]
+        if file.resolve().is_relative_to(package):  # a shipped file: the same run ids wherever sb3-ppodice is installed
+            name = (Path(package.name) / file.resolve().relative_to(package)).as_posix()
+        return copy.deepcopy(dict(entries[selected])), f"{name} [{selected}]"
     if path is not None:
         raise ValueError(f"hyperparams_file {path!r} is not a file")
     return {"policy": "MlpPolicy"}, f"builtin [{algo}: default]"

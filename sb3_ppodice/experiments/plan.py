@@ -36,21 +36,11 @@ from sb3_ppodice.experiments.spec import (
 )
 from sb3_ppodice.experiments.stats import smallest_p_value
 
-__all__ = ["check_hyperparam", "configuration_runs", "expand", "load_spec", "parse_overrides", "parse_spec", "plan_summary"]
+__all__ = ["configuration_runs", "expand", "load_spec", "parse_overrides", "parse_spec", "plan_summary"]
 
 
-def check_hyperparam(algo: str, class_name: str, name: str, value: Any, key: str, source: str | None) -> None:
-    """
-    Check one hyperparameter with the zoo loader's rules (:func:`sb3_ppodice.common.config.check_value`).
-
-    :param algo: Algorithm name in the spec
-    :param class_name: Its class
-    :param name: The hyperparameter
-    :param value: Its value
-    :param key: The dotted spec key (``algorithms.ppo.grid.learning_rate[1]``)
-    :param source: The spec file
-    :raises SpecError: Naming the key, the value and what is allowed
-    """
+def _check_hyperparam(algo: str, class_name: str, name: str, value: Any, key: str, source: str | None) -> None:
+    """Check one hyperparameter with the zoo loader's rules; a :class:`SpecError` names ``key`` (the spec's)."""
     try:
         config.check_value(class_name, name, value)
     except config.ConfigError as error:  # a nested key (policy_kwargs.net_arch) goes on the spec's key
@@ -77,7 +67,7 @@ def _parse_algorithms(blocks: Mapping[str, AlgorithmBlock | None], source: str |
             raise SpecError(where + ".class", f"cannot use {class_name!r}: {error}", source) from None
         fixed = dict(block.hyperparams or {})
         for name, value in fixed.items():
-            check_hyperparam(algo, class_name, name, value, f"{where}.hyperparams.{name}", source)
+            _check_hyperparam(algo, class_name, name, value, f"{where}.hyperparams.{name}", source)
         if block.grid is not None and not block.grid:
             raise SpecError(
                 where + ".grid", "empty grid: give at least one hyperparameter with a list of values, or omit 'grid'", source
@@ -87,7 +77,7 @@ def _parse_algorithms(blocks: Mapping[str, AlgorithmBlock | None], source: str |
             key = f"{where}.grid.{name}"
             seen: list[str] = []
             for index, value in enumerate(values):
-                check_hyperparam(algo, class_name, name, value, f"{key}[{index}]", source)
+                _check_hyperparam(algo, class_name, name, value, f"{key}[{index}]", source)
                 canonical = json.dumps(value, sort_keys=True)
                 if canonical in seen:
                     raise SpecError(f"{key}[{index}]", f"duplicate value {value!r}", source)
@@ -126,7 +116,19 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     """
     spec = spec_checks.as_mapping(data, "<top level>", source)
     spec_checks.check_keys(spec, spec_checks.allowed_keys(()), "", source)
-    spec, kind, study = _apply_kind(spec, source)
+    kind = spec.get("kind", "sweep")
+    if not isinstance(kind, str):
+        raise SpecError("kind", f"{kind!r} is not a string; allowed: {[*KINDS, *kinds.ENGINES]}", source)
+    if kind in kinds.ENGINES:
+        raise SpecError("kind", f"{kind!r} has its own engine: run the spec with `sb3-ppodice sweep run`", source)
+    if kind not in KINDS:
+        raise SpecError("kind", f"{kind!r}; allowed: {[*KINDS, *kinds.ENGINES]}", source)
+    plugin = kinds.study(kind)
+    study: dict[str, Any] = {}
+    if plugin is not None:  # the study block completes the spec (envs, thresholds, ...)
+        spec, study = plugin.complete_spec(spec, source)
+    elif "study" in spec:
+        raise SpecError("study", f"only allowed with a study kind: {list(kinds.STUDY_KINDS)}", source)
     try:
         typed = SweepFile.model_validate(spec)
     except ValidationError as error:
@@ -144,9 +146,7 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     if duplicates:
         raise SpecError("seeds", f"duplicate seeds {duplicates}: each seed must appear once", source)
     n_timesteps = _training_lengths(typed.n_timesteps, envs, source)
-    evaluation = typed.evaluation or EvaluationBlock()
     algorithms = _parse_algorithms(typed.algorithms, source)
-    plugin = kinds.study(kind)
     if plugin is not None:
         plugin.check_study_algorithms(algorithms, source)
     thresholds = dict(typed.thresholds or {})
@@ -159,18 +159,14 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
         raise SpecError(
             "comparisons.baseline", f"{baseline!r} is not one of the sweep's algorithms {sorted(algorithms)}", source
         )
-    for algo, entry in algorithms.items():  # action spaces (e.g. TD3 needs Box actions)
-        for env_id in envs:
-            problem = integration.incompatibility(entry["class"], env_id)
-            if problem:
-                raise SpecError(f"algorithms.{algo}", f"cannot run on {env_id!r}: {problem}", source)
+    _check_compatibility(algorithms, envs, source)
     return SweepSpec(
         name=name,
         algorithms=algorithms,
         envs=envs,
         seeds=seeds,
         n_timesteps=n_timesteps,
-        evaluation=EvalSpec(**evaluation.model_dump()),
+        evaluation=EvalSpec(**(typed.evaluation or EvaluationBlock()).model_dump()),
         diagnostics=typed.diagnostics,
         thresholds={env_id: float(value) for env_id, value in thresholds.items()},
         comparisons={"baseline": baseline, "metric": comparisons.metric},
@@ -182,22 +178,13 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     )
 
 
-def _apply_kind(spec: dict[str, Any], source: str | None) -> tuple[dict[str, Any], str, dict[str, Any]]:
-    """:return: ``(spec, kind, study block)``, the spec completed from the study block of a study kind"""
-    kind = spec.get("kind", "sweep")
-    if not isinstance(kind, str):
-        raise SpecError("kind", f"{kind!r} is not a string; allowed: {[*KINDS, *kinds.ENGINES]}", source)
-    if kind in kinds.ENGINES:
-        raise SpecError("kind", f"{kind!r} has its own engine: run the spec with `sb3-ppodice sweep run`", source)
-    if kind not in KINDS:
-        raise SpecError("kind", f"{kind!r}; allowed: {[*KINDS, *kinds.ENGINES]}", source)
-    plugin = kinds.study(kind)
-    if plugin is None:
-        if "study" in spec:
-            raise SpecError("study", f"only allowed with a study kind: {list(kinds.STUDY_KINDS)}", source)
-        return spec, kind, {}
-    completed, study = plugin.complete_spec(spec, source)
-    return completed, kind, study
+def _check_compatibility(algorithms: Mapping[str, Mapping[str, Any]], envs: Sequence[str], source: str | None) -> None:
+    """Action-space compatibility (e.g. TD3 needs Box actions), before any run starts."""
+    for algo, entry in algorithms.items():
+        for env_id in envs:
+            problem = integration.incompatibility(entry["class"], env_id)
+            if problem:
+                raise SpecError(f"algorithms.{algo}", f"cannot run on {env_id!r}: {problem}", source)
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -241,7 +228,7 @@ def parse_overrides(items: Sequence[str], sweep: SweepSpec) -> dict[str, dict[st
         except yaml.YAMLError as error:
             raise SpecError(f"--set {item}", f"value is not YAML: {error}") from None
         for one in algos:
-            check_hyperparam(one, sweep.algorithms[one]["class"], name, value, f"--set {item}", None)
+            _check_hyperparam(one, sweep.algorithms[one]["class"], name, value, f"--set {item}", None)
             overrides[one][name] = value
     return overrides
 
@@ -316,12 +303,11 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
     runs: list[RunSpec] = []
     for algo, entry in sweep.algorithms.items():
         grid: dict[str, list[Any]] = entry["grid"]
-        names = list(grid)
-        points = [dict(zip(names, values)) for values in itertools.product(*(grid[name] for name in names))]
+        points = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
+        extra = (overrides or {}).get(algo, {})
         for env_id in sweep.envs:
             base, source = integration.load_entry(algo, entry["class"], env_id, entry["hyperparams_file"])
             for point in points:
-                extra = (overrides or {}).get(algo, {})
                 merged = {**base, **entry["hyperparams"], **point, **extra, "n_timesteps": sweep.n_timesteps[env_id]}
                 hyperparams = copy.deepcopy(merged)
                 runs += configuration_runs(sweep, algo, env_id, hyperparams, point, source, version)
