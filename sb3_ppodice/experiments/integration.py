@@ -106,8 +106,7 @@ def incompatibility(class_name: str, env_id: str) -> str | None:
 
 def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tuple[dict[str, Any], str]:
     """
-    The selected hyperparameter entry for ``algo`` on ``env_id`` (zoo semantics: exact id, else ``atari``, else
-    ``default``; never merged), raw.
+    The selected entry for ``algo`` on ``env_id``, raw (zoo: exact id, else ``atari``, else ``default``; never merged).
 
     :param algo: Algorithm name in the spec
     :param class_name: Its class

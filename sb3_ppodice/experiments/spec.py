@@ -216,8 +216,7 @@ class RunSpec:
     :param hyperparams_source: Where the entry came from (file and selected entry, or ``builtin``)
     :param package_version: sb3-ppodice version, part of the hash
     :param config_hash: Hash of everything above except ``sweep`` and ``seed``
-    :param stopping: A step-size study run's early stop ``{"threshold", "n_episodes", "max_iterations"}``; empty (and
-        then not hashed): train for ``n_timesteps``
+    :param stopping: A study run's early stop ``{"threshold", "n_episodes", "max_iterations"}``; empty: not hashed
     """
 
     sweep: str

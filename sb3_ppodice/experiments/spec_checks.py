@@ -90,18 +90,17 @@ def _expected(annotation: Any, metadata: Sequence[Any]) -> str:
         return number if low is None else f"{number} {'>' if 'Gt' in bounds else '>='} {low}"
     if typing.get_origin(annotation) is Literal:
         return f"one of {list(typing.get_args(annotation))}"
+    article = "a non-empty" if "MinLen" in bounds else "a"
     if typing.get_origin(annotation) is list:
         inner, inner_metadata, _ = _unwrap(typing.get_args(annotation)[0])
         if typing.get_origin(inner) is Literal:
-            items = f" of {list(typing.get_args(inner))}"
-        else:
-            items = "" if inner is Any else f" ({_expected(inner, inner_metadata)} each)"
-        return ("a non-empty list" if "MinLen" in bounds else "a list") + items
+            return f"{article} list of {list(typing.get_args(inner))}"
+        return f"{article} list" + ("" if inner is Any else f" ({_expected(inner, inner_metadata)} each)")
     if typing.get_origin(annotation) is dict or (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
-        return "a non-empty mapping" if "MinLen" in bounds else "a mapping"
-    if annotation is str and "MinLen" in bounds:
-        return "a non-empty string"
-    return {bool: "true or false", str: "a string"}.get(annotation, "a value of another type")
+        return f"{article} mapping"
+    if annotation is str:
+        return f"{article} string"
+    return {bool: "true or false"}.get(annotation, "a value of another type")
 
 
 def allowed_keys(loc: Sequence[str | int], model: type[BaseModel] = SweepFile) -> list[str]:
