@@ -138,9 +138,7 @@ def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, A
     :return: A normalised copy
     :raises ValueError: Naming the key
     """
-    hyperparams = {"policy": "MlpPolicy", **hyperparams}
-    config.validate_entry(algorithm_class(class_name), hyperparams, env=env_id)
-    result = copy.deepcopy(dict(hyperparams))
+    result = config.validate_entry(algorithm_class(class_name), {"policy": "MlpPolicy", **hyperparams}, env=env_id)
     if isinstance(result.get("n_timesteps"), float):  # a whole number (checked), e.g. the zoo's !!float 1e6
         result["n_timesteps"] = int(result["n_timesteps"])
     return result
