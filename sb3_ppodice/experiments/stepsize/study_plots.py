@@ -1,6 +1,6 @@
 """
-The step-size study's four figures: iterations to threshold, final return and final entropy vs step size, and the
-entropy over iterations. Every function takes a matplotlib ``ax``, draws plain data on it and returns it.
+The step-size study's figures: iterations to threshold, final values vs step size, and the entropy over iterations.
+Every function takes a matplotlib ``ax``, draws plain data on it and returns it.
 """
 
 from __future__ import annotations
@@ -11,27 +11,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["plot_entropy_traces", "plot_final_entropy", "plot_final_return", "plot_iterations_to_threshold"]
+__all__ = ["plot_entropy_traces", "plot_final_values", "plot_iterations_to_threshold"]
 
 
 def plot_iterations_to_threshold(
-    ax: Any,
-    step_sizes: ArrayLike,
-    iterations: ArrayLike,
-    success: ArrayLike,
-    title: str = "",
-    ylabel: str = "iterations to threshold",
+    ax: Any, step_sizes: ArrayLike, iterations: ArrayLike, success: ArrayLike, title: str = ""
 ) -> Any:
     """
-    Step-size study: iterations to threshold vs step size, log-log, one marker per run, coloured by outcome
-    (reached; or not reached, drawn at the iterations it ran: a censored lower bound).
+    Iterations to threshold vs step size (log-log), one marker per run, coloured by outcome.
 
     :param ax: Matplotlib axes
     :param step_sizes: Step size of each run
     :param iterations: Iterations to threshold (success) or iterations run (censored); NaN: not drawn
     :param success: Whether each run reached the threshold
     :param title: Axes title
-    :param ylabel: Y label
     :return: ``ax``
     """
     x = np.asarray(step_sizes, dtype=np.float64)
@@ -47,15 +40,23 @@ def plot_iterations_to_threshold(
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("step size")
-    ax.set_ylabel(ylabel)
+    ax.set_ylabel("iterations to threshold")
     ax.set_title(title, fontsize="small")
     if shown.any():
         ax.legend(fontsize="x-small")
     return ax
 
 
-def _points_and_medians(ax: Any, series: Mapping[str, tuple[ArrayLike, ArrayLike]]) -> None:
-    """One dot per run and a line through the median at each step size, per label."""
+def plot_final_values(ax: Any, series: Mapping[str, tuple[ArrayLike, ArrayLike]], title: str = "", ylabel: str = "") -> Any:
+    """
+    A final value (return, entropy) vs step size (log x): one dot per run and a line through the medians, per label.
+
+    :param ax: Matplotlib axes
+    :param series: Label (e.g. the algorithm) -> ``(step sizes, values)`` of its runs
+    :param title: Axes title
+    :param ylabel: Y label
+    :return: ``ax``
+    """
     for label, (step_sizes, values) in series.items():
         x = np.asarray(step_sizes, dtype=np.float64)
         y = np.asarray(values, dtype=np.float64)
@@ -66,21 +67,6 @@ def _points_and_medians(ax: Any, series: Mapping[str, tuple[ArrayLike, ArrayLike
         (points,) = ax.plot(x, y, "o", alpha=0.5, markersize=4)
         grid = np.unique(x)
         ax.plot(grid, [np.median(y[x == value]) for value in grid], "-", color=points.get_color(), label=label)
-
-
-def plot_final_return(
-    ax: Any, series: Mapping[str, tuple[ArrayLike, ArrayLike]], title: str = "", ylabel: str = "final return"
-) -> Any:
-    """
-    Step-size study: final return vs step size (log x), dots per run and the median per step size, per label.
-
-    :param ax: Matplotlib axes
-    :param series: Label (e.g. the algorithm) -> ``(step sizes, final returns)`` of its runs
-    :param title: Axes title
-    :param ylabel: Y label
-    :return: ``ax``
-    """
-    _points_and_medians(ax, series)
     ax.set_xscale("log")
     ax.set_xlabel("step size")
     ax.set_ylabel(ylabel)
@@ -90,38 +76,13 @@ def plot_final_return(
     return ax
 
 
-def plot_final_entropy(
-    ax: Any, series: Mapping[str, tuple[ArrayLike, ArrayLike]], title: str = "", ylabel: str = "final entropy"
-) -> Any:
+def plot_entropy_traces(ax: Any, traces: Sequence[tuple[float, ArrayLike, ArrayLike]], title: str = "") -> Any:
     """
-    Step-size study: final (discretised) entropy vs step size (log x) per algorithm: dots per run, median line.
-
-    :param ax: Matplotlib axes
-    :param series: Algorithm -> ``(step sizes, final entropies)`` of its runs
-    :param title: Axes title
-    :param ylabel: Y label
-    :return: ``ax``
-    """
-    return plot_final_return(ax, series, title=title, ylabel=ylabel)
-
-
-def plot_entropy_traces(
-    ax: Any,
-    traces: Sequence[tuple[float, ArrayLike, ArrayLike]],
-    title: str = "",
-    xlabel: str = "iteration",
-    ylabel: str = "entropy / max entropy",
-    colorbar: bool = True,
-) -> Any:
-    """
-    Step-size study: entropy over iterations, one line per run, coloured by its step size (log colour map).
+    Normalised entropy over iterations, one line per run, coloured by its step size (log colour map, with a colour bar).
 
     :param ax: Matplotlib axes
     :param traces: ``(step size, iterations, entropies)`` per run
     :param title: Axes title
-    :param xlabel: X label
-    :param ylabel: Y label
-    :param colorbar: Add a colour bar of the step size
     :return: ``ax``
     """
     import matplotlib as mpl
@@ -133,11 +94,10 @@ def plot_entropy_traces(
     for size, x, y in traces:
         color = cmap(norm(size)) if np.isfinite(size) and size > 0 else "grey"
         ax.plot(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), color=color, alpha=0.7, linewidth=1)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("entropy / max entropy")
     ax.set_title(title, fontsize="small")
-    if colorbar:
-        mappable = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
-        mappable.set_array([])
-        ax.figure.colorbar(mappable, ax=ax, label="step size")
+    mappable = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
+    mappable.set_array([])
+    ax.figure.colorbar(mappable, ax=ax, label="step size")
     return ax

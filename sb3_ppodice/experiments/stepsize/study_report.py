@@ -1,7 +1,4 @@
-"""
-The step-size study's report section: its figures (drawn by :mod:`sb3_ppodice.experiments.stepsize.study_plots`),
-its tables and the findings in words.
-"""
+"""The step-size study's report section: its figures (drawn by :mod:`.study_plots`), tables and findings in words."""
 
 from __future__ import annotations
 
@@ -15,92 +12,75 @@ from sb3_ppodice.experiments.stepsize.study_tables import StudyTables, collect_s
 
 __all__ = ["add_report_section", "study_findings"]
 
+_RUN_COLUMNS = ["algo", "optimizer", "parameterisation", "learning_rate", "seed", "status", "success", "censored"]
+_DOTS = " (one dot per seed, line: median)"
+_CAPTIONS = {
+    "study_iterations": "Iterations to threshold vs step size (log-log); failures are censored at the iterations they ran",
+    "study_final_return": "Final training return vs step size" + _DOTS,
+    "study_final_entropy": "Final discretised entropy (normalised) vs step size, per algorithm" + _DOTS,
+    "study_entropy": "Discretised entropy (normalised) over iterations, one line per run, coloured by step size",
+}
+#: The figures of one final value per run (all algorithms in each panel): name -> (column, y label)
+_FINAL = {
+    "study_final_return": ("final_return", "final return (mean of the last n)"),
+    "study_final_entropy": ("final_entropy_normalized", "final entropy / max entropy"),
+}
 
-def _cells(runs: pd.DataFrame) -> list[tuple[str, str]]:
-    return sorted({(str(row.optimizer), str(row.parameterisation)) for row in runs.itertuples()})
+
+def _rows(frame: pd.DataFrame, **values: Any) -> pd.DataFrame:
+    """:return: The rows of ``frame`` with these values (column -> value)"""
+    return frame[(frame[list(values)] == pd.Series(values)).all(axis=1)]
+
+
+def _draw(name: str, ax: Any, part: pd.DataFrame, title: str) -> None:
+    """Draw a panel of figure ``name`` from its rows of the runs table (of the entropy table for ``study_entropy``)."""
+    from sb3_ppodice.experiments.stepsize import study_plots
+
+    if name == "study_iterations":
+        study_plots.plot_iterations_to_threshold(
+            ax, part["learning_rate"], part["iterations_to_threshold"], part["success"], title
+        )
+    elif name == "study_entropy":
+        traces = []
+        for _, run in part.groupby("run_id", sort=True):
+            traces.append((float(run["learning_rate"].iloc[0]), *run[["iteration", "entropy_normalized"]].to_numpy(float).T))
+        study_plots.plot_entropy_traces(ax, traces, title)
+    else:
+        column, ylabel = _FINAL[name]
+        series = {
+            algo: (group["learning_rate"].to_numpy(float), group[column].to_numpy(float))
+            for algo, group in part.groupby("algo")
+        }
+        study_plots.plot_final_values(ax, series, title, ylabel)
 
 
 def _study_figures(study: StudyTables, folder: Path) -> list[tuple[Path, str]]:
-    """The four figures of the study, as PNG files in ``folder``."""
+    """:return: The study's four figures, written as PNG files to ``folder``, with their captions"""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_ppodice.experiments.stepsize import study_plots
-
     folder.mkdir(parents=True, exist_ok=True)
     runs = study.runs[study.runs["status"] == "ok"]
-    algos = sorted(runs["algo"].unique())
-    cells = _cells(runs)
+    per_algo = [{"algo": algo} for algo in sorted(runs["algo"].unique())]
+    cells = sorted({(str(row.optimizer), str(row.parameterisation)) for row in runs.itertuples()})
     written: list[tuple[Path, str]] = []
-
-    def save(fig: Any, name: str, caption: str) -> None:
+    for name, caption in _CAPTIONS.items():
+        rows = [{}] if name in _FINAL else per_algo
+        fig, axes = plt.subplots(
+            len(rows), len(cells), figsize=(3.8 * len(cells), 3.1 * len(rows)), squeeze=False, sharex=True, sharey=False
+        )
+        frame = study.entropy if name == "study_entropy" else runs
+        for i, keys in enumerate(rows):
+            for j, (optimizer, parameterisation) in enumerate(cells):
+                part = _rows(frame, **keys, optimizer=optimizer, parameterisation=parameterisation)
+                _draw(name, axes[i][j], part, " / ".join([*keys.values(), optimizer, parameterisation]))
         path = folder / f"{name}.png"
         fig.tight_layout()
         fig.savefig(path, dpi=90)
         plt.close(fig)
         written.append((path, caption))
-
-    def grid(n_rows: int) -> tuple[Any, Any]:
-        return plt.subplots(
-            n_rows, len(cells), figsize=(3.8 * len(cells), 3.1 * n_rows), squeeze=False, sharex=True, sharey=False
-        )
-
-    fig, axes = grid(len(algos))
-    for i, algo in enumerate(algos):
-        for j, (optimizer, parameterisation) in enumerate(cells):
-            part = runs[(runs.algo == algo) & (runs.optimizer == optimizer) & (runs.parameterisation == parameterisation)]
-            study_plots.plot_iterations_to_threshold(
-                axes[i][j],
-                part["learning_rate"],
-                part["iterations_to_threshold"],
-                part["success"],
-                title=f"{algo} / {optimizer} / {parameterisation}",
-            )
-    save(
-        fig,
-        "study_iterations",
-        "Iterations to threshold vs step size (log-log); failures are censored at the iterations they ran",
-    )
-
-    for name, column, ylabel, caption in (
-        ("study_final_return", "final_return", "final return (mean of the last n)", "Final training return vs step size"),
-        (
-            "study_final_entropy",
-            "final_entropy_normalized",
-            "final entropy / max entropy",
-            "Final discretised entropy (normalised) vs step size, per algorithm",
-        ),
-    ):
-        fig, axes = grid(1)
-        for j, (optimizer, parameterisation) in enumerate(cells):
-            part = runs[(runs.optimizer == optimizer) & (runs.parameterisation == parameterisation)]
-            series = {
-                algo: (group["learning_rate"].to_numpy(float), group[column].to_numpy(float))
-                for algo, group in part.groupby("algo", sort=True)
-            }
-            draw = study_plots.plot_final_return if column == "final_return" else study_plots.plot_final_entropy
-            draw(axes[0][j], series, title=f"{optimizer} / {parameterisation}", ylabel=ylabel)
-        save(fig, name, caption + " (one dot per seed, line: median)")
-
-    fig, axes = grid(len(algos))
-    entropy = study.entropy
-    for i, algo in enumerate(algos):
-        for j, (optimizer, parameterisation) in enumerate(cells):
-            part = entropy[
-                (entropy.algo == algo) & (entropy.optimizer == optimizer) & (entropy.parameterisation == parameterisation)
-            ]
-            traces = [
-                (
-                    float(group["learning_rate"].iloc[0]),
-                    group["iteration"].to_numpy(float),
-                    group["entropy_normalized"].to_numpy(float),
-                )
-                for _, group in part.groupby("run_id", sort=True)
-            ]
-            study_plots.plot_entropy_traces(axes[i][j], traces, title=f"{algo} / {optimizer} / {parameterisation}")
-    save(fig, "study_entropy", "Discretised entropy (normalised) over iterations, one line per run, coloured by step size")
     return written
 
 
@@ -117,16 +97,12 @@ def study_findings(study: StudyTables) -> list[str]:
     """
     :param study: From :func:`collect_study`
     :return: One sentence per algorithm x optimiser x parameterisation: the fastest step size and where (whether)
-        a cliff appears, in plain words
+        a cliff appears
     """
     lines = []
     for row in study.cliffs.itertuples():
         cell = f"**{row.algo} / {row.optimizer} / {row.parameterisation}**"
-        part = study.summary[
-            (study.summary.algo == row.algo)
-            & (study.summary.optimizer == row.optimizer)
-            & (study.summary.parameterisation == row.parameterisation)
-        ]
+        part = _rows(study.summary, algo=row.algo, optimizer=row.optimizer, parameterisation=row.parameterisation)
         reached = f"{int(part['n_success'].sum())}/{int(part['n_ok'].sum())} finished runs reached the threshold"
         if math.isnan(row.best_learning_rate):
             lines.append(f"{cell}: {reached}; no step size reached it for half of its seeds: no optimum, no cliff to see.")
@@ -150,8 +126,8 @@ def study_findings(study: StudyTables) -> list[str]:
 
 def add_report_section(doc: Any, tables: Any, out_dir: str | Path) -> tuple[list[Path], dict[str, Path]]:
     """
-    Add the step-size study's section to a sweep report: its findings, tables and four figures (written to
-    ``figures/study_*.png``; the tables to ``tables/study_*``).
+    Add the step-size study's section to a sweep report: findings, tables (``tables/study_*``), figures
+    (``figures/study_*.png``).
 
     :param doc: The report document (``heading``, ``text``, ``table``, ``figure``)
     :param tables: The sweep's :class:`~sb3_ppodice.experiments.collect.Tables`
@@ -181,23 +157,8 @@ def add_report_section(doc: Any, tables: Any, out_dir: str | Path) -> tuple[list
     doc.heading("Per step size", 3)
     doc.table(study.summary)
     doc.heading("Per run", 3)
-    doc.table(
-        study.runs,
-        [
-            "algo",
-            "optimizer",
-            "parameterisation",
-            "learning_rate",
-            "seed",
-            "status",
-            "success",
-            "censored",
-            "iterations_to_threshold",
-            "steps_to_threshold",
-            "final_return",
-            "final_entropy_normalized",
-        ],
-    )
+    outcome_columns = ["iterations_to_threshold", "steps_to_threshold", "final_return", "final_entropy_normalized"]
+    doc.table(study.runs, [*_RUN_COLUMNS, *outcome_columns])
     figures: list[Path] = []
     if len(study.runs) and study.runs["status"].eq("ok").any():
         for path, caption in _study_figures(study, out_dir / "figures"):
