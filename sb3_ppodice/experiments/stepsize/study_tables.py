@@ -1,7 +1,6 @@
 """
-The step-size study's outcomes and tables: success or censoring per run (:func:`outcomes`), the summary per step
-size and the cliffs (:func:`summarise`, :func:`find_cliffs`), and the tables collected from a sweep folder
-(:func:`collect_study`, with the discretised entropy of each update from ``diagnostics.csv``).
+The step-size study's tables: success or censoring per run, the summary per step size, the cliffs, and the
+discretised entropy of each update (from each run's ``diagnostics.csv``), collected from a sweep folder.
 """
 
 from __future__ import annotations
@@ -16,11 +15,9 @@ import pandas as pd
 
 __all__ = ["StudyTables", "collect_study", "find_cliffs", "outcomes", "save_study_tables", "summarise"]
 
-_STUDY_SUFFIX = "study"
-
 
 def _truthy(value: Any) -> bool:
-    """True / 1 (JSON booleans, or numbers after a CSV round trip); NaN, None and anything else: False."""
+    """True / 1 (JSON booleans, or numbers after a CSV round trip); anything else (NaN, None): False."""
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     return isinstance(value, (int, float, np.number)) and float(value) == 1.0
@@ -28,10 +25,9 @@ def _truthy(value: Any) -> bool:
 
 def outcomes(frame: pd.DataFrame) -> pd.DataFrame:
     """
-    Success or censoring per run. A finished run (``status == "ok"``) either reached the threshold (success:
-    ``iterations_to_threshold`` is the iteration during which the rule was met, ``steps_to_threshold`` the env
-    steps) or did not (``censored``: the true time exceeds the cap, and the columns hold the iterations / steps
-    it ran, a lower bound). Runs that did not finish are neither, with NaN times.
+    Success or censoring per run: a finished run (``status == "ok"``) that reached the threshold is a success, with
+    the iteration / env steps at which the rule was met; one that did not is censored at the iterations / steps it
+    ran (a lower bound). Runs that did not finish are neither, with NaN times.
 
     :param frame: One row per run with ``status``, ``reached``, ``threshold_iteration``, ``threshold_timestep``,
         ``iterations``, ``timesteps``
@@ -59,9 +55,8 @@ _CELL = ["algo", "optimizer", "parameterisation", "env_id"]
 
 def summarise(frame: pd.DataFrame) -> pd.DataFrame:
     """
-    One row per algorithm x optimiser x parameterisation x step size: seeds that reached the threshold, the median
-    iterations / steps to threshold with censored runs counted as infinite (so the median is infinite when half
-    or more of the finished seeds did not reach it), mean final return and final normalised entropy.
+    One row per algorithm x optimiser x parameterisation x step size: the seeds that reached the threshold, the
+    median iterations / steps to threshold (censored runs count as infinite), the mean final return and entropy.
 
     :param frame: From :func:`outcomes`
     :return: The summary, sorted by cell and step size
@@ -97,27 +92,18 @@ def find_cliffs(summary: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for keys, group in summary.groupby(_CELL, sort=True):
         group = group.sort_values("learning_rate")
-        row: dict[str, Any] = dict(zip(_CELL, keys))
         finite = group[np.isfinite(group["median_iterations"])]
-        row.update(best_learning_rate=np.nan, best_median_iterations=np.nan, best_mean_final_entropy_normalized=np.nan)
-        row.update(cliff_learning_rate=np.nan, cliff_success_rate=np.nan, cliff_mean_final_return=np.nan)
-        row["cliff_mean_final_entropy_normalized"] = np.nan
+        best = cliff = None
         if len(finite):
             best = finite.loc[finite["median_iterations"].idxmin()]
-            row.update(
-                best_learning_rate=best["learning_rate"],
-                best_median_iterations=best["median_iterations"],
-                best_mean_final_entropy_normalized=best["mean_final_entropy_normalized"],
-            )
             above = group[(group["learning_rate"] > best["learning_rate"]) & (group["success_rate"] < 0.5)]
-            if len(above):
-                cliff = above.iloc[0]
-                row.update(
-                    cliff_learning_rate=cliff["learning_rate"],
-                    cliff_success_rate=cliff["success_rate"],
-                    cliff_mean_final_return=cliff["mean_final_return"],
-                    cliff_mean_final_entropy_normalized=cliff["mean_final_entropy_normalized"],
-                )
+            cliff = above.iloc[0] if len(above) else None
+        row: dict[str, Any] = dict(zip(_CELL, keys))
+        for prefix, chosen, columns in (
+            ("best", best, ["learning_rate", "median_iterations", "mean_final_entropy_normalized"]),
+            ("cliff", cliff, ["learning_rate", "success_rate", "mean_final_return", "mean_final_entropy_normalized"]),
+        ):
+            row.update({f"{prefix}_{column}": np.nan if chosen is None else chosen[column] for column in columns})
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -138,26 +124,24 @@ class StudyTables:
     cliffs: pd.DataFrame
 
 
-_ENTROPY_COLUMNS = ["run_id", "algo", "optimizer", "parameterisation", "learning_rate", "seed", "iteration", "timesteps"]
+_RUN_KEYS = ["run_id", "algo", "optimizer", "parameterisation", "learning_rate", "seed"]
+_TRACE = ["iteration", "timesteps", "entropy", "entropy_normalized"]
 
 
-def _read_entropy(path: Path, finished: bool = True) -> pd.DataFrame:
+def _read_entropy(path: Path, finished: bool) -> pd.DataFrame:
     """The discretised entropy per update from a run's ``diagnostics.csv`` (empty for an unfinished run)."""
     if not finished or not path.is_file() or path.stat().st_size == 0:
-        return pd.DataFrame(columns=["iteration", "timesteps", "entropy", "entropy_normalized"])
-    frame = pd.read_csv(path)
-    # the diagnostics CSV also has the differential "entropy": the study's entropy is the discretised one
-    frame = frame.drop(columns=[c for c in ("entropy", "entropy_normalized") if c in frame])
-    frame = frame.rename(columns={"discretized_entropy": "entropy", "discretized_entropy_normalized": "entropy_normalized"})
-    for column in ("entropy", "entropy_normalized"):
-        if column not in frame:
-            frame[column] = np.nan
-    return frame[["iteration", "timesteps", "entropy", "entropy_normalized"]]
+        return pd.DataFrame(columns=_TRACE)
+    frame = pd.read_csv(path)  # its "entropy" is the differential one: the study's is the discretised one
+    return frame[["iteration", "timesteps"]].assign(
+        entropy=frame.get("discretized_entropy", np.nan),
+        entropy_normalized=frame.get("discretized_entropy_normalized", np.nan),
+    )
 
 
 def collect_study(out_dir: str | Path, tables: Any = None) -> StudyTables:
     """
-    The study's tables from a sweep folder (rebuildable at any time from the run folders alone).
+    The study's tables from a sweep folder (rebuilt from the run folders alone).
 
     :param out_dir: The sweep folder of a ``stepsize_study``
     :param tables: Its :class:`~sb3_ppodice.experiments.collect.Tables` if already collected
@@ -206,15 +190,10 @@ def collect_study(out_dir: str | Path, tables: Any = None) -> StudyTables:
         row["wall_time_s"] = float(result.get("wall_time_s", np.nan))
         rows.append(row)
         if len(entropy):
-            for column in ("run_id", "algo", "optimizer", "parameterisation", "learning_rate", "seed"):
-                entropy[column] = row[column]
-            traces.append(entropy)
+            traces.append(entropy.assign(**{key: row[key] for key in _RUN_KEYS}))
     runs = outcomes(pd.DataFrame(rows)) if rows else pd.DataFrame()
-    entropy_frame = (
-        pd.concat(traces, ignore_index=True)[[*_ENTROPY_COLUMNS, "entropy", "entropy_normalized"]]
-        if traces
-        else pd.DataFrame(columns=[*_ENTROPY_COLUMNS, "entropy", "entropy_normalized"])
-    )
+    columns = [*_RUN_KEYS, *_TRACE]
+    entropy_frame = pd.concat(traces, ignore_index=True)[columns] if traces else pd.DataFrame(columns=columns)
     summary = summarise(runs) if len(runs) else pd.DataFrame()
     cliffs = find_cliffs(summary) if len(summary) else pd.DataFrame()
     return StudyTables(runs, entropy_frame, summary, cliffs)
@@ -230,16 +209,8 @@ def save_study_tables(study: StudyTables, folder: str | Path) -> dict[str, Path]
     folder.mkdir(parents=True, exist_ok=True)
     parquet = importlib.util.find_spec("pyarrow") is not None
     written = {}
-    for name, frame in (
-        ("runs", study.runs),
-        ("entropy", study.entropy),
-        ("summary", study.summary),
-        ("cliffs", study.cliffs),
-    ):
-        path = folder / f"{_STUDY_SUFFIX}_{name}.{'parquet' if parquet else 'csv'}"
-        if parquet:
-            frame.to_parquet(path, index=False)
-        else:
-            frame.to_csv(path, index=False)
-        written[f"{_STUDY_SUFFIX}_{name}"] = path
+    for name, frame in vars(study).items():  # runs, entropy, summary, cliffs
+        path = folder / f"study_{name}.{'parquet' if parquet else 'csv'}"
+        (frame.to_parquet if parquet else frame.to_csv)(path, index=False)
+        written[f"study_{name}"] = path
     return written
