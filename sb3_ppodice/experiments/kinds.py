@@ -1,10 +1,7 @@
 """
-Sweep spec kinds as plug-ins, found by dotted module name (so that the harness never imports a study, and no
-import cycle runs through it).
-
-* :data:`STUDY_KINDS`: kinds that run on the per-run harness; their module implements :class:`StudyKind`.
-* :data:`ENGINES`: kinds with their own engine; their module implements :class:`EngineKind`, and
-  ``sb3-ppodice sweep run / report`` hand such specs and folders over whole.
+Sweep spec kinds as plug-ins, found by dotted module name (the harness never imports a study: no import cycle):
+:data:`STUDY_KINDS` run on the per-run harness (:class:`StudyKind`); :data:`ENGINES` have their own engine
+(:class:`EngineKind`), to which ``sb3-ppodice sweep run / report`` hand such specs and folders over whole.
 """
 
 from __future__ import annotations

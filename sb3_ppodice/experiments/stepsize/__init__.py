@@ -1,8 +1,5 @@
 """
-The step-size study (policy-gradient step sizes and entropy collapse on the two-goal world).
-
-:mod:`~sb3_ppodice.experiments.stepsize.batched` is its batched engine: thousands of independent agents
-trained in lock-step as tensors, one step size, seed and optimiser state per agent (``kind: stepsize_batched``
-sweep specs). The per-run SB3 version of the study (``kind: stepsize_study``) is
-:mod:`sb3_ppodice.experiments.stepsize.study`.
+The step-size study (policy-gradient step sizes and entropy collapse on the two-goal world): per run on the SB3
+harness (:mod:`~sb3_ppodice.experiments.stepsize.study`, ``kind: stepsize_study``), or thousands of agents trained
+in lock-step as tensors (:mod:`~sb3_ppodice.experiments.stepsize.batched`, ``kind: stepsize_batched``).
 """

@@ -1,10 +1,7 @@
 """
-The per-run step-size study as a plug-in kind of the harness (``kind: stepsize_study`` in a sweep spec): the hooks
-of :class:`sb3_ppodice.experiments.kinds.StudyKind` and the study's public names.
-
-* :mod:`~sb3_ppodice.experiments.stepsize.study_spec`: the spec block and its expansion into harness runs;
-* :mod:`~sb3_ppodice.experiments.stepsize.study_tables`: outcomes (success or censored), summaries, cliffs, tables;
-* :mod:`~sb3_ppodice.experiments.stepsize.study_report`: the report section (figures, tables, findings).
+The per-run step-size study as a plug-in kind of the harness (``kind: stepsize_study``): the hooks of
+:class:`~sb3_ppodice.experiments.kinds.StudyKind` and the study's public names, from ``study_spec`` (the spec block
+and its expansion), ``study_tables`` (outcomes, summaries, cliffs) and ``study_report`` (the report section).
 """
 
 from sb3_ppodice.experiments.stepsize.study_report import add_report_section, study_findings

@@ -1,12 +1,7 @@
 """
-The step-size study's spec block and its expansion into harness runs (``kind: stepsize_study``).
-
-Step sizes (learning rates) are drawn log-uniformly in ``[low, high]`` from the study's seed; every
-algorithm x optimiser (SGD / RMSprop / Adam) x policy parameterisation (softmax on a Discrete env, squashed
-Gaussian on a Box env) x step size x seed is one run of the ordinary harness (same runner, run folders,
-``result.json``, resume and collect). Each run trains until the return lower bound
-``mean - 3 sd / sqrt(n)`` of its last ``n`` training returns reaches the threshold
-(:class:`~sb3_ppodice.common.callbacks.StopTrainingOnRewardLowerBound`) or until an iteration / timestep cap.
+The step-size study's spec block (``kind: stepsize_study``) and its expansion: one ordinary harness run per
+algorithm x parameterisation x optimiser x log-uniform step size x seed, each stopped by the return lower bound
+(:class:`~sb3_ppodice.common.callbacks.StopTrainingOnRewardLowerBound`) or an iteration / timestep cap.
 """
 
 from __future__ import annotations
@@ -22,19 +17,8 @@ from pydantic import BeforeValidator, Field, ValidationError
 from sb3_ppodice.common import config
 from sb3_ppodice.experiments import integration
 from sb3_ppodice.experiments.plan import configuration_runs
-from sb3_ppodice.experiments.spec import (
-    Block,
-    Count,
-    RunSpec,
-    SpecError,
-    SweepSpec,
-    whole_number,
-)
-from sb3_ppodice.experiments.spec_checks import (
-    as_mapping,
-    check_env,
-    validation_error,
-)
+from sb3_ppodice.experiments.spec import Block, Count, RunSpec, SpecError, SweepSpec, whole_number
+from sb3_ppodice.experiments.spec_checks import as_mapping, check_env, validation_error
 
 __all__ = [
     "OPTIMIZERS",
@@ -100,17 +84,12 @@ class StudyBlock(Block):
 
 # Hyperparameters the study sets itself (per run), so a spec or --set may not.
 _SET_BY_STUDY = ("learning_rate", "policy", "optimizer")
-_SIGNIFICANT_DIGITS = 4
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Spec
 
 
 def log_uniform_step_sizes(low: float, high: float, n: int, seed: int) -> list[float]:
     """
-    ``n`` step sizes drawn log-uniformly in ``[low, high]`` with ``numpy.random.default_rng(seed)``, sorted, each
-    rounded to 4 significant digits (readable run labels) and kept inside the range.
+    ``n`` step sizes drawn log-uniformly in ``[low, high]`` with ``numpy.random.default_rng(seed)``, each rounded to
+    4 significant digits (readable run labels) and kept inside the range.
 
     :param low: Smallest step size, > 0
     :param high: Largest step size, > low
@@ -124,30 +103,17 @@ def log_uniform_step_sizes(low: float, high: float, n: int, seed: int) -> list[f
         raise ValueError(f"n={n!r}: need at least one step size")
     u = np.sort(np.random.default_rng(seed).uniform(size=n))
     values = np.exp(math.log(low) + u * (math.log(high) - math.log(low)))
-    return [min(high, max(low, float(f"{value:.{_SIGNIFICANT_DIGITS}g}"))) for value in values]
-
-
-def _parse_envs(data: Any, parameterisations: Sequence[str], source: str | None) -> dict[str, str]:
-    """``study.envs``: each chosen parameterisation's env (default or given), registered, with the right actions."""
-    env_data = dict(data or {})
-    envs = {name: str(env_data.get(name, PARAMETERISATIONS[name]["env"])) for name in parameterisations}
-    for name, env_id in envs.items():
-        key = f"study.envs.{name}"
-        check_env(env_id, key, source)
-        kind, needed = integration.action_space_kind(env_id), PARAMETERISATIONS[name]["action_space"]
-        if kind != needed:
-            raise SpecError(key, f"{name} needs a {needed} action space, {env_id} has {kind}", source)
-    if len(set(envs.values())) != len(envs):
-        raise SpecError("study.envs", "each parameterisation needs its own env", source)
-    return envs
+    return [min(high, max(low, float(f"{value:.4g}"))) for value in values]
 
 
 def complete_spec(spec: dict[str, Any], source: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """
-    Parse a ``stepsize_study`` spec's ``study`` block and derive ``envs``, ``thresholds`` and ``diagnostics`` from it
-    (each an error if also given, naming the key).
+    Parse a ``stepsize_study`` spec's ``study`` block and derive ``envs``, ``thresholds`` and ``diagnostics`` from it.
 
+    :param spec: The spec (plain data)
+    :param source: The spec file, for messages
     :return: ``(the spec completed, the study block)``
+    :raises SpecError: Naming the key (also for ``envs`` / ``thresholds`` given, or ``diagnostics: false``)
     """
     if "study" not in spec:
         raise SpecError("study", "missing: kind stepsize_study needs a study block", source)
@@ -183,22 +149,23 @@ def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:
         names = getattr(study, key)
         if len(set(names)) != len(names):
             raise SpecError(f"study.{key}", f"duplicates in {names}", source)
-    envs = _parse_envs(study.envs, study.parameterisations, source)
+    envs = {name: (study.envs or {}).get(name, PARAMETERISATIONS[name]["env"]) for name in study.parameterisations}
+    for name, env_id in envs.items():
+        check_env(env_id, f"study.envs.{name}", source)
+        kind, needed = integration.action_space_kind(env_id), PARAMETERISATIONS[name]["action_space"]
+        if kind != needed:
+            raise SpecError(f"study.envs.{name}", f"{name} needs a {needed} action space, {env_id} has {kind}", source)
+    if len(set(envs.values())) != len(envs):
+        raise SpecError("study.envs", "each parameterisation needs its own env", source)
     learning_rates = log_uniform_step_sizes(steps.low, steps.high, steps.n, study.seed)
     if len(set(learning_rates)) != steps.n:
         raise SpecError("study.step_sizes", f"{steps.n} draws collide after rounding: widen [low, high] or lower n", source)
     return {**study.model_dump(), "envs": envs, "learning_rates": learning_rates}
 
 
-def _takes_optimizer_name(class_name: str) -> bool:
-    """REINFORCE-style algorithms take the optimiser as ``optimizer="sgd"|...``; SB3's through policy_kwargs."""
-    return "optimizer" in config.algorithm_keys(class_name)
-
-
 def check_study_algorithms(algorithms: Mapping[str, Mapping[str, Any]], source: str | None = None) -> None:
     """
-    The study's rules on ``algorithms``: on-policy algorithms only, no ``grid`` (the study is the grid), and none
-    of the hyperparameters the study sets per run (learning_rate, policy, the optimiser).
+    Check ``algorithms``: on-policy only, no ``grid``, none of what the study sets (learning_rate, policy, optimiser).
 
     :param algorithms: Parsed ``algorithms`` block
     :param source: The spec file, for messages
@@ -239,24 +206,23 @@ def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | 
     stopping = {key: study[key] for key in ("threshold", "n_episodes", "max_iterations")}
     runs: list[RunSpec] = []
     for algo, entry in sweep.algorithms.items():
-        extra = copy.deepcopy(dict((overrides or {}).get(algo, {})))
+        extra = dict((overrides or {}).get(algo, {}))
         for name, value in extra.items():
             _check_not_study_key(name, value, f"--set {algo}.{name}", None)
-        by_name = _takes_optimizer_name(entry["class"])
+        # REINFORCE-style algorithms take the optimiser as optimizer="sgd"|...; SB3's through policy_kwargs
+        by_name = "optimizer" in config.algorithm_keys(entry["class"])
         for parameterisation in study["parameterisations"]:
             env_id = study["envs"][parameterisation]
             base, source = integration.load_entry(algo, entry["class"], env_id, entry["hyperparams_file"])
             for optimizer in study["optimizers"]:
                 for learning_rate in study["learning_rates"]:
-                    hyperparams = copy.deepcopy(base)
-                    hyperparams.update(copy.deepcopy(entry["hyperparams"]))
-                    hyperparams.update(copy.deepcopy(extra))
+                    hyperparams = copy.deepcopy({**base, **entry["hyperparams"], **extra})
                     hyperparams["policy"] = PARAMETERISATIONS[parameterisation]["policy"]
                     hyperparams["learning_rate"] = learning_rate
                     if by_name:
                         hyperparams["optimizer"] = optimizer
                     else:
-                        policy_kwargs = dict(hyperparams.get("policy_kwargs") or {})
+                        policy_kwargs = hyperparams.get("policy_kwargs") or {}
                         hyperparams["policy_kwargs"] = {**policy_kwargs, "optimizer_class": OPTIMIZERS[optimizer]}
                     hyperparams["n_timesteps"] = sweep.n_timesteps[env_id]
                     point = {"learning_rate": learning_rate, "optimizer": optimizer, "parameterisation": parameterisation}
