@@ -1,4 +1,4 @@
-"""The step-size study's report section: its figures (drawn by :mod:`.study_plots`), tables and findings in words."""
+"""The step-size study's report section: its findings in words, tables and figures (:mod:`.study_plots`)."""
 
 from __future__ import annotations
 
@@ -6,82 +6,12 @@ import math
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
-
+from sb3_ppodice.experiments.stepsize.study_plots import study_figures
 from sb3_ppodice.experiments.stepsize.study_tables import StudyTables, collect_study, save_study_tables
 
 __all__ = ["add_report_section", "study_findings"]
 
 _RUN_COLUMNS = ["algo", "optimizer", "parameterisation", "learning_rate", "seed", "status", "success", "censored"]
-_DOTS = " (one dot per seed, line: median)"
-_CAPTIONS = {
-    "study_iterations": "Iterations to threshold vs step size (log-log); failures are censored at the iterations they ran",
-    "study_final_return": "Final training return vs step size" + _DOTS,
-    "study_final_entropy": "Final discretised entropy (normalised) vs step size, per algorithm" + _DOTS,
-    "study_entropy": "Discretised entropy (normalised) over iterations, one line per run, coloured by step size",
-}
-#: The figures of one final value per run (all algorithms in each panel): name -> (column, y label)
-_FINAL = {
-    "study_final_return": ("final_return", "final return (mean of the last n)"),
-    "study_final_entropy": ("final_entropy_normalized", "final entropy / max entropy"),
-}
-
-
-def _rows(frame: pd.DataFrame, **values: Any) -> pd.DataFrame:
-    """:return: The rows of ``frame`` with these values (column -> value)"""
-    return frame[(frame[list(values)] == pd.Series(values)).all(axis=1)]
-
-
-def _draw(name: str, ax: Any, part: pd.DataFrame, title: str) -> None:
-    """Draw a panel of figure ``name`` from its rows of the runs table (of the entropy table for ``study_entropy``)."""
-    from sb3_ppodice.experiments.stepsize import study_plots
-
-    if name == "study_iterations":
-        study_plots.plot_iterations_to_threshold(
-            ax, part["learning_rate"], part["iterations_to_threshold"], part["success"], title
-        )
-    elif name == "study_entropy":
-        traces = []
-        for _, run in part.groupby("run_id", sort=True):
-            traces.append((float(run["learning_rate"].iloc[0]), *run[["iteration", "entropy_normalized"]].to_numpy(float).T))
-        study_plots.plot_entropy_traces(ax, traces, title)
-    else:
-        column, ylabel = _FINAL[name]
-        series = {
-            algo: (group["learning_rate"].to_numpy(float), group[column].to_numpy(float))
-            for algo, group in part.groupby("algo")
-        }
-        study_plots.plot_final_values(ax, series, title, ylabel)
-
-
-def _study_figures(study: StudyTables, folder: Path) -> list[tuple[Path, str]]:
-    """:return: The study's four figures, written as PNG files to ``folder``, with their captions"""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    folder.mkdir(parents=True, exist_ok=True)
-    runs = study.runs[study.runs["status"] == "ok"]
-    per_algo = [{"algo": algo} for algo in sorted(runs["algo"].unique())]
-    cells = sorted({(str(row.optimizer), str(row.parameterisation)) for row in runs.itertuples()})
-    written: list[tuple[Path, str]] = []
-    for name, caption in _CAPTIONS.items():
-        rows = [{}] if name in _FINAL else per_algo
-        fig, axes = plt.subplots(
-            len(rows), len(cells), figsize=(3.8 * len(cells), 3.1 * len(rows)), squeeze=False, sharex=True, sharey=False
-        )
-        frame = study.entropy if name == "study_entropy" else runs
-        for i, keys in enumerate(rows):
-            for j, (optimizer, parameterisation) in enumerate(cells):
-                part = _rows(frame, **keys, optimizer=optimizer, parameterisation=parameterisation)
-                _draw(name, axes[i][j], part, " / ".join([*keys.values(), optimizer, parameterisation]))
-        path = folder / f"{name}.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        written.append((path, caption))
-    return written
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -102,7 +32,12 @@ def study_findings(study: StudyTables) -> list[str]:
     lines = []
     for row in study.cliffs.itertuples():
         cell = f"**{row.algo} / {row.optimizer} / {row.parameterisation}**"
-        part = _rows(study.summary, algo=row.algo, optimizer=row.optimizer, parameterisation=row.parameterisation)
+        summary = study.summary
+        part = summary[
+            (summary.algo == row.algo)
+            & (summary.optimizer == row.optimizer)
+            & (summary.parameterisation == row.parameterisation)
+        ]
         reached = f"{int(part['n_success'].sum())}/{int(part['n_ok'].sum())} finished runs reached the threshold"
         if math.isnan(row.best_learning_rate):
             lines.append(f"{cell}: {reached}; no step size reached it for half of its seeds: no optimum, no cliff to see.")
@@ -161,7 +96,7 @@ def add_report_section(doc: Any, tables: Any, out_dir: str | Path) -> tuple[list
     doc.table(study.runs, [*_RUN_COLUMNS, *outcome_columns])
     figures: list[Path] = []
     if len(study.runs) and study.runs["status"].eq("ok").any():
-        for path, caption in _study_figures(study, out_dir / "figures"):
+        for path, caption in study_figures(study, out_dir / "figures"):
             doc.figure(path, caption)
             figures.append(path)
     return figures, files

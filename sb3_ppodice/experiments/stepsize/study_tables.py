@@ -44,10 +44,8 @@ def outcomes(frame: pd.DataFrame) -> pd.DataFrame:
         hit = pd.to_numeric(out[observed], errors="coerce").to_numpy(dtype=float)
         ran = pd.to_numeric(out[cap], errors="coerce").to_numpy(dtype=float)
         out[target] = np.where(reached, hit, np.where(censored, ran, np.nan))
-    out["reached"] = reached  # one dtype (bool) for Parquet; False for runs that did not finish
-    out["success"] = reached
-    out["censored"] = censored
-    return out
+    # reached: one dtype (bool) for Parquet, False for runs that did not finish
+    return out.assign(reached=reached, success=reached, censored=censored)
 
 
 _CELL = ["algo", "optimizer", "parameterisation", "env_id"]
@@ -71,9 +69,7 @@ def summarise(frame: pd.DataFrame) -> pd.DataFrame:
             values = np.where(finished["success"], finished[column].to_numpy(dtype=float), np.inf)
             row[name] = float(np.median(values)) if len(values) else float("nan")
         for column in ("final_return", "final_entropy_normalized"):
-            values = (
-                pd.to_numeric(finished[column], errors="coerce").to_numpy(dtype=float) if column in finished else np.zeros(0)
-            )
+            values = pd.to_numeric(finished.get(column, pd.Series(dtype=float)), errors="coerce").to_numpy(dtype=float)
             row[f"mean_{column}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
         rows.append(row)
     columns = [*_CELL, "learning_rate", "n_runs", "n_ok", "n_success", "success_rate", "median_iterations", "median_steps"]
