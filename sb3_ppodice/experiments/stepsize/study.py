@@ -7,35 +7,26 @@ and its expansion), ``study_tables`` (outcomes, summaries, cliffs) and ``study_r
 from sb3_ppodice.experiments.stepsize.study_report import add_report_section, study_findings
 from sb3_ppodice.experiments.stepsize.study_spec import (
     OPTIMIZERS,
-    PARAMETERISATIONS,
-    StudyBlock,
+    StudyBlock as SCHEMA,
     check_study_algorithms,
     complete_spec,
     expand_study,
     log_uniform_step_sizes,
-    parse_study_block,
     study_plan_lines,
 )
-from sb3_ppodice.experiments.stepsize.study_tables import StudyTables, collect_study, find_cliffs, outcomes, summarise
-
-#: The ``study`` block's typed model
-SCHEMA = StudyBlock
+from sb3_ppodice.experiments.stepsize.study_tables import StudyTables, find_cliffs, outcomes, summarise
 
 __all__ = [
     "OPTIMIZERS",
-    "PARAMETERISATIONS",
     "SCHEMA",
-    "StudyBlock",
     "StudyTables",
     "add_report_section",
     "check_study_algorithms",
-    "collect_study",
     "complete_spec",
     "expand_study",
     "find_cliffs",
     "log_uniform_step_sizes",
     "outcomes",
-    "parse_study_block",
     "study_findings",
     "study_plan_lines",
     "summarise",

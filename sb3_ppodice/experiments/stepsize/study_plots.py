@@ -41,10 +41,7 @@ def _iterations(ax: Any, runs: pd.DataFrame, title: str) -> None:
     ):
         if mask.any():
             ax.scatter(x[mask], y[mask], color=color, marker=marker, s=22, alpha=0.8, label=f"{label} (n={mask.sum()})")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("step size")
-    ax.set_ylabel("iterations to threshold")
+    ax.set(xscale="log", yscale="log", xlabel="step size", ylabel="iterations to threshold")
     ax.set_title(title, fontsize="small")
     if shown.any():
         ax.legend(fontsize="x-small")
@@ -63,9 +60,7 @@ def _final_values(ax: Any, runs: pd.DataFrame, title: str, column: str, ylabel: 
         (points,) = ax.plot(x, y, "o", alpha=0.5, markersize=4)
         grid = np.unique(x)
         ax.plot(grid, [np.median(y[x == value]) for value in grid], "-", color=points.get_color(), label=algo)
-    ax.set_xscale("log")
-    ax.set_xlabel("step size")
-    ax.set_ylabel(ylabel)
+    ax.set(xscale="log", xlabel="step size", ylabel=ylabel)
     ax.set_title(title, fontsize="small")
     if algos.ngroups:
         ax.legend(fontsize="x-small")
@@ -84,8 +79,7 @@ def _entropy_traces(ax: Any, entropy: pd.DataFrame, title: str) -> None:
         color = cmap(norm(size)) if np.isfinite(size) and size > 0 else "grey"
         x, y = run["iteration"].to_numpy(np.float64), run["entropy_normalized"].to_numpy(np.float64)
         ax.plot(x, y, color=color, alpha=0.7, linewidth=1)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("entropy / max entropy")
+    ax.set(xlabel="iteration", ylabel="entropy / max entropy")
     ax.set_title(title, fontsize="small")
     mappable = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     mappable.set_array([])

@@ -29,7 +29,6 @@ __all__ = [
     "complete_spec",
     "expand_study",
     "log_uniform_step_sizes",
-    "parse_study_block",
     "study_plan_lines",
 ]
 
@@ -108,12 +107,14 @@ def log_uniform_step_sizes(low: float, high: float, n: int, seed: int) -> list[f
 
 def complete_spec(spec: dict[str, Any], source: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """
-    Parse a ``stepsize_study`` spec's ``study`` block and derive ``envs``, ``thresholds`` and ``diagnostics`` from it.
+    Validate a ``stepsize_study`` spec's ``study`` block (:class:`StudyBlock`), draw its step sizes and derive the
+    spec's ``envs``, ``thresholds`` and ``diagnostics`` from it.
 
     :param spec: The spec (plain data)
     :param source: The spec file, for messages
-    :return: ``(the spec completed, the study block)``
-    :raises SpecError: Naming the key (also for ``envs`` / ``thresholds`` given, or ``diagnostics: false``)
+    :return: ``(the spec completed, the study block)``, the block as plain data with its defaults filled in, its
+        ``envs`` and ``learning_rates`` (the drawn step sizes)
+    :raises SpecError: Naming the key (``study.step_sizes.high``, ``study.optimizers[1]``, ``envs`` if given, ...)
     """
     if "study" not in spec:
         raise SpecError("study", "missing: kind stepsize_study needs a study block", source)
@@ -122,24 +123,8 @@ def complete_spec(spec: dict[str, Any], source: str | None = None) -> tuple[dict
             raise SpecError(key, f"not allowed in a stepsize_study: it is derived from {why}", source)
     if spec.get("diagnostics", True) is not True:
         raise SpecError("diagnostics", "a stepsize_study records the entropy trace: diagnostics must be true", source)
-    study = parse_study_block(spec["study"], source)
-    envs = list(dict.fromkeys(study["envs"][name] for name in study["parameterisations"]))
-    completed = {**spec, "envs": envs, "diagnostics": True, "thresholds": {env_id: study["threshold"] for env_id in envs}}
-    return completed, study
-
-
-def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:
-    """
-    Validate a spec's ``study`` block (:class:`StudyBlock`) and draw its step sizes.
-
-    :param data: The block (plain data)
-    :param source: The spec file, for messages
-    :return: Plain data: the block with its defaults filled in and ``learning_rates`` (the drawn step sizes)
-    :raises SpecError: Naming the key (``study.step_sizes.high``, ``study.optimizers[1]``, ...)
-    """
-    block = as_mapping(data, "study", source)
     try:
-        study = StudyBlock.model_validate(block)
+        study = StudyBlock.model_validate(as_mapping(spec["study"], "study", source))
     except ValidationError as error:
         raise validation_error(error, source, StudyBlock, ("study",)) from None
     steps = study.step_sizes
@@ -160,7 +145,9 @@ def parse_study_block(data: Any, source: str | None = None) -> dict[str, Any]:
     learning_rates = log_uniform_step_sizes(steps.low, steps.high, steps.n, study.seed)
     if len(set(learning_rates)) != steps.n:
         raise SpecError("study.step_sizes", f"{steps.n} draws collide after rounding: widen [low, high] or lower n", source)
-    return {**study.model_dump(), "envs": envs, "learning_rates": learning_rates}
+    env_ids = list(dict.fromkeys(envs.values()))
+    completed = {**spec, "envs": env_ids, "diagnostics": True, "thresholds": dict.fromkeys(env_ids, study.threshold)}
+    return completed, {**study.model_dump(), "envs": envs, "learning_rates": learning_rates}
 
 
 def check_study_algorithms(algorithms: Mapping[str, Mapping[str, Any]], source: str | None = None) -> None:
