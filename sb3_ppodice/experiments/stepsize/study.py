@@ -1,7 +1,6 @@
 """
-The per-run step-size study as a plug-in kind of the harness (``kind: stepsize_study``): the hooks of
-:class:`~sb3_ppodice.experiments.kinds.StudyKind` and the study's public names, from ``study_spec`` (the spec block
-and its expansion), ``study_tables`` (outcomes, summaries, cliffs) and ``study_report`` (the report section).
+The per-run step-size study, a plug-in kind of the harness (``kind: stepsize_study``): the hooks of
+:class:`~sb3_ppodice.experiments.kinds.StudyKind` and the public names of ``study_spec``, ``study_tables``, ``study_report``.
 """
 
 from sb3_ppodice.experiments.stepsize.study_report import add_report_section, study_findings

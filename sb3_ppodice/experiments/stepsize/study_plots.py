@@ -1,7 +1,4 @@
-"""
-The step-size study's four figures, for its report section: a grid of panels each (an algorithm per row, or all in
-one; an optimiser x parameterisation per column), drawn from the study's tables.
-"""
+"""The step-size study's four figures, from its tables: panels of algorithm (or all) x optimiser / parameterisation."""
 
 from __future__ import annotations
 

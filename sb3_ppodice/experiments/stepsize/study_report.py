@@ -32,12 +32,8 @@ def study_findings(study: StudyTables) -> list[str]:
     lines = []
     for row in study.cliffs.itertuples():
         cell = f"**{row.algo} / {row.optimizer} / {row.parameterisation}**"
-        summary = study.summary
-        part = summary[
-            (summary.algo == row.algo)
-            & (summary.optimizer == row.optimizer)
-            & (summary.parameterisation == row.parameterisation)
-        ]
+        cell_rows = study.summary[["algo", "optimizer", "parameterisation"]] == [row.algo, row.optimizer, row.parameterisation]
+        part = study.summary[cell_rows.all(axis=1)]
         reached = f"{int(part['n_success'].sum())}/{int(part['n_ok'].sum())} finished runs reached the threshold"
         if math.isnan(row.best_learning_rate):
             lines.append(f"{cell}: {reached}; no step size reached it for half of its seeds: no optimum, no cliff to see.")

@@ -179,9 +179,8 @@ def _check_not_study_key(name: str, value: Any, key: str, source: str | None) ->
 
 def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> list[RunSpec]:
     """
-    One :class:`RunSpec` per algorithm x parameterisation x optimiser x step size x seed (in that nesting order),
-    each with the study's stopping rule. Hyperparameters: the selected file entry < the spec's fixed
-    ``hyperparams`` < ``overrides`` < the study's (policy, learning_rate, optimiser).
+    One :class:`RunSpec` per algorithm x parameterisation x optimiser x step size x seed (that nesting order), each
+    with the study's stopping rule; hyperparameters: file entry < spec ``hyperparams`` < ``overrides`` < the study's.
 
     :param sweep: A validated spec of kind ``stepsize_study``
     :param overrides: Command-line overrides (may not touch what the study sets)
@@ -216,8 +215,7 @@ def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | 
                     runs += configuration_runs(
                         sweep, algo, env_id, hyperparams, point, source, version, diagnostics=True, stopping=stopping
                     )
-    ids = [run.run_id for run in runs]
-    assert len(set(ids)) == len(ids), "run ids must be unique"
+    assert len({run.run_id for run in runs}) == len(runs), "run ids must be unique"
     return runs
 
 

@@ -1,7 +1,4 @@
-"""
-The step-size study's tables: success or censoring per run, the summary per step size, the cliffs, and the
-discretised entropy of each update (from each run's ``diagnostics.csv``), collected from a sweep folder.
-"""
+"""The step-size study's tables from a sweep folder: outcome per run, summary per step size, cliffs, entropy per update."""
 
 from __future__ import annotations
 
@@ -25,9 +22,8 @@ def _truthy(value: Any) -> bool:
 
 def outcomes(frame: pd.DataFrame) -> pd.DataFrame:
     """
-    Success or censoring per run: a finished run (``status == "ok"``) that reached the threshold is a success, with
-    the iteration / env steps at which the rule was met; one that did not is censored at the iterations / steps it
-    ran (a lower bound). Runs that did not finish are neither, with NaN times.
+    Success or censoring per run: a finished run (``status == "ok"``) that reached the threshold succeeds at the
+    iteration / env step the rule was met, else is censored at what it ran (a lower bound); others: neither, NaN.
 
     :param frame: One row per run with ``status``, ``reached``, ``threshold_iteration``, ``threshold_timestep``,
         ``iterations``, ``timesteps``
