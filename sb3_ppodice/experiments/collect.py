@@ -1,13 +1,7 @@
 """
-Run folders -> tidy pandas tables, rebuildable at any time from the folders alone:
-
-- ``runs``: one row per planned run (its spec, grid point ``hp.<key>``, status, error, wall time, metrics);
-- ``curves``: long format ``run_id, algo, env_id, seed, config_hash, source (train|eval), timestep, value``;
-- ``diagnostics``: long format ``run_id, ..., timestep, key, value`` (SB3's ``train/*`` values from
-  ``progress.csv`` and the diagnostics callback's CSV).
-
-Saved as Parquet under ``<sweep>/tables/`` (CSV when pyarrow is missing; the format used is reported).
-Each planned run is counted once, whatever happened to its folder (``plan.json`` lists the runs).
+Run folders -> tidy pandas tables, rebuilt from the folders alone and saved under ``<sweep>/tables/`` (Parquet, or
+CSV without pyarrow): ``runs`` (one row per planned run, each counted once), ``curves`` (long format, ``source`` is
+``train`` or ``eval``) and ``diagnostics`` (long format: SB3's ``train/*`` values and the diagnostics CSV's).
 """
 
 from __future__ import annotations
@@ -41,6 +35,7 @@ _DIAGNOSTIC_KEYS = (
 )
 _NOT_DIAGNOSTICS = ("iteration", "n_updates")
 _TIMESTEP_COLUMNS = ("time/total_timesteps", "timesteps", "timestep", "num_timesteps", "total_timesteps")
+_IDENT = ("run_id", "algo", "env_id", "seed", "config_hash")
 
 
 @dataclass
@@ -109,9 +104,7 @@ def _read_diagnostics(folder: Path) -> pd.DataFrame:
         if name == "diagnostics.csv":
             long["key"] = "diag/" + long["key"].astype(str)
         frames.append(long)
-    if not frames:
-        return pd.DataFrame(columns=["timestep", "key", "value"])
-    return pd.concat(frames, ignore_index=True)
+    return _concat(frames, ["timestep", "key", "value"])
 
 
 def run_metrics(
@@ -172,13 +165,7 @@ def collect(out_dir: str | Path) -> Tables:
         folder = out_dir / run.run_id
         result = read_json(folder / RESULT_NAME) if folder.is_dir() else None
         status = "missing" if not folder.is_dir() else "unfinished" if result is None else str(result.get("status"))
-        ident = {
-            "run_id": run.run_id,
-            "algo": run.algo,
-            "env_id": run.env_id,
-            "seed": run.seed,
-            "config_hash": run.config_hash,
-        }
+        ident = {key: getattr(run, key) for key in _IDENT}
         row: dict[str, Any] = {**ident, "config": run.config_label, "status": status}
         row.update({f"hp.{key}": value for key, value in run.point.items()})
         row.update(
@@ -196,34 +183,14 @@ def collect(out_dir: str | Path) -> Tables:
                     curve_frames.append(pd.DataFrame({**ident, "source": source, "timestep": x, "value": y}))
             diagnostics = _read_diagnostics(folder)
             if len(diagnostics):
-                for key, value in ident.items():
-                    diagnostics[key] = value
-                diag_frames.append(diagnostics)
+                diag_frames.append(diagnostics.assign(**ident))
         rows.append(row)
-    runs_df = pd.DataFrame(rows)
-    curves = (
-        pd.concat(curve_frames, ignore_index=True)
-        if curve_frames
-        else pd.DataFrame(columns=[*_IDENT, "source", "timestep", "value"])
-    )
-    diagnostics_df = (
-        pd.concat(diag_frames, ignore_index=True)
-        if diag_frames
-        else pd.DataFrame(columns=[*_IDENT, "timestep", "key", "value"])
-    )
-    return Tables(runs_df, curves, diagnostics_df, settings)
+    curves = _concat(curve_frames, [*_IDENT, "source", "timestep", "value"])
+    return Tables(pd.DataFrame(rows), curves, _concat(diag_frames, [*_IDENT, "timestep", "key", "value"]), settings)
 
 
-_IDENT = ("run_id", "algo", "env_id", "seed", "config_hash")
-
-
-def _stringify_hyperparams(frame: pd.DataFrame) -> pd.DataFrame:
-    """Grid values can be of mixed types (e.g. lists): Parquet needs one type per column."""
-    frame = frame.copy()
-    for column in frame.columns:
-        if column.startswith("hp.") and frame[column].map(lambda v: isinstance(v, (list, dict))).any():
-            frame[column] = frame[column].map(json.dumps)
-    return frame
+def _concat(frames: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=columns)
 
 
 def save_tables(tables: Tables, folder: str | Path) -> dict[str, Path]:
@@ -240,7 +207,10 @@ def save_tables(tables: Tables, folder: str | Path) -> dict[str, Path]:
     written = {}
     for name, frame in (("runs", tables.runs), ("curves", tables.curves), ("diagnostics", tables.diagnostics)):
         path = folder / f"{name}.{'parquet' if parquet else 'csv'}"
-        frame = _stringify_hyperparams(frame)
+        frame = frame.copy()
+        for column in frame.columns:  # grid values can be lists: Parquet needs one type per column
+            if column.startswith("hp.") and frame[column].map(lambda v: isinstance(v, (list, dict))).any():
+                frame[column] = frame[column].map(json.dumps)
         if parquet:
             frame.to_parquet(path, index=False)
         else:

@@ -1,14 +1,7 @@
 """
-The run-folder and sweep-folder contract, in one place: file names, atomic JSON, the one lock helper, the plan.
-
-::
-
-    <sweep>/plan.json         every run's spec and the analysis settings (write_plan / load_plan)
-    <sweep>/sweep.yml         the spec file as given;  <sweep>/command.txt  the command line
-    <sweep>/.sweep.lock       held by the one runner of the folder (sweep_lock)
-    <sweep>/<run id>/run.json, status.json, progress.json, result.json, .lock (folder_lock), ...
-
-A run folder is ``ok`` or ``failed`` once its ``result.json`` says so, ``unfinished`` before (:func:`classify`).
+The run and sweep folder contract: file names, atomic JSON, the locks, the plan. A sweep folder holds ``plan.json``,
+``sweep.yml``, ``command.txt``, ``.sweep.lock`` (held by its one runner) and a folder per run (``run.json``,
+``status.json``, ``progress.json``, ``result.json``, ``.lock``, ...), ``ok`` or ``failed`` once its result says so.
 """
 
 import contextlib
@@ -39,7 +32,6 @@ __all__ = [
     "atomic_write_json",
     "classify",
     "command_line",
-    "folder_lock",
     "load_plan",
     "lock_file",
     "read_json",
@@ -116,24 +108,6 @@ def lock_file(path: Path, busy: Exception, wait: float = 0.0) -> int:
 
 
 @contextlib.contextmanager
-def folder_lock(folder: Path, fd: int | None = None, wait: float = 0.0) -> Iterator[int]:
-    """
-    Hold the run folder's lock.
-
-    :param folder: The run folder
-    :param fd: An already locked descriptor (inherited from the runner), or None to lock here
-    :param wait: Seconds to keep trying (the runner releases the lock just after starting the run)
-    :raises FolderInUse: If another live process holds it
-    """
-    if fd is None:
-        fd = lock_file(folder / LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held)"), wait)
-    try:
-        yield fd
-    finally:
-        os.close(fd)
-
-
-@contextlib.contextmanager
 def sweep_lock(out_dir: Path) -> Iterator[None]:
     """
     One runner per sweep folder.
@@ -203,9 +177,7 @@ def command_line(argv: Sequence[str] | None = None) -> str:
     :return: The command as a user would type it: ``sb3-ppodice sweep run ...``, also when it ran as
         ``python -m sb3_ppodice.cli`` (whose ``argv[0]`` is the module's file)
     """
-    argv = list(sys.argv if argv is None else argv)
-    if not argv:
-        return "sb3-ppodice"
+    argv = list(sys.argv if argv is None else argv) or [""]
     program = Path(argv[0]).name
     if program in ("cli.py", "__main__.py", "-c", ""):
         program = "sb3-ppodice"

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Sequence
-from typing import IO
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 
 from sb3_ppodice.experiments.integration import estimate_seconds
+from sb3_ppodice.experiments.layout import PROGRESS_NAME, read_json
 from sb3_ppodice.experiments.spec import RunSpec
 
 __all__ = ["Progress", "short_duration"]
@@ -15,50 +16,59 @@ __all__ = ["Progress", "short_duration"]
 
 class Progress:
     """
-    Live progress on a stream: runs done/running/failed, per-run progress, ETA. Redraws one line on a terminal,
-    prints a line every ``period`` seconds (and on each finished run) otherwise. The ETA weighs each run by
-    its estimated cost (a PPODICE step costs more than a PPO step), scaled by the speed observed so far.
+    Live progress on stderr: redraws one line on a terminal, else prints a line every 15 s (and on each finished
+    run). The ETA weighs each run by its estimated cost (a PPODICE step costs more than a PPO
+    step), scaled by the speed observed so far.
 
     :param runs: Runs to do in this invocation
-    :param stream: Where to write (default ``sys.stderr``)
-    :param period: Seconds between lines when not on a terminal
+    :param enabled: Show anything at all
     """
 
-    def __init__(self, runs: Sequence[RunSpec], stream: IO[str] | None = None, period: float = 15.0):
+    def __init__(
+        self,
+        runs: Sequence[RunSpec],
+        enabled: bool = True,
+    ):
+        self.enabled = enabled
         self.total = len(runs)
         self.costs = {
             run.run_id: estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs
         }
         self.total_cost = max(1e-9, sum(self.costs.values()))
-        self.stream = stream or sys.stderr
+        self.stream = sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.period = 0.5 if self.tty else period
+        self.period = 0.5 if self.tty else 15.0
         self.start = time.time()
         self._last = 0.0
 
     def update(
-        self, done: int, failed: int, running: dict[str, tuple[int, int]], finished: Sequence[str], force: bool = False
+        self, ok: Sequence[str], failed: Sequence[str], running: Iterable[RunSpec], out_dir: Path | None, force: bool = False
     ) -> None:
         """
-        :param done: Runs finished ok
-        :param failed: Runs failed
-        :param running: Run id -> (timesteps, total)
-        :param finished: Ids of the runs finished (ok or failed) in this invocation
+        :param ok: Runs finished ok in this invocation
+        :param failed: Runs failed in this invocation
+        :param running: Runs in flight
+        :param out_dir: The sweep folder, where each running run's ``progress.json`` is (None: progress unknown)
         :param force: Print now
         """
         now = time.time()
-        if not force and now - self._last < self.period:
+        if not self.enabled or (not force and now - self._last < self.period):
             return
         self._last = now
+        steps = {}
+        for run in running:
+            data = read_json(out_dir / run.run_id / PROGRESS_NAME) if out_dir is not None else None
+            steps[run.run_id] = (int(data["timesteps"]) if data else 0, run.n_timesteps)
+        finished = [*ok, *failed]
         work = sum(self.costs.get(run_id, 0.0) for run_id in finished)
-        work += sum(self.costs.get(run_id, 0.0) * step / max(1, total) for run_id, (step, total) in running.items())
+        work += sum(self.costs.get(run_id, 0.0) * step / max(1, total) for run_id, (step, total) in steps.items())
         elapsed = now - self.start
         eta = "?" if work <= 0 else short_duration(elapsed * (self.total_cost - work) / work)
         per_run = " ".join(
             f"{run_id.split('/')[0]}/{run_id.split('/')[-1]}:{step * 100 // max(1, total)}%"
-            for run_id, (step, total) in sorted(running.items())
+            for run_id, (step, total) in sorted(steps.items())
         )
-        line = f"[sweep] {done + failed}/{self.total} done ({failed} failed), {len(running)} running {per_run} | ETA {eta}"
+        line = f"[sweep] {len(finished)}/{self.total} done ({len(failed)} failed), {len(steps)} running {per_run} | ETA {eta}"
         if self.tty:
             self.stream.write("\r" + line[:200].ljust(120))
         else:
@@ -67,7 +77,7 @@ class Progress:
 
     def close(self) -> None:
         """End the line on a terminal."""
-        if self.tty:
+        if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()
 

@@ -1,19 +1,13 @@
 """
-Ray executor (``pip install sb3-ppodice[ray]``): the same run function as the local runner
-(:func:`~sb3_ppodice.experiments.runner.execute_run`: one subprocess per run) executed as Ray tasks with
-``num_cpus`` per run and retries for lost workers. Connects to an existing cluster with ``address`` (or
-``RAY_ADDRESS``), else starts a local instance.
-
-Results land in the same folder layout: written directly when the sweep folder is on a filesystem shared by
-all nodes (default), or, with ``return_files=True``, written on the worker into a temporary folder and sent
-back to the driver as an archive.
+Ray executor (``pip install sb3-ppodice[ray]``): the local runner's :func:`~sb3_ppodice.experiments.runner.execute_run`
+as Ray tasks, into the same folder layout: written directly when the sweep folder is shared by all nodes, or with
+``return_files=True`` written in a temporary folder on the worker and sent back to the driver as an archive.
 """
 
 from __future__ import annotations
 
 import io
 import os
-import sys
 import tarfile
 import tempfile
 import time
@@ -21,24 +15,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from sb3_ppodice.experiments.layout import LOCK_NAME, RESULT_NAME, atomic_write_json
 from sb3_ppodice.experiments.progress import Progress
-from sb3_ppodice.experiments.runner import (
-    SweepOutcome,
-    execute_run,
-    longest_first,
-    prepare_folder,
-    select_runs,
-)
+from sb3_ppodice.experiments.runner import SweepOutcome, execute_run, open_sweep, prepare_folder
 from sb3_ppodice.experiments.spec import RunSpec
-from sb3_ppodice.experiments.layout import (
-    LOCK_NAME,
-    PROGRESS_NAME,
-    RESULT_NAME,
-    atomic_write_json,
-    read_json,
-    sweep_lock,
-    write_plan,
-)
 
 __all__ = ["ray_task", "run_sweep_ray"]
 
@@ -66,34 +46,19 @@ def ray_task(run_data: Mapping[str, Any], folder: str | None, command_line: str)
         return {"result": result, "archive": buffer.getvalue()}
 
 
-def _unpack(archive: bytes, run: RunSpec, folder: Path) -> None:
-    """Replace the run folder's content with the returned archive (under the folder's lock)."""
-    fd = prepare_folder(run, folder)
-    try:
-        with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
-            members = [m for m in tar.getmembers() if m.name != RESULT_NAME and not m.name.startswith(("/", ".."))]
-            tar.extractall(folder, members=members, filter="data")
-            result = tar.extractfile(RESULT_NAME)
-            if result is not None:  # result.json last, atomically
-                tmp = folder / f".{RESULT_NAME}.tmp"
-                tmp.write_bytes(result.read())
-                os.replace(tmp, folder / RESULT_NAME)
-    finally:
-        os.close(fd)
-
-
-def _timesteps(folder: Path) -> int:
-    """Timesteps done so far by a run on the shared filesystem (its ``progress.json``)."""
-    data = read_json(folder / PROGRESS_NAME)
-    return int(data["timesteps"]) if data else 0
-
-
 def _read_future(ray: Any, future: Any, run: RunSpec, folder: Path) -> dict[str, Any]:
-    """The run's result; a task that raised (e.g. its node was lost after all retries) becomes a failed result."""
+    """The run's result, its returned folder unpacked; a task that raised (e.g. its node was lost) fails the run."""
     try:
         payload = ray.get(future)
-        if payload["archive"] is not None:
-            _unpack(payload["archive"], run, folder)
+        if payload["archive"] is not None:  # replace the folder's content, under its lock, result.json last
+            fd = prepare_folder(run, folder)
+            try:
+                with tarfile.open(fileobj=io.BytesIO(payload["archive"]), mode="r:gz") as tar:
+                    members = [m for m in tar.getmembers() if m.name != RESULT_NAME and not m.name.startswith(("/", ".."))]
+                    tar.extractall(folder, members=members, filter="data")
+                atomic_write_json(folder / RESULT_NAME, payload["result"])
+            finally:
+                os.close(fd)
         return dict(payload["result"])
     except Exception as error:  # every future is read: a lost task is a failed run, with its error
         folder.mkdir(parents=True, exist_ok=True)
@@ -117,8 +82,7 @@ def run_sweep_ray(
     plan: Mapping[str, Any] | None = None,
 ) -> SweepOutcome:
     """
-    Run a sweep as Ray tasks. Every future is read; a task that raises (e.g. its node was lost after all retries)
-    is recorded as a failed run with the error.
+    Run a sweep as Ray tasks (resumable like the local runner); a task that raises is a failed run, with its error.
 
     :param runs: From :func:`~sb3_ppodice.experiments.plan.expand`
     :param out_dir: The sweep folder (on the driver; shared with the workers unless ``return_files``)
@@ -139,23 +103,16 @@ def run_sweep_ray(
     except ImportError:
         raise RuntimeError("the Ray executor needs Ray: pip install 'sb3-ppodice[ray]'") from None
     out_dir = Path(out_dir).resolve()
-    outcome = SweepOutcome()
-    with sweep_lock(out_dir):
-        if plan is not None:
-            write_plan(out_dir, runs, **plan)
-        to_run, outcome.skipped, outcome.kept_failed = select_runs(runs, out_dir, retry_failed)
+    with open_sweep(runs, out_dir, retry_failed, plan) as (outcome, pending):
         started_here = not ray.is_initialized()
         if started_here:
             address = address or os.environ.get("RAY_ADDRESS")
-            init_kwargs: dict[str, Any] = {"address": address, "include_dashboard": False, "log_to_driver": False}
-            if address is None:
-                init_kwargs["num_cpus"] = workers or os.cpu_count() or 1
-            ray.init(**init_kwargs)
+            cpus: dict[str, Any] = {"num_cpus": workers or os.cpu_count() or 1} if address is None else {}
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, **cpus)
         task = ray.remote(num_cpus=num_cpus, max_retries=max_retries)(ray_task)
-        pending = longest_first(to_run)
         in_flight: dict[Any, RunSpec] = {}
         limit = workers or len(pending) or 1
-        display = Progress(to_run) if progress else None
+        display = Progress(pending, enabled=progress)
         try:
             while pending or in_flight:
                 while pending and len(in_flight) < limit:
@@ -165,28 +122,14 @@ def run_sweep_ray(
                 ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
                 for future in ready:
                     run = in_flight.pop(future)
-                    result = _read_future(ray, future, run, out_dir / run.run_id)
-                    (outcome.ok if result.get("status") == "ok" else outcome.failed).append(run.run_id)
-                    if result.get("status") != "ok":
-                        print(f"\n[sweep] FAILED {run.run_id}: {result.get('error')}", file=sys.stderr)
-                if display is not None:
-                    display.update(
-                        len(outcome.ok),
-                        len(outcome.failed),
-                        {
-                            r.run_id: (0 if return_files else _timesteps(out_dir / r.run_id), r.n_timesteps)
-                            for r in in_flight.values()
-                        },
-                        outcome.ok + outcome.failed,
-                        force=bool(ready),
-                    )
+                    outcome.record(run.run_id, _read_future(ray, future, run, out_dir / run.run_id))
+                display.update(outcome.ok, outcome.failed, in_flight.values(), None if return_files else out_dir, bool(ready))
         except KeyboardInterrupt:
             outcome.interrupted = True
             for future in in_flight:
                 ray.cancel(future, force=True)
         finally:
-            if display is not None:
-                display.close()
+            display.close()
             if started_here:
                 ray.shutdown()
     return outcome

@@ -1,23 +1,13 @@
 """
-The local runner: each run in its own subprocess (own session / process group), at most ``workers`` at a time,
-one torch/OMP thread per run, a live progress display, resumable. On Linux, runs are forked from a
-pre-warmed fork server (torch and SB3 imported once per sweep), elsewhere each run is a fresh interpreter.
-
-Safety against lost or corrupted work:
-
-- ``result.json`` is written last and atomically; a folder without it is unfinished and is rerun from scratch
-  (its content is removed first, so nothing is counted twice).
-- Each run holds an exclusive ``flock`` on its folder's ``.lock`` for its whole life (inherited from the
-  runner, released by the kernel when it dies); a folder whose lock is held is never touched.
-- Runs die with the runner: Linux ``PR_SET_PDEATHSIG`` (also on SIGKILL; with the fork server, the server
-  exits when the runner dies and its runs die with it) plus a watchdog thread on the parent and the runner;
-  on SIGINT / SIGTERM the runner kills its runs' process groups before exiting.
-- One runner per sweep folder (``.sweep.lock``).
+The local runner: each run in its own subprocess and process group, at most ``workers`` at a time, resumable.
+On Linux runs are forked from a pre-warmed fork server, elsewhere each is a fresh interpreter. Each run holds its
+folder's ``.lock`` for its whole life and dies with the runner; an unfinished folder is reset and rerun.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import shutil
 import signal
@@ -28,42 +18,21 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from sb3_ppodice.experiments import train
+from sb3_ppodice.experiments.integration import estimate_seconds
 from sb3_ppodice.experiments.progress import Progress
 from sb3_ppodice.experiments.spec import RunSpec
-from sb3_ppodice.experiments.layout import (
-    LOCK_NAME,
-    PROGRESS_NAME,
-    RESULT_NAME,
-    RUN_NAME,
-    FolderInUse,
-    atomic_write_json,
-    classify,
-    lock_file,
-    read_json,
-    sweep_lock,
-    write_plan,
-)
+from sb3_ppodice.experiments.layout import LOCK_NAME, RESULT_NAME, RUN_NAME, FolderInUse, atomic_write_json, classify
+from sb3_ppodice.experiments.layout import lock_file, read_json, sweep_lock, write_plan
 from sb3_ppodice.experiments.train import ERROR_TAIL_CHARS
 
-__all__ = [
-    "SweepOutcome",
-    "execute_run",
-    "longest_first",
-    "prepare_folder",
-    "run_sweep",
-    "select_runs",
-]
+__all__ = ["SweepOutcome", "execute_run", "open_sweep", "prepare_folder", "run_sweep"]
 
-_THREAD_ENV = {
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-    "NUMEXPR_NUM_THREADS": "1",
-    "VECLIB_MAXIMUM_THREADS": "1",
-}
+_THREAD_ENV = dict.fromkeys(
+    ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"), "1"
+)
 
 
 @dataclass
@@ -91,52 +60,53 @@ class SweepOutcome:
             return 130
         return 1 if self.failed or self.kept_failed else 0
 
+    def record(self, run_id: str, result: Mapping[str, Any]) -> None:
+        """Count a finished run as ok or failed (printing why it failed)."""
+        if result.get("status") == "ok":
+            self.ok.append(run_id)
+        else:
+            self.failed.append(run_id)
+            print(f"\n[sweep] FAILED {run_id}: {result.get('error')}", file=sys.stderr)
 
-def select_runs(runs: Sequence[RunSpec], out_dir: Path, retry_failed: bool) -> tuple[list[RunSpec], list[str], list[str]]:
+
+@contextlib.contextmanager
+def open_sweep(
+    runs: Sequence[RunSpec], out_dir: Path, retry_failed: bool, plan: Mapping[str, Any] | None, seed_first: bool = False
+) -> Iterator[tuple[SweepOutcome, list[RunSpec]]]:
     """
-    The resume policy: finished runs are skipped, missing and unfinished ones run, failed ones run only with
-    ``retry_failed`` (otherwise they are kept, reported and make the exit code non-zero).
+    Hold the sweep folder, write the plan and apply the resume policy: finished runs are skipped, missing and
+    unfinished ones run, failed ones run only with ``retry_failed`` (else they are kept and make the exit code 1).
 
     :param runs: The sweep's runs
     :param out_dir: The sweep folder
     :param retry_failed: Rerun failed runs
-    :return: ``(to_run, skipped_ok_ids, kept_failed_ids)``
+    :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.layout.write_plan`, or None
+    :param seed_first: Order the runs to do by seed first (in the order the seeds first appear): every algorithm
+        and env gets a seed before any gets the next one
+    :return: The outcome to fill in and the runs to do, longest first (estimated cost, stable): with a fixed
+        number of workers, no long run is left alone at the end
     """
-    to_run, skipped, kept = [], [], []
-    for run in runs:
-        status = classify(out_dir / run.run_id)
-        if status == "ok":
-            skipped.append(run.run_id)
-        elif status == "failed" and not retry_failed:
-            kept.append(run.run_id)
-        else:
-            to_run.append(run)
-    return to_run, skipped, kept
-
-
-def longest_first(runs: Sequence[RunSpec], seed_first: bool = False) -> list[RunSpec]:
-    """
-    Order runs by estimated cost, longest first (stable): with a fixed number of workers this shortens the
-    sweep (no long run left alone at the end).
-
-    :param runs: Runs to start
-    :param seed_first: Order by seed first (in the order the seeds first appear), then by cost: every
-        algorithm and env gets a seed before any gets the next one
-    :return: The same runs, reordered
-    """
-    from sb3_ppodice.experiments.integration import estimate_seconds
-
-    costs = {run.run_id: estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in runs}
-    seed_rank: dict[int, int] = {}
-    for run in runs:
-        seed_rank.setdefault(run.seed, len(seed_rank))
-    return sorted(runs, key=lambda run: (seed_rank[run.seed] if seed_first else 0, -costs[run.run_id]))
+    outcome = SweepOutcome()
+    with sweep_lock(out_dir):
+        if plan is not None:
+            write_plan(out_dir, runs, **plan)
+        to_run = []
+        for run in runs:
+            status = classify(out_dir / run.run_id)
+            if status == "ok":
+                outcome.skipped.append(run.run_id)
+            elif status == "failed" and not retry_failed:
+                outcome.kept_failed.append(run.run_id)
+            else:
+                to_run.append(run)
+        costs = {run.run_id: estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in to_run}
+        rank = {seed: i for i, seed in enumerate(dict.fromkeys(run.seed for run in to_run))} if seed_first else {}
+        yield outcome, sorted(to_run, key=lambda run: (rank.get(run.seed, 0), -costs[run.run_id]))
 
 
 def prepare_folder(run: RunSpec, folder: Path) -> int:
     """
-    Lock a run folder and reset it for a fresh attempt (everything but the lock file is removed), then write
-    ``run.json``.
+    Lock a run folder, empty it (but for the lock file) and write ``run.json``.
 
     :param run: The run
     :param folder: Its folder
@@ -148,57 +118,22 @@ def prepare_folder(run: RunSpec, folder: Path) -> int:
         folder / LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held); not touching it")
     )
     for entry in folder.iterdir():
-        if entry.name == LOCK_NAME:
-            continue
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry)
-        else:
+        elif entry.name != LOCK_NAME:
             entry.unlink()
     atomic_write_json(folder / RUN_NAME, run.to_dict())
     return fd
 
 
-def _tail(path: Path, n_chars: int = ERROR_TAIL_CHARS) -> str:
-    try:
-        with open(path, "rb") as handle:
-            handle.seek(0, os.SEEK_END)
-            size = handle.tell()
-            handle.seek(max(0, size - n_chars))
-            return handle.read().decode(errors="replace")
-    except OSError:
-        return ""
-
-
-def _finalize(run: RunSpec, folder: Path, returncode: int, start: float) -> dict[str, Any]:
-    """The child's result, or a failed result written here when the child died without one (crash, kill)."""
-    result = read_json(folder / RESULT_NAME)
-    if result is not None:
-        return result
-    if returncode < 0:
-        name = signal.Signals(-returncode).name if -returncode in signal.Signals._value2member_map_ else str(-returncode)
-        why = f"killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
-    else:
-        why = f"exited with code {returncode} without writing {RESULT_NAME}"
-    tail = _tail(folder / "stderr.txt")
-    result = {"status": "failed", "error": f"run process {why}", "error_tail": tail, "returncode": returncode}
-    result.update(run_id=run.run_id, wall_time_s=time.time() - start, end=time.time())
-    atomic_write_json(folder / RESULT_NAME, result)
-    return result
-
-
-_FORKSERVER: Any = None
-
-
+@functools.cache
 def _forkserver_context() -> Any:
     """The runner's fork server: started once, preloaded with torch / SB3 / the package (see ``_preload``)."""
-    global _FORKSERVER
-    if _FORKSERVER is None:
-        import multiprocessing
+    import multiprocessing
 
-        context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(["sb3_ppodice.experiments._preload"])
-        _FORKSERVER = context
-    return _FORKSERVER
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["sb3_ppodice.experiments._preload"])
+    return context
 
 
 def default_launcher() -> str:
@@ -208,12 +143,8 @@ def default_launcher() -> str:
 
 class _Child:
     """
-    A started run: its process (own session, so its process group can be killed), output files and timing.
-
-    ``launcher="exec"``: a fresh interpreter (``python -m sb3_ppodice.experiments.train``), handed the folder's
-    locked descriptor. ``launcher="forkserver"``: forked from the runner's pre-warmed fork server (saves the
-    interpreter start and the torch imports, a few seconds per run); the runner releases the lock as the run
-    takes it.
+    A started run in its own session: ``launcher="exec"`` starts a fresh interpreter handed the folder's locked
+    descriptor, ``"forkserver"`` forks it from the pre-warmed fork server (the run takes the lock as we release it).
     """
 
     def __init__(self, run: RunSpec, folder: Path, command_line: str, launcher: str = "exec"):
@@ -222,69 +153,64 @@ class _Child:
         self.run = run
         self.folder = folder
         self.start = time.time()
-        self.process: Any = None
-        self.streams: list[IO[bytes]] = []
         lock_fd = prepare_folder(run, folder)
         try:
             if launcher == "forkserver":
-                process = _forkserver_context().Process(
+                self.process = _forkserver_context().Process(
                     target=train.forked_main, args=(str(folder), os.getpid(), command_line), name=run.run_id
                 )
-                process.start()
-                self.process = process
+                self.process.start()
             else:
-                self.streams = [open(folder / "stdout.txt", "wb"), open(folder / "stderr.txt", "wb")]
                 env = dict(os.environ, **_THREAD_ENV, SB3_PPODICE_SWEEP_COMMAND=command_line, PYTHONUNBUFFERED="1")
                 argv = [sys.executable, "-m", "sb3_ppodice.experiments.train", str(folder), "--parent-pid", str(os.getpid())]
-                self.process = subprocess.Popen(
-                    [*argv, "--lock-fd", str(lock_fd)],
-                    stdout=self.streams[0],
-                    stderr=self.streams[1],
-                    env=env,
-                    pass_fds=(lock_fd,),
-                    start_new_session=True,
-                )
-        except BaseException:
-            self.close()
-            raise
+                with open(folder / "stdout.txt", "wb") as stdout, open(folder / "stderr.txt", "wb") as stderr:
+                    self.process = subprocess.Popen(
+                        [*argv, "--lock-fd", str(lock_fd)],
+                        stdout=stdout,
+                        stderr=stderr,
+                        env=env,
+                        pass_fds=(lock_fd,),
+                        start_new_session=True,
+                    )
         finally:
             os.close(lock_fd)  # exec: the child holds the lock now; forkserver: the child takes it
-
-    @property
-    def pid(self) -> int:
-        return int(self.process.pid)
 
     def poll(self) -> int | None:
         """:return: The exit code (negative: killed by that signal), or None while running"""
         if isinstance(self.process, subprocess.Popen):
             return self.process.poll()
-        code = self.process.exitcode
-        if code is not None:
-            self.process.join()  # reap it (multiprocessing keeps its children until joined)
-        return None if code is None else int(code)
+        return None if self.process.is_alive() else self.wait()
 
     def wait(self) -> int:
         if isinstance(self.process, subprocess.Popen):
             return self.process.wait()
-        self.process.join()
+        self.process.join()  # reaps it (multiprocessing keeps its children until joined)
         return int(self.process.exitcode)
 
     def kill(self) -> None:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(self.pid, signal.SIGKILL)
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.kill(self.pid, signal.SIGKILL)  # in case it was killed before it made its own session
+        for kill in (os.killpg, os.kill):  # os.kill: in case it was killed before it made its own session
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                kill(self.process.pid, signal.SIGKILL)
         self.wait()
-        self.close()
 
-    def close(self) -> None:
-        for stream in self.streams:
-            stream.close()
-        self.streams = []
-
-    def timesteps(self) -> int:
-        data = read_json(self.folder / PROGRESS_NAME)
-        return int(data["timesteps"]) if data else 0
+    def result(self, returncode: int) -> dict[str, Any]:
+        """The run's ``result.json``, written here as failed when the run died without one (crash, kill)."""
+        result = read_json(self.folder / RESULT_NAME)
+        if result is not None:
+            return result
+        if returncode < 0:
+            name = signal.Signals(-returncode).name if -returncode in signal.Signals._value2member_map_ else str(-returncode)
+            why = f"killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
+        else:
+            why = f"exited with code {returncode} without writing {RESULT_NAME}"
+        tail = ""
+        with contextlib.suppress(OSError), open(self.folder / "stderr.txt", "rb") as handle:
+            handle.seek(max(0, os.fstat(handle.fileno()).st_size - ERROR_TAIL_CHARS))
+            tail = handle.read().decode(errors="replace")
+        result = {"status": "failed", "error": f"run process {why}", "error_tail": tail, "returncode": returncode}
+        result.update(run_id=self.run.run_id, wall_time_s=time.time() - self.start, end=time.time())
+        atomic_write_json(self.folder / RESULT_NAME, result)
+        return result
 
 
 def execute_run(run: RunSpec, folder: Path, command_line: str = "") -> dict[str, Any]:
@@ -302,8 +228,7 @@ def execute_run(run: RunSpec, folder: Path, command_line: str = "") -> dict[str,
     except BaseException:
         child.kill()
         raise
-    child.close()
-    return _finalize(run, folder, returncode, child.start)
+    return child.result(returncode)
 
 
 @contextlib.contextmanager
@@ -312,11 +237,7 @@ def _interrupts_raise() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         yield
     finally:
@@ -336,8 +257,8 @@ def run_sweep(
     seed_first: bool = False,
 ) -> SweepOutcome:
     """
-    Run a sweep locally: each run in its own subprocess, at most ``workers`` at a time. Subprocesses are
-    started from this (the main) thread, so ``PR_SET_PDEATHSIG`` ties them to this process.
+    Run a sweep locally, each run in its own subprocess started from this (the main) thread, so that
+    ``PR_SET_PDEATHSIG`` ties it to this process.
 
     :param runs: From :func:`~sb3_ppodice.experiments.plan.expand`
     :param out_dir: The sweep folder (run folders are ``out_dir / run.run_id``)
@@ -346,24 +267,18 @@ def run_sweep(
     :param progress: Show the live progress display on stderr
     :param command_line: The sweep command, recorded in each run's ``command.txt``
     :param on_result: Called with each finished run's result
-    :param plan: Keyword arguments of :func:`write_plan` (spec_text, command, settings), written under the lock
-    :param launcher: ``"forkserver"`` (default on Linux: runs forked from a pre-warmed process) or ``"exec"``
-        (a fresh interpreter per run)
-    :param seed_first: Start every algorithm and env's first seed before any second one (see :func:`longest_first`)
+    :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.layout.write_plan`, written under the lock
+    :param launcher: ``"forkserver"`` (default on Linux) or ``"exec"`` (a fresh interpreter per run)
+    :param seed_first: Start every algorithm and env's first seed before any second one (see :func:`open_sweep`)
     :return: What was done; ``exit_code`` is non-zero when any run failed
     """
     workers = workers or os.cpu_count() or 1
     launcher = launcher or default_launcher()
     if workers < 1:
         raise ValueError(f"workers={workers}: need at least 1")
-    outcome = SweepOutcome()
-    with sweep_lock(out_dir), _interrupts_raise():
-        if plan is not None:
-            write_plan(out_dir, runs, **plan)
-        to_run, outcome.skipped, outcome.kept_failed = select_runs(runs, out_dir, retry_failed)
-        pending = longest_first(to_run, seed_first)
+    with _interrupts_raise(), open_sweep(runs, out_dir, retry_failed, plan, seed_first) as (outcome, pending):
         running: dict[str, _Child] = {}
-        display = Progress(to_run) if progress else None
+        display = Progress(pending, enabled=progress)
         try:
             while pending or running:
                 while pending and len(running) < workers:
@@ -377,33 +292,21 @@ def run_sweep(
                     returncode = child.poll()
                     if returncode is None:
                         continue
-                    child.close()
                     del running[run_id]
-                    result = _finalize(child.run, child.folder, returncode, child.start)
-                    (outcome.ok if result.get("status") == "ok" else outcome.failed).append(run_id)
-                    if result.get("status") != "ok":
-                        print(f"\n[sweep] FAILED {run_id}: {result.get('error')}", file=sys.stderr)
+                    result = child.result(returncode)
+                    outcome.record(run_id, result)
                     if on_result is not None:
                         on_result(child.run, result)
-                    if display is not None:
-                        display.update(
-                            len(outcome.ok), len(outcome.failed), _steps(running), outcome.ok + outcome.failed, force=True
-                        )
-                if display is not None:
-                    display.update(len(outcome.ok), len(outcome.failed), _steps(running), outcome.ok + outcome.failed)
+                    display.update(outcome.ok, outcome.failed, [c.run for c in running.values()], out_dir, force=True)
+                display.update(outcome.ok, outcome.failed, [c.run for c in running.values()], out_dir)
                 time.sleep(0.2)
         except KeyboardInterrupt:
             outcome.interrupted = True
         finally:
             for child in running.values():
                 child.kill()  # unfinished: no result.json, rerun next time
-            if display is not None:
-                display.close()
+            display.close()
     return outcome
-
-
-def _steps(running: dict[str, _Child]) -> dict[str, tuple[int, int]]:
-    return {run_id: (child.timesteps(), child.run.n_timesteps) for run_id, child in running.items()}
 
 
 def sweep_status(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, int]:
@@ -412,7 +315,7 @@ def sweep_status(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, int]:
     :param out_dir: The sweep folder
     :return: Counts per status (ok, failed, unfinished, missing)
     """
-    counts = {"ok": 0, "failed": 0, "unfinished": 0, "missing": 0}
+    counts = dict.fromkeys(("ok", "failed", "unfinished", "missing"), 0)
     for run in runs:
         counts[classify(out_dir / run.run_id)] += 1
     return counts

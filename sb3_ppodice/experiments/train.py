@@ -1,13 +1,8 @@
 """
-One training run: :func:`train_one` (in-process) and the subprocess entry point the runners start
-(``python -m sb3_ppodice.experiments.train FOLDER``), which writes ``result.json`` last and atomically.
-
-A run folder holds, in the order written: ``run.json`` (the :class:`RunSpec`), ``config.yml`` (the resolved
-configuration), ``command.txt``, ``versions.json``, ``status.json``, then while training ``monitor/*.monitor.csv``
-(flushed per episode), ``progress.csv`` (SB3's logger: ``train/*`` diagnostics), ``progress.json`` (timesteps, for
-the live display), ``evaluations.npz``, ``diagnostics.csv`` (when on and available), ``reward_lower_bound.csv``
-(step-size study runs), then ``model.zip``, ``stdout.txt`` / ``stderr.txt`` (from the runner), and finally
-``result.json``.
+One training run: :func:`train_one` and the subprocess the runners start (``python -m sb3_ppodice.experiments.train
+FOLDER``). It writes ``run.json``, ``config.yml``, ``command.txt``, ``versions.json``, ``status.json``, then while
+training ``monitor/``, ``progress.csv`` / ``.json``, ``evaluations.npz`` and the diagnostics and stopping CSVs, then
+``model.zip``, and ``result.json`` last (``stdout.txt`` / ``stderr.txt`` come from the runner).
 """
 
 from __future__ import annotations
@@ -27,22 +22,13 @@ from typing import Any
 
 import yaml
 
-from sb3_ppodice.experiments.layout import (
-    PROGRESS_NAME,
-    RESULT_NAME,
-    RUN_NAME,
-    STATUS_NAME,
-    FolderInUse,
-    atomic_write_json,
-    folder_lock,
-    read_json,
-)
+from sb3_ppodice.experiments.layout import LOCK_NAME, PROGRESS_NAME, RESULT_NAME, RUN_NAME, STATUS_NAME, FolderInUse
+from sb3_ppodice.experiments.layout import atomic_write_json, lock_file, read_json
 from sb3_ppodice.experiments.spec import RunSpec
 
 __all__ = ["main", "package_versions", "train_one"]
 
 ERROR_TAIL_CHARS = 4000
-_PROGRESS_PERIOD_S = 1.0
 
 
 def package_versions() -> dict[str, str]:
@@ -66,29 +52,24 @@ def _progress_callback(folder: Path, total: int) -> Any:
             super().__init__()
             self._last = 0.0
 
-        def _write(self) -> None:
-            atomic_write_json(
-                folder / PROGRESS_NAME, {"timesteps": int(self.num_timesteps), "total": total, "time": time.time()}
-            )
-
         def _on_step(self) -> bool:
             now = time.monotonic()
-            if now - self._last >= _PROGRESS_PERIOD_S:
+            if now - self._last >= 1.0:
                 self._last = now
-                self._write()
+                self._on_training_end()
             return True
 
         def _on_training_end(self) -> None:
-            self._write()
+            atomic_write_json(
+                folder / PROGRESS_NAME, {"timesteps": int(self.num_timesteps), "total": total, "time": time.time()}
+            )
 
     return ProgressFile()
 
 
 def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     """
-    Train one run into ``folder``: write the resolved config, command, package versions and a status file
-    first, then train with a deterministic evaluation callback, save the model.
-    Does not write ``result.json`` (the subprocess entry point and the runners do).
+    Train one run into ``folder`` (all but ``result.json``, which the subprocess and the runners write).
 
     :param run: The run (frozen)
     :param folder: Its folder (created)
@@ -114,17 +95,15 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     atomic_write_json(folder / "versions.json", package_versions())
     atomic_write_json(folder / STATUS_NAME, {"status": "running", "pid": os.getpid(), "host": platform.node(), "start": start})
 
-    monitor_dir = folder / "monitor"
     model, env, eval_env, entry_callbacks = integration.build_training(
-        run.algo_class, run.env_id, run.hyperparams, run.seed, str(monitor_dir)
+        run.algo_class, run.env_id, run.hyperparams, run.seed, str(folder / "monitor")
     )
     model.set_logger(configure(str(folder), ["csv"]))
-    n_envs = env.num_envs
     callbacks = [
         EvalCallback(
             eval_env,
             n_eval_episodes=run.evaluation.n_episodes,
-            eval_freq=max(1, run.evaluation.freq // n_envs),
+            eval_freq=max(1, run.evaluation.freq // env.num_envs),
             log_path=str(folder),
             deterministic=run.evaluation.deterministic,
             verbose=0,
@@ -142,29 +121,19 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     print(f"[train_one] {run.run_id}: {note}", flush=True)
     learn_start = time.time()
     model.learn(total_timesteps=run.n_timesteps, callback=CallbackList(callbacks))
-    learn_seconds = time.time() - learn_start
-    stopping = _stopping_summary(run, stop_callbacks, int(model.num_timesteps))
+    summary: dict[str, Any] = {"timesteps": int(model.num_timesteps), "learn_seconds": time.time() - learn_start}
+    if stop_callbacks:
+        summary["stopping"] = _stopping_summary(run, stop_callbacks, int(model.num_timesteps))
     model.save(folder / "model.zip")
     if hasattr(env, "save") and run.hyperparams.get("normalize"):
         env.save(str(folder / "vecnormalize.pkl"))
     env.close()
     eval_env.close()
-    summary: dict[str, Any] = {
-        "timesteps": int(model.num_timesteps),
-        "learn_seconds": learn_seconds,
-        "train_seconds": time.time() - start,
-    }
-    if stopping is not None:
-        summary["stopping"] = stopping
-    return {**summary, "diagnostics": note}
+    return {**summary, "train_seconds": time.time() - start, "diagnostics": note}
 
 
 def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
-    """
-    A step-size study run's stopping rules (none for a plain sweep run): the return lower bound
-    (:class:`~sb3_ppodice.common.callbacks.StopTrainingOnRewardLowerBound`, its CSV in the run folder) and the
-    iteration cap, which also counts the iterations (rollouts) collected.
-    """
+    """A step-size study run's stopping rules: the return lower bound (its CSV in the folder) and the iteration cap."""
     if not run.stopping:
         return []
     from sb3_ppodice.common.callbacks import StopTrainingOnMaxIterations, StopTrainingOnRewardLowerBound
@@ -178,10 +147,8 @@ def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
     return [lower_bound, StopTrainingOnMaxIterations(int(cap) if cap else 2**62)]
 
 
-def _stopping_summary(run: RunSpec, callbacks: list[Any], timesteps: int) -> dict[str, Any] | None:
+def _stopping_summary(run: RunSpec, callbacks: list[Any], timesteps: int) -> dict[str, Any]:
     """What the stopping rules saw, for ``result.json``: reached or not, where, and how long the run was."""
-    if not callbacks:
-        return None
     lower_bound, cap = callbacks
     return {
         **run.stopping,
@@ -194,28 +161,19 @@ def _stopping_summary(run: RunSpec, callbacks: list[Any], timesteps: int) -> dic
     }
 
 
-# --------------------------------------------------------------------------------------------------------------------
-# Subprocess entry point
-
-
 def _gone(pid: int | None) -> bool:
-    if pid is None:
-        return False
     try:
-        os.kill(pid, 0)
+        if pid is not None:
+            os.kill(pid, 0)
     except ProcessLookupError:
         return True
     except PermissionError:
-        return False
+        pass
     return False
 
 
 def _die_with_parent(parent_pid: int, runner_pid: int | None = None) -> None:
-    """
-    Die when the parent (the runner, or its fork server) dies, even by SIGKILL: Linux ``PR_SET_PDEATHSIG``,
-    plus a watchdog thread (elsewhere, and as a second line of defence) that also watches the runner.
-    Checks once after arming (the parent may already be gone).
-    """
+    """Die with the parent (even by SIGKILL: ``PR_SET_PDEATHSIG`` on Linux) and a watchdog on it and the runner."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(None, use_errno=True)
@@ -224,10 +182,9 @@ def _die_with_parent(parent_pid: int, runner_pid: int | None = None) -> None:
         os._exit(3)
 
     def watchdog() -> None:
-        while True:
+        while os.getppid() == parent_pid and not _gone(runner_pid):
             time.sleep(0.5)
-            if os.getppid() != parent_pid or _gone(runner_pid):
-                os._exit(3)
+        os._exit(3)
 
     threading.Thread(target=watchdog, name="parent-watchdog", daemon=True).start()
 
@@ -245,36 +202,36 @@ def run_child(folder: Path, parent_pid: int | None, lock_fd: int | None, runner_
     if parent_pid is not None:
         _die_with_parent(parent_pid, runner_pid)
     start = time.time()
+    if lock_fd is None:  # the runner releases the lock just after starting the run: wait for it
+        try:
+            lock_fd = lock_file(
+                folder / LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held)"), 10.0
+            )
+        except FolderInUse as error:
+            print(error, file=sys.stderr, flush=True)
+            return 2
     try:
-        with folder_lock(folder, lock_fd, wait=10.0 if lock_fd is None else 0.0):
-            data = read_json(folder / RUN_NAME)
-            if data is None:
-                raise FileNotFoundError(f"{folder / RUN_NAME} is missing or unreadable")
-            run = RunSpec.from_dict(data)
-            result: dict[str, Any]
-            try:
-                summary = train_one(run, folder)
-            except BaseException as error:
-                tail = traceback.format_exc()[-ERROR_TAIL_CHARS:]
-                print(tail, file=sys.stderr, flush=True)
-                result = {"status": "failed", "error": f"{type(error).__name__}: {error}", "error_tail": tail}
-                result.update(run_id=run.run_id, wall_time_s=time.time() - start, pid=os.getpid(), end=time.time())
-                atomic_write_json(folder / RESULT_NAME, result)
-                return 1
-            result = {"status": "ok", "error": None, "error_tail": "", **summary}
-            result.update(run_id=run.run_id, wall_time_s=time.time() - start, pid=os.getpid(), end=time.time())
-            atomic_write_json(folder / RESULT_NAME, result)
-            return 0
-    except FolderInUse as error:
-        print(error, file=sys.stderr, flush=True)
-        return 2
+        data = read_json(folder / RUN_NAME)
+        if data is None:
+            raise FileNotFoundError(f"{folder / RUN_NAME} is missing or unreadable")
+        run = RunSpec.from_dict(data)
+        result: dict[str, Any]
+        try:
+            result = {"status": "ok", "error": None, "error_tail": "", **train_one(run, folder)}
+        except BaseException as error:
+            tail = traceback.format_exc()[-ERROR_TAIL_CHARS:]
+            print(tail, file=sys.stderr, flush=True)
+            result = {"status": "failed", "error": f"{type(error).__name__}: {error}", "error_tail": tail}
+        result.update(run_id=run.run_id, wall_time_s=time.time() - start, pid=os.getpid(), end=time.time())
+        atomic_write_json(folder / RESULT_NAME, result)
+        return 0 if result["status"] == "ok" else 1
+    finally:
+        os.close(lock_fd)
 
 
 def forked_main(folder: str, runner_pid: int, command_line: str) -> None:
     """
-    Entry point of a run forked by the runner's fork server (see :mod:`sb3_ppodice.experiments._preload`):
-    own session (the runner kills its process group), stdout/stderr into the run folder, die with the fork
-    server and with the runner.
+    Entry point of a run forked by the runner's fork server: own session, stdout/stderr into the run folder.
 
     :param folder: The run folder
     :param runner_pid: The runner's pid
