@@ -8,11 +8,9 @@ import os
 os.environ.update(dict.fromkeys(("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"), "1"))
 
 import gymnasium  # noqa: F401
-import stable_baselines3
 import stable_baselines3.common.env_util  # noqa: F401
 import torch
 
-import sb3_ppodice
 import sb3_ppodice.experiments.integration
 import sb3_ppodice.experiments.train  # noqa: F401
 

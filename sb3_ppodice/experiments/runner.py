@@ -81,10 +81,9 @@ def open_sweep(
     :param out_dir: The sweep folder
     :param retry_failed: Rerun failed runs
     :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.layout.write_plan`, or None
-    :param seed_first: Order the runs to do by seed first (in the order the seeds first appear): every algorithm
-        and env gets a seed before any gets the next one
-    :return: The outcome to fill in and the runs to do, longest first (estimated cost, stable): with a fixed
-        number of workers, no long run is left alone at the end
+    :param seed_first: Order by seed first (as seeds first appear): each algorithm and env gets a seed before a second
+    :return: The outcome to fill in and the runs to do, longest first (estimated cost, stable), so that no long run
+        is left alone at the end
     """
     outcome = SweepOutcome()
     with sweep_lock(out_dir):
@@ -257,8 +256,7 @@ def run_sweep(
     seed_first: bool = False,
 ) -> SweepOutcome:
     """
-    Run a sweep locally, each run in its own subprocess started from this (the main) thread, so that
-    ``PR_SET_PDEATHSIG`` ties it to this process.
+    Run a sweep locally, each run a subprocess of this (the main) thread, which ``PR_SET_PDEATHSIG`` ties to it.
 
     :param runs: From :func:`~sb3_ppodice.experiments.plan.expand`
     :param out_dir: The sweep folder (run folders are ``out_dir / run.run_id``)

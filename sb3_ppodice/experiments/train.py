@@ -48,9 +48,7 @@ def _progress_callback(folder: Path, total: int) -> Any:
     class ProgressFile(BaseCallback):
         """Write ``progress.json`` (timesteps done) at most once a second, for the runner's live display."""
 
-        def __init__(self) -> None:
-            super().__init__()
-            self._last = 0.0
+        _last = 0.0
 
         def _on_step(self) -> bool:
             now = time.monotonic()
@@ -122,8 +120,17 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     learn_start = time.time()
     model.learn(total_timesteps=run.n_timesteps, callback=CallbackList(callbacks))
     summary: dict[str, Any] = {"timesteps": int(model.num_timesteps), "learn_seconds": time.time() - learn_start}
-    if stop_callbacks:
-        summary["stopping"] = _stopping_summary(run, stop_callbacks, int(model.num_timesteps))
+    if stop_callbacks:  # what the stopping rules saw: reached or not, where, and how long the run was
+        lower_bound, cap = stop_callbacks
+        summary["stopping"] = {
+            **run.stopping,
+            "reached": bool(lower_bound.reached),
+            "threshold_timestep": lower_bound.threshold_timestep,
+            "threshold_iteration": lower_bound.threshold_iteration,
+            "lower_bound": float(lower_bound.lower_bound),
+            "iterations": int(cap.completed),
+            "timesteps": int(model.num_timesteps),
+        }
     model.save(folder / "model.zip")
     if hasattr(env, "save") and run.hyperparams.get("normalize"):
         env.save(str(folder / "vecnormalize.pkl"))
@@ -147,20 +154,6 @@ def _stopping_callbacks(run: RunSpec, folder: Path) -> list[Any]:
     return [lower_bound, StopTrainingOnMaxIterations(int(cap) if cap else 2**62)]
 
 
-def _stopping_summary(run: RunSpec, callbacks: list[Any], timesteps: int) -> dict[str, Any]:
-    """What the stopping rules saw, for ``result.json``: reached or not, where, and how long the run was."""
-    lower_bound, cap = callbacks
-    return {
-        **run.stopping,
-        "reached": bool(lower_bound.reached),
-        "threshold_timestep": lower_bound.threshold_timestep,
-        "threshold_iteration": lower_bound.threshold_iteration,
-        "lower_bound": float(lower_bound.lower_bound),
-        "iterations": int(cap.completed),
-        "timesteps": timesteps,
-    }
-
-
 def _gone(pid: int | None) -> bool:
     try:
         if pid is not None:
@@ -176,8 +169,7 @@ def _die_with_parent(parent_pid: int, runner_pid: int | None = None) -> None:
     """Die with the parent (even by SIGKILL: ``PR_SET_PDEATHSIG`` on Linux) and a watchdog on it and the runner."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
     if os.getppid() != parent_pid or _gone(runner_pid):
         os._exit(3)
 
