@@ -1,11 +1,7 @@
 """
-Per-configuration and per-algorithm tables from the runs table (pure functions over DataFrames):
-group statistics, the best configuration per algorithm and env, the pre-declared family of comparisons
-(each algorithm's best configuration against the baseline's, per env; Holm within that family only), the
-reliability ranking, normalised-score aggregates, and plain-language answers.
-
-Caveat (stated in the report): the best configuration is chosen on the same seeds that are then compared,
-which favours algorithms with larger grids; a held-out set of seeds removes that bias.
+Tables from the runs table (pure functions over DataFrames): per-configuration statistics, the best configuration
+per algorithm and env, the pre-declared family of comparisons, the reliability ranking, normalised-score aggregates
+and plain-language answers.
 """
 
 from __future__ import annotations
@@ -74,28 +70,17 @@ def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> p
         row.update({column: group[column].iloc[0] for column in hp_columns})
         row.update(n_runs=len(group), n_ok=len(ok), n_failed=int((group["status"] == "failed").sum()))
         for metric, prefix in (("final_eval_return", "eval"), ("final_train_reward", "train")):
-            values = ok[metric].to_numpy(dtype=float) if metric in ok else np.zeros(0)
+            values = _values(ok, metric)
             summary = stats.seed_summary(values)
             row.update({f"{prefix}_{name}": summary[name] for name in ("mean", "std", "sem", "cv", "cv_flag")})
             point, (low, high) = stats.bootstrap_ci(
                 values, stats.iqm, n_resamples, rng=group_rng(seed, algo, env_id, config_hash, metric)
             )
             row.update({f"{prefix}_iqm": point, f"{prefix}_iqm_low": low, f"{prefix}_iqm_high": high})
-        for metric in (
-            "t80",
-            "smoothness_std",
-            "smoothness_detrended",
-            "auc_train",
-            "auc_eval",
-            "normalized_final_eval",
-            "wall_time_s",
-        ):
-            values = ok[metric].to_numpy(dtype=float) if metric in ok else np.zeros(0)
-            row[f"{metric}_median" if metric == "t80" else f"{metric}_mean"] = (
-                float(np.nanmedian(values) if metric == "t80" else np.nanmean(values))
-                if np.isfinite(values).any()
-                else float("nan")
-            )
+        for metric in "t80 smoothness_std smoothness_detrended auc_train auc_eval normalized_final_eval wall_time_s".split():
+            values = _values(ok, metric)
+            average, name = (np.nanmedian, "median") if metric == "t80" else (np.nanmean, "mean")
+            row[f"{metric}_{name}"] = float(average(values)) if np.isfinite(values).any() else float("nan")
         if "threshold_reached" in ok and len(ok) and ok["threshold_reached"].notna().all():
             median, _ = stats.censored_median(ok["time_to_threshold"], ok["threshold_reached"].astype(bool))
             row.update(
@@ -136,11 +121,14 @@ def best_configs(groups: pd.DataFrame, metric: str = "final_eval_return") -> pd.
     return eligible.groupby(["env_id", "algo"], sort=True).head(1).drop(columns="_std").reset_index(drop=True)
 
 
+def _values(frame: pd.DataFrame, metric: str) -> np.ndarray:
+    return frame[metric].to_numpy(dtype=float) if metric in frame else np.zeros(0)
+
+
 def run_values(runs: pd.DataFrame, algo: str, env_id: str, config_hash: str, metric: str) -> np.ndarray:
-    mask = (
-        (runs["algo"] == algo) & (runs["env_id"] == env_id) & (runs["config_hash"] == config_hash) & (runs["status"] == "ok")
-    )
-    return runs.loc[mask, metric].to_numpy(dtype=float)
+    """:return: ``metric`` of the finished runs of one configuration"""
+    ok = runs[(runs["algo"] == algo) & (runs["env_id"] == env_id) & (runs["config_hash"] == config_hash)]
+    return ok.loc[ok["status"] == "ok", metric].to_numpy(dtype=float)
 
 
 #: The comparison table's columns as the report shows them
@@ -180,14 +168,8 @@ def comparison_table(
         for _, other in chosen[chosen["algo"] != baseline].iterrows():
             a = run_values(runs, other["algo"], env_id, other["config_hash"], metric)
             result = stats.compare(a, b, n_resamples=n_resamples, rng=group_rng(seed, "compare", env_id, other["algo"]))
-            row = {
-                "env_id": env_id,
-                "algo": other["algo"],
-                "config": other["config"],
-                "baseline": baseline,
-                "baseline_config": base["config"].iloc[0],
-            }
-            row.update(result._asdict())
+            ids = {"env_id": env_id, "algo": other["algo"], "config": other["config"], "baseline": baseline}
+            row = {**ids, "baseline_config": base["config"].iloc[0], **result._asdict()}
             row["smallest_possible_p"] = smallest_p_value(len(a), len(b)) if len(a) and len(b) else float("nan")
             rows.append(row)
     table = pd.DataFrame(rows)
@@ -215,28 +197,14 @@ def reliability_ranking(groups: pd.DataFrame, best: pd.DataFrame) -> pd.DataFram
     for _, part in table.groupby("env_id", sort=True):
         part = part.copy()
         part["rank_final"] = part["eval_iqm"].rank(ascending=False, method="min", na_option="bottom").astype(int)
-        reliability = list(zip(-part["reached_fraction"].fillna(0), part["eval_std"].fillna(np.inf)))
-        order = sorted(range(len(part)), key=lambda i: reliability[i])
-        ranks = np.empty(len(part), dtype=int)
-        for rank, index in enumerate(order, start=1):
-            ranks[index] = rank
-        part["rank_reliability"] = ranks
+        order = np.lexsort((part["eval_std"].fillna(np.inf), -part["reached_fraction"].fillna(0)))  # stable
+        part["rank_reliability"] = np.argsort(order) + 1
         part["rank_speed"] = part["t80_median"].rank(ascending=True, method="min", na_option="bottom").astype(int)
         parts.append(part)
-    columns = [
-        "env_id",
-        "algo",
-        "config",
-        "n_ok",
-        "eval_iqm",
-        "eval_iqm_low",
-        "eval_iqm_high",
-        "eval_mean",
-        "eval_std",
-        "eval_cv",
+    columns = "env_id algo config n_ok eval_iqm eval_iqm_low eval_iqm_high eval_mean eval_std eval_cv reached_fraction"
+    return pd.concat(parts, ignore_index=True)[
+        [*columns.split(), "t80_median", "rank_final", "rank_reliability", "rank_speed"]
     ]
-    columns += ["reached_fraction", "t80_median", "rank_final", "rank_reliability", "rank_speed"]
-    return pd.concat(parts, ignore_index=True)[columns]
 
 
 def normalized_aggregate(runs: pd.DataFrame, best: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
@@ -253,13 +221,11 @@ def normalized_aggregate(runs: pd.DataFrame, best: pd.DataFrame, n_resamples: in
     rows = []
     for algo, chosen in best.groupby("algo", sort=True):
         strata = [run_values(runs, algo, row.env_id, row.config_hash, "normalized_final_eval") for row in chosen.itertuples()]
-        strata = [values[np.isfinite(values)] for values in strata]
-        strata = [values for values in strata if values.size]
+        strata = [values[np.isfinite(values)] for values in strata if np.isfinite(values).any()]
         if not strata:
             continue
-        point, (low, high) = stats.stratified_bootstrap_ci(
-            strata, stats.iqm, n_resamples, rng=group_rng(seed, "aggregate", algo)
-        )
+        rng = group_rng(seed, "aggregate", algo)
+        point, (low, high) = stats.stratified_bootstrap_ci(strata, stats.iqm, n_resamples, rng=rng)
         rows.append({"algo": algo, "n_envs": len(strata), "normalized_iqm": point, "low": low, "high": high})
     return pd.DataFrame(rows)
 

@@ -1,9 +1,6 @@
 """
-Per-run metrics: pure functions over arrays (timesteps and returns). Definitions are in ``docs/experiments.md``.
-
-Curves are given as ``(timesteps, values)``: for the training curve, the end timestep and return of each
-Monitor episode (all envs merged, ordered by time); for the evaluation curve, the evaluation timesteps and the
-mean deterministic return of each evaluation.
+Per-run metrics over curves ``(timesteps, values)``: Monitor episodes (end timestep, return; all envs merged, in time
+order) or evaluations (timestep, mean deterministic return). Definitions are in ``docs/experiments.md``.
 """
 
 from __future__ import annotations
@@ -65,9 +62,9 @@ THRESHOLDS: dict[str, float] = {
 
 class Censored(NamedTuple):
     """
-    A time-to-event value: ``time`` is the event's timestep if ``observed``, else the end of observation.
+    A time-to-event value.
 
-    :param time: Timestep
+    :param time: The event's timestep if ``observed``, else the end of observation
     :param observed: Whether the event happened
     """
 
@@ -87,7 +84,7 @@ def _as_curve(timesteps: ArrayLike, values: ArrayLike) -> tuple[NDArray[np.float
 
 def moving_average(values: ArrayLike, window: int) -> NDArray[np.float64]:
     """
-    Trailing moving average: ``out[i] = mean(values[max(0, i - window + 1) : i + 1])``.
+    Trailing moving average (shorter windows at the start).
 
     :param values: 1-d array
     :param window: Window length (>= 1)
@@ -123,9 +120,8 @@ def final_eval_return(eval_means: ArrayLike) -> float:
 
 def t80(timesteps: ArrayLike, values: ArrayLike, window: int = 10, fraction: float = 0.8) -> float:
     """
-    Convergence speed: the first timestep at which the smoothed curve (trailing mean over ``window`` points)
-    reaches ``initial + fraction * (final - initial)``, where initial is the mean of the first ``window`` points
-    and final the mean of the last ``window``. Measured above the initial return, so negative returns work.
+    First timestep at which the trailing mean reaches ``initial + fraction * (final - initial)`` (initial, final:
+    means of the first and last ``window`` points).
 
     :param timesteps: Timestep of each point
     :param values: Return of each point
@@ -140,9 +136,7 @@ def t80(timesteps: ArrayLike, values: ArrayLike, window: int = 10, fraction: flo
     final = float(np.mean(y[-window:]))
     if not final > initial:
         return float("nan")
-    target = initial + fraction * (final - initial)
-    smoothed = moving_average(y, window)
-    hits = np.flatnonzero(smoothed >= target)
+    hits = np.flatnonzero(moving_average(y, window) >= initial + fraction * (final - initial))
     return float(x[hits[0]]) if hits.size else float("nan")
 
 
@@ -150,14 +144,13 @@ def time_to_threshold(
     timesteps: ArrayLike, values: ArrayLike, threshold: float, window: int = 10, horizon: float | None = None
 ) -> Censored:
     """
-    First timestep at which the smoothed curve (trailing mean over ``window`` points) reaches ``threshold``;
-    censored at ``horizon`` (default: the last timestep) if it never does.
+    First timestep at which the trailing mean reaches ``threshold``, censored at ``horizon`` if it never does.
 
     :param timesteps: Timestep of each point
     :param values: Return of each point
     :param threshold: Return to reach
     :param window: Smoothing window (points)
-    :param horizon: End of observation (the run's n_timesteps)
+    :param horizon: End of observation (the run's n_timesteps; default: the last timestep)
     :return: :class:`Censored`
     """
     x, y = _as_curve(timesteps, values)
@@ -170,9 +163,8 @@ def time_to_threshold(
 
 def smoothness(timesteps: ArrayLike, values: ArrayLike) -> tuple[float, float]:
     """
-    Learning-curve smoothness over the second half of training (points with timestep >= half the last one):
-    the standard deviation (ddof=1) of the returns, and of their residuals after a least-squares linear trend.
-    Lower is smoother.
+    Smoothness over the second half (timestep >= half the last): std of the returns and of their residuals after
+    a least-squares line. Lower is smoother.
 
     :param timesteps: Timestep of each point
     :param values: Return of each point
@@ -185,20 +177,20 @@ def smoothness(timesteps: ArrayLike, values: ArrayLike) -> tuple[float, float]:
     xs, ys = x[mask], y[mask]
     if ys.size < 3:
         return float("nan"), float("nan")
+    std = float(np.std(ys, ddof=1))
     if np.ptp(xs) == 0:
-        return float(np.std(ys, ddof=1)), float(np.std(ys, ddof=1))
+        return std, std
     slope, intercept = np.polyfit(xs, ys, 1)
-    residuals = ys - (slope * xs + intercept)
-    return float(np.std(ys, ddof=1)), float(np.std(residuals, ddof=2))
+    return std, float(np.std(ys - (slope * xs + intercept), ddof=2))
 
 
 def area_under_curve(timesteps: ArrayLike, values: ArrayLike, normalize: bool = True) -> float:
     """
-    Trapezoidal area under the curve; normalised by the timestep span it is the time-averaged return.
+    Trapezoidal area under the curve.
 
     :param timesteps: Timestep of each point
     :param values: Return of each point
-    :param normalize: Divide by ``timesteps[-1] - timesteps[0]``
+    :param normalize: Divide by ``timesteps[-1] - timesteps[0]`` (the time-averaged return)
     :return: The area (NaN with fewer than 2 distinct timesteps)
     """
     x, y = _as_curve(timesteps, values)
@@ -224,12 +216,12 @@ def normalized_score(
 
 def curve_on_grid(timesteps: ArrayLike, values: ArrayLike, grid: ArrayLike) -> NDArray[np.float64]:
     """
-    A curve linearly interpolated onto a common timestep grid; NaN outside the curve's range.
+    A curve linearly interpolated onto a common timestep grid.
 
     :param timesteps: Timestep of each point
     :param values: Value of each point
     :param grid: The common grid
-    :return: Values on the grid
+    :return: Values on the grid (NaN outside the curve's range)
     """
     x, y = _as_curve(timesteps, values)
     g = np.asarray(grid, dtype=np.float64)

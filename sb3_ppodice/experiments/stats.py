@@ -1,10 +1,6 @@
 """
-Across-seed statistics: pure functions over arrays, numpy/scipy only, randomness from an explicit seeded
-:class:`numpy.random.Generator`. Interval estimates return ``(point, (low, high))``.
-
-Order of reporting (docs/experiments.md): effect sizes first (difference with bootstrap CI, Cohen's d,
-Hedges' g, probability of improvement), then Mann-Whitney U and Welch t for a pre-declared family of
-comparisons, Holm-corrected within that family only.
+Across-seed statistics: pure functions over arrays, randomness from an explicit seeded :class:`numpy.random.Generator`.
+Interval estimates return ``(point, (low, high))``; the order of reporting is in docs/experiments.md.
 """
 
 from __future__ import annotations
@@ -39,6 +35,7 @@ __all__ = [
 ]
 
 Interval = tuple[float, tuple[float, float]]
+_NO_INTERVAL: Interval = (float("nan"), (float("nan"), float("nan")))
 #: Up to this many samples in all, Mann-Whitney p-values are exact (complete enumeration of the permutations).
 EXACT_MAX_N = 20
 
@@ -46,6 +43,16 @@ EXACT_MAX_N = 20
 def _array(x: ArrayLike) -> NDArray[np.float64]:
     a = np.asarray(x, dtype=np.float64).ravel()
     return a[np.isfinite(a)]
+
+
+def _resample(a: NDArray[np.float64], n_resamples: int, rng: np.random.Generator) -> NDArray[np.float64]:
+    return a[rng.integers(0, a.size, (n_resamples, a.size))]
+
+
+def _percentile_interval(samples: NDArray[np.float64], confidence: float) -> tuple[float, float]:
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(samples, [alpha, 1.0 - alpha])
+    return float(low), float(high)
 
 
 def cv(x: ArrayLike, small: float = 1e-3, scale: float | None = None) -> tuple[float, bool]:
@@ -91,19 +98,13 @@ def seed_summary(x: ArrayLike) -> dict[str, float]:
 
 def iqm(x: ArrayLike) -> float:
     """
-    Interquartile mean: the mean of the middle 50 % (``scipy.stats.trim_mean(x, 0.25)``, as rliable).
+    Interquartile mean (``scipy.stats.trim_mean(x, 0.25)``, as rliable).
 
     :param x: Values
     :return: The IQM (NaN if empty)
     """
     a = _array(x)
     return float(sp_stats.trim_mean(a, 0.25)) if a.size else float("nan")
-
-
-def _percentile_interval(samples: NDArray[np.float64], confidence: float) -> tuple[float, float]:
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(samples, [alpha, 1.0 - alpha])
-    return float(low), float(high)
 
 
 def bootstrap_ci(
@@ -134,11 +135,10 @@ def stratified_bootstrap_ci(
     rng: np.random.Generator | None = None,
 ) -> Interval:
     """
-    Stratified percentile bootstrap (rliable's scheme): resample with replacement *within* each stratum (e.g.
-    the seeds of each env), concatenate, apply ``statistic``.
+    Stratified percentile bootstrap (rliable's): resample within each stratum, concatenate, apply ``statistic``.
 
-    :param strata: One array per stratum
-    :param statistic: Function of the concatenated 1-d array (default: IQM)
+    :param strata: One array per stratum (e.g. the seeds of each env)
+    :param statistic: Function of a 1-d array (default: IQM); the mean and the IQM are vectorised
     :param n_resamples: Bootstrap resamples
     :param confidence: Interval coverage
     :param rng: Seeded generator (default: ``np.random.default_rng(0)``)
@@ -147,26 +147,22 @@ def stratified_bootstrap_ci(
     rng = np.random.default_rng(0) if rng is None else rng
     arrays = [_array(stratum) for stratum in strata]
     if not arrays or any(a.size == 0 for a in arrays):
-        return float("nan"), (float("nan"), float("nan"))
-    point = float(statistic(np.concatenate(arrays)))
-    resamples = np.concatenate([a[rng.integers(0, a.size, (n_resamples, a.size))] for a in arrays], axis=1)
-    return point, _percentile_interval(_along_rows(statistic, resamples), confidence)
-
-
-def _along_rows(statistic: Callable[[NDArray[np.float64]], float], resamples: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``statistic`` of each row of ``(n_resamples, n)``: vectorised for the mean and the IQM, else row by row."""
+        return _NO_INTERVAL
+    resamples = np.concatenate([_resample(a, n_resamples, rng) for a in arrays], axis=1)
     if statistic is np.mean:
-        return resamples.mean(axis=1)
-    if statistic is iqm:
-        return np.asarray(sp_stats.trim_mean(resamples, 0.25, axis=1), dtype=np.float64)
-    return np.array([statistic(row) for row in resamples], dtype=np.float64)
+        samples = resamples.mean(axis=1)
+    elif statistic is iqm:
+        samples = np.asarray(sp_stats.trim_mean(resamples, 0.25, axis=1), dtype=np.float64)
+    else:
+        samples = np.array([statistic(row) for row in resamples], dtype=np.float64)
+    return float(statistic(np.concatenate(arrays))), _percentile_interval(samples, confidence)
 
 
 def difference_ci(
     a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidence: float = 0.95, rng: np.random.Generator | None = None
 ) -> Interval:
     """
-    Difference of means ``mean(a) - mean(b)`` with a percentile bootstrap interval (independent resampling).
+    ``mean(a) - mean(b)`` with a percentile bootstrap interval (groups resampled independently).
 
     :param a: First group
     :param b: Second group
@@ -178,16 +174,15 @@ def difference_ci(
     rng = np.random.default_rng(0) if rng is None else rng
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
-        return float("nan"), (float("nan"), float("nan"))
-    samples = x[rng.integers(0, x.size, (n_resamples, x.size))].mean(axis=1)
-    samples -= y[rng.integers(0, y.size, (n_resamples, y.size))].mean(axis=1)
+        return _NO_INTERVAL
+    samples = _resample(x, n_resamples, rng).mean(axis=1)
+    samples -= _resample(y, n_resamples, rng).mean(axis=1)
     return float(x.mean() - y.mean()), _percentile_interval(samples, confidence)
 
 
 def cohens_d(a: ArrayLike, b: ArrayLike) -> float:
     """
-    Cohen's d with the pooled standard deviation: ``(mean_a - mean_b) / s_p``,
-    ``s_p^2 = ((n_a - 1) s_a^2 + (n_b - 1) s_b^2) / (n_a + n_b - 2)``, ``s`` with ddof=1.
+    Cohen's d with the pooled standard deviation (ddof=1).
 
     :param a: First group
     :param b: Second group
@@ -205,8 +200,7 @@ def cohens_d(a: ArrayLike, b: ArrayLike) -> float:
 
 def hedges_g(a: ArrayLike, b: ArrayLike) -> float:
     """
-    Hedges' g: Cohen's d times the exact small-sample correction
-    ``J(df) = Gamma(df / 2) / (sqrt(df / 2) Gamma((df - 1) / 2))``, ``df = n_a + n_b - 2``.
+    Hedges' g: Cohen's d times the exact small-sample correction ``J(n_a + n_b - 2)`` (Gamma functions).
 
     :param a: First group
     :param b: Second group
@@ -220,28 +214,27 @@ def hedges_g(a: ArrayLike, b: ArrayLike) -> float:
     return d * correction
 
 
+def _u(x: NDArray[np.float64], y: NDArray[np.float64]) -> float:
+    """Mann-Whitney U of ``x``: pairs with x > y, plus half the ties."""
+    return float((x[:, None] > y[None, :]).sum() + 0.5 * (x[:, None] == y[None, :]).sum())
+
+
 def probability_of_improvement(a: ArrayLike, b: ArrayLike) -> float:
     """
-    ``P(X > Y) + P(X = Y) / 2`` for X from ``a`` and Y from ``b`` (all pairs) = ``U_a / (n_a n_b)``.
+    ``P(X > Y) + P(X = Y) / 2`` over all pairs, ``= U_a / (n_a n_b)``.
 
     :param a: First group
     :param b: Second group
     :return: The probability (NaN if a group is empty)
     """
     x, y = _array(a), _array(b)
-    if x.size == 0 or y.size == 0:
-        return float("nan")
-    greater = (x[:, None] > y[None, :]).sum()
-    ties = (x[:, None] == y[None, :]).sum()
-    return float((greater + 0.5 * ties) / (x.size * y.size))
+    return _u(x, y) / (x.size * y.size) if x.size and y.size else float("nan")
 
 
 def mann_whitney(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     """
-    Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``). Up to ``EXACT_MAX_N`` samples in all, the
-    p-value is the exact permutation p-value, ties included: scipy's ``"auto"`` falls back to the normal
-    approximation when there are ties (e.g. several seeds at CartPole's cap of 500), which can go below the
-    smallest p-value the seed count allows.
+    Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``), exact up to ``EXACT_MAX_N`` samples, ties
+    included (scipy's ``"auto"`` uses the normal approximation with ties).
 
     :param a: First group
     :param b: Second group
@@ -250,35 +243,18 @@ def mann_whitney(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
         return float("nan"), float("nan")
-    if min(x.size, y.size) == 1:
-        return _mann_whitney_singleton(x, y)
+    if min(x.size, y.size) == 1:  # exact: every pooled sample equally likely to be the single one (scipy needs two)
+        observed, center = _u(x, y), x.size * y.size / 2.0
+        spread = np.abs(sp_stats.rankdata(np.concatenate([x, y])) - 1.0 - center)
+        return observed, float(np.mean(spread >= abs(observed - center) - 1e-12))
     method: Any = sp_stats.PermutationMethod(n_resamples=np.inf) if x.size + y.size <= EXACT_MAX_N else "auto"
     result = sp_stats.mannwhitneyu(x, y, alternative="two-sided", method=method)
     return float(result.statistic), float(result.pvalue)
 
 
-def _mann_whitney_singleton(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Exact two-sided Mann-Whitney test when a group has one sample (scipy's permutation test needs two)."""
-    pooled = np.concatenate([x, y])
-
-    def u_of(first: np.ndarray, second: np.ndarray) -> float:
-        return float((first[:, None] > second[None, :]).sum() + 0.5 * (first[:, None] == second[None, :]).sum())
-
-    observed = u_of(x, y)
-    center = x.size * y.size / 2.0
-    # every way to choose which pooled sample forms the singleton group (all equally likely under H0)
-    singleton_first = x.size == 1
-    us = []
-    for i in range(pooled.size):
-        single, rest = pooled[i : i + 1], np.delete(pooled, i)
-        us.append(u_of(single, rest) if singleton_first else u_of(rest, single))
-    p = float(np.mean(np.abs(np.asarray(us) - center) >= abs(observed - center) - 1e-12))
-    return observed, min(p, 1.0)
-
-
 def welch_t(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     """
-    Welch's unequal-variance t test (``scipy.stats.ttest_ind(equal_var=False)``), two-sided.
+    Welch's two-sided t test (``scipy.stats.ttest_ind(equal_var=False)``).
 
     :param a: First group
     :param b: Second group
@@ -295,8 +271,7 @@ def welch_t(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
 
 def holm(p_values: ArrayLike) -> NDArray[np.float64]:
     """
-    Holm's step-down adjustment within one family: sort ascending, ``p_(i) * (m - i)`` (i from 0), running
-    maximum, capped at 1, back in the input order. NaNs are left out of the family and stay NaN.
+    Holm's step-down adjustment within one family; NaNs are left out of the family and stay NaN.
 
     :param p_values: The family's p-values
     :return: Adjusted p-values
@@ -304,12 +279,8 @@ def holm(p_values: ArrayLike) -> NDArray[np.float64]:
     p = np.asarray(p_values, dtype=np.float64)
     out = np.full(p.shape, np.nan)
     valid = np.flatnonzero(np.isfinite(p))
-    m = valid.size
-    if m == 0:
-        return out
     order = valid[np.argsort(p[valid], kind="stable")]
-    adjusted = np.minimum(1.0, np.maximum.accumulate(p[order] * (m - np.arange(m))))
-    out[order] = adjusted
+    out[order] = np.minimum(1.0, np.maximum.accumulate(p[order] * (valid.size - np.arange(valid.size))))
     return out
 
 
@@ -332,8 +303,7 @@ class Comparison(NamedTuple):
 
 def compare(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, rng: np.random.Generator | None = None) -> Comparison:
     """
-    Everything reported for one comparison of ``a`` (e.g. an algorithm's best configuration) against ``b``
-    (the baseline's).
+    Everything reported for one comparison of ``a`` (e.g. an algorithm's best configuration) against ``b``.
 
     :param a: First group (across seeds)
     :param b: Second group
@@ -342,29 +312,15 @@ def compare(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, rng: np.random.
     :return: :class:`Comparison`
     """
     diff, (low, high) = difference_ci(a, b, n_resamples=n_resamples, rng=rng)
-    u, p_u = mann_whitney(a, b)
-    t, p_t = welch_t(a, b)
-    return Comparison(
-        diff,
-        low,
-        high,
-        cohens_d(a, b),
-        hedges_g(a, b),
-        probability_of_improvement(a, b),
-        u,
-        p_u,
-        t,
-        p_t,
-        _array(a).size,
-        _array(b).size,
-    )
+    effects = (cohens_d(a, b), hedges_g(a, b), probability_of_improvement(a, b))
+    return Comparison(diff, low, high, *effects, *mann_whitney(a, b), *welch_t(a, b), _array(a).size, _array(b).size)
 
 
 def probability_of_improvement_ci(
     a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidence: float = 0.95, rng: np.random.Generator | None = None
 ) -> Interval:
     """
-    :func:`probability_of_improvement` with a percentile bootstrap interval (each group resampled independently).
+    :func:`probability_of_improvement` with a percentile bootstrap interval (groups resampled independently).
 
     :param a: First group
     :param b: Second group
@@ -376,34 +332,31 @@ def probability_of_improvement_ci(
     rng = np.random.default_rng(0) if rng is None else rng
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
-        return float("nan"), (float("nan"), float("nan"))
-    xs = x[rng.integers(0, x.size, (n_resamples, x.size))][:, :, None]
-    ys = y[rng.integers(0, y.size, (n_resamples, y.size))][:, None, :]
+        return _NO_INTERVAL
+    xs = _resample(x, n_resamples, rng)[:, :, None]
+    ys = _resample(y, n_resamples, rng)[:, None, :]
     samples = (xs > ys).mean(axis=(1, 2)) + 0.5 * (xs == ys).mean(axis=(1, 2))
     return probability_of_improvement(x, y), _percentile_interval(samples, confidence)
 
 
 def censored_median(times: ArrayLike, observed: ArrayLike) -> tuple[float, bool]:
     """
-    Median of time-to-event values where censored ones count as "later than any observed time".
+    Median of time-to-event values, a censored one counting as later than any observed time.
 
     :param times: Event or censoring times
     :param observed: Whether each event happened
     :return: ``(median, defined)``; not defined (NaN) when half or more of the values are censored
     """
     t = np.asarray(times, dtype=np.float64)
-    seen = np.asarray(observed, dtype=bool)
     if t.size == 0:
         return float("nan"), False
-    ordered = np.sort(np.where(seen, t, np.inf))
-    median = float(np.median(ordered))
+    median = float(np.median(np.where(np.asarray(observed, dtype=bool), t, np.inf)))
     return (median, True) if math.isfinite(median) else (float("nan"), False)
 
 
 def smallest_p_value(n1: int, n2: int) -> float:
     """
-    Smallest two-sided p-value an exact Mann-Whitney U test can return with ``n1`` and ``n2`` samples
-    (complete separation): ``2 / C(n1 + n2, n1)``, capped at 1.
+    Smallest two-sided p-value of an exact Mann-Whitney U test (complete separation): ``2 / C(n1 + n2, n1)``, at most 1.
 
     :param n1: Samples in the first group
     :param n2: Samples in the second group
