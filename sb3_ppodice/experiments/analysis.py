@@ -14,7 +14,6 @@ import numpy as np
 import pandas as pd
 
 from sb3_ppodice.experiments import stats
-from sb3_ppodice.experiments.stats import smallest_p_value
 
 __all__ = [
     "BEST_COLUMNS",
@@ -30,8 +29,6 @@ __all__ = [
     "reliability_ranking",
     "run_values",
 ]
-
-GROUP_KEYS = ["algo", "env_id", "config_hash"]
 
 
 def group_rng(seed: int, *key: Any) -> np.random.Generator:
@@ -64,7 +61,7 @@ def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> p
     """
     rows = []
     hp_columns = [column for column in runs.columns if column.startswith("hp.")]
-    for (algo, env_id, config_hash), group in runs.groupby(GROUP_KEYS, sort=True):
+    for (algo, env_id, config_hash), group in runs.groupby(["algo", "env_id", "config_hash"], sort=True):
         ok = group[group["status"] == "ok"]
         row: dict[str, Any] = {"algo": algo, "env_id": env_id, "config_hash": config_hash, "config": group["config"].iloc[0]}
         row.update({column: group[column].iloc[0] for column in hp_columns})
@@ -73,23 +70,18 @@ def group_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> p
             values = _values(ok, metric)
             summary = stats.seed_summary(values)
             row.update({f"{prefix}_{name}": summary[name] for name in ("mean", "std", "sem", "cv", "cv_flag")})
-            point, (low, high) = stats.bootstrap_ci(
-                values, stats.iqm, n_resamples, rng=group_rng(seed, algo, env_id, config_hash, metric)
-            )
+            rng = group_rng(seed, algo, env_id, config_hash, metric)
+            point, (low, high) = stats.bootstrap_ci(values, stats.iqm, n_resamples, rng=rng)
             row.update({f"{prefix}_iqm": point, f"{prefix}_iqm_low": low, f"{prefix}_iqm_high": high})
         for metric in "t80 smoothness_std smoothness_detrended auc_train auc_eval normalized_final_eval wall_time_s".split():
             values = _values(ok, metric)
             average, name = (np.nanmedian, "median") if metric == "t80" else (np.nanmean, "mean")
             row[f"{metric}_{name}"] = float(average(values)) if np.isfinite(values).any() else float("nan")
+        row.update(threshold=float("nan"), threshold_reached=0, time_to_threshold_median=float("nan"))
         if "threshold_reached" in ok and len(ok) and ok["threshold_reached"].notna().all():
             median, _ = stats.censored_median(ok["time_to_threshold"], ok["threshold_reached"].astype(bool))
-            row.update(
-                threshold=float(ok["threshold"].iloc[0]),
-                threshold_reached=int(ok["threshold_reached"].sum()),
-                time_to_threshold_median=median,
-            )
-        else:
-            row.update(threshold=float("nan"), threshold_reached=0, time_to_threshold_median=float("nan"))
+            reached = int(ok["threshold_reached"].sum())
+            row.update(threshold=float(ok["threshold"].iloc[0]), threshold_reached=reached, time_to_threshold_median=median)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -103,8 +95,7 @@ BEST_COLUMNS = (
 
 def best_configs(groups: pd.DataFrame, metric: str = "final_eval_return") -> pd.DataFrame:
     """
-    Per (algorithm, env): the configuration with the highest across-seed mean of ``metric`` (ties: lower std,
-    then configuration hash). Groups without a finished run are not eligible.
+    Per (algorithm, env): the configuration with a finished run and the highest mean ``metric`` (ties: lower std, hash).
 
     :param groups: From :func:`group_table`
     :param metric: ``final_eval_return`` or ``final_train_reward``
@@ -148,8 +139,8 @@ def comparison_table(
     seed: int = 0,
 ) -> pd.DataFrame:
     """
-    The pre-declared family: per env, each other algorithm's best configuration against the baseline's best.
-    Effect sizes first, then Mann-Whitney U and Welch t; Holm within this family (separately per test).
+    The pre-declared family: per env, each algorithm's best configuration against the baseline's (effect sizes, then
+    Mann-Whitney U and Welch t, each Holm-adjusted within the family).
 
     :param runs: The runs table
     :param best: From :func:`best_configs`
@@ -170,7 +161,7 @@ def comparison_table(
             result = stats.compare(a, b, n_resamples=n_resamples, rng=group_rng(seed, "compare", env_id, other["algo"]))
             ids = {"env_id": env_id, "algo": other["algo"], "config": other["config"], "baseline": baseline}
             row = {**ids, "baseline_config": base["config"].iloc[0], **result._asdict()}
-            row["smallest_possible_p"] = smallest_p_value(len(a), len(b)) if len(a) and len(b) else float("nan")
+            row["smallest_possible_p"] = stats.smallest_p_value(len(a), len(b)) if len(a) and len(b) else float("nan")
             rows.append(row)
     table = pd.DataFrame(rows)
     if len(table):
@@ -181,9 +172,8 @@ def comparison_table(
 
 def reliability_ranking(groups: pd.DataFrame, best: pd.DataFrame) -> pd.DataFrame:
     """
-    Per env, the algorithms at their best configuration ranked three ways: final reward (IQM of the final
-    evaluation, higher first), reliability (more seeds reaching the threshold, then lower across-seed std of
-    the final evaluation), speed (lower median T80; runs that never improved rank last).
+    Per env, the algorithms at their best configuration ranked by final reward (IQM), reliability (share of seeds
+    reaching the threshold, then lower std of the final evaluation) and speed (median T80; never improved: last).
 
     :param groups: From :func:`group_table`
     :param best: From :func:`best_configs`
@@ -202,15 +192,14 @@ def reliability_ranking(groups: pd.DataFrame, best: pd.DataFrame) -> pd.DataFram
         part["rank_speed"] = part["t80_median"].rank(ascending=True, method="min", na_option="bottom").astype(int)
         parts.append(part)
     columns = "env_id algo config n_ok eval_iqm eval_iqm_low eval_iqm_high eval_mean eval_std eval_cv reached_fraction"
-    return pd.concat(parts, ignore_index=True)[
-        [*columns.split(), "t80_median", "rank_final", "rank_reliability", "rank_speed"]
-    ]
+    ranks = ["t80_median", "rank_final", "rank_reliability", "rank_speed"]
+    return pd.concat(parts, ignore_index=True)[[*columns.split(), *ranks]]
 
 
 def normalized_aggregate(runs: pd.DataFrame, best: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
     """
-    Per algorithm, across envs: IQM of normalised final evaluation returns at each env's best configuration,
-    with a stratified bootstrap 95 % CI (strata = envs). Only envs with a reference score count.
+    Per algorithm: IQM of the normalised final evaluation returns at the best configurations, stratified bootstrap
+    CI over the envs that have a reference score.
 
     :param runs: The runs table
     :param best: From :func:`best_configs`
@@ -238,8 +227,7 @@ def _fmt(value: float) -> str:
 
 def answers(ranking: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
     """
-    Plain-language answers per env: which algorithm has the best final reward, converges most reliably, fastest,
-    and whether the data can tell them apart.
+    Per env: which algorithm has the best final reward, is most reliable, fastest, and whether the data tell them apart.
 
     :param ranking: From :func:`reliability_ranking`
     :param comparisons: From :func:`comparison_table`
@@ -257,18 +245,16 @@ def answers(ranking: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
             f"across-seed std {_fmt(reliable['eval_std'])}); "
             f"fastest: {fastest['algo']} (median T80 {_fmt(fastest['t80_median'])} steps)."
         )
-        if len(part) > 1:
-            others = part[part["algo"] != final["algo"]]
-            overlap = bool((others["eval_iqm_high"] >= final["eval_iqm_low"]).any())
-            if overlap:
-                text += " The IQM intervals overlap: at this seed count the final rewards are not clearly separated."
+        others = part[part["algo"] != final["algo"]]
+        if (others["eval_iqm_high"] >= final["eval_iqm_low"]).any():
+            text += " The IQM intervals overlap: at this seed count the final rewards are not clearly separated."
         rows = comparisons[comparisons["env_id"] == env_id] if len(comparisons) else comparisons
         if len(rows):
             significant = rows[rows["mann_whitney_p_holm"] < 0.05]
             floor = float(rows["smallest_possible_p"].min())
-            text += f" Significant differences against {rows['baseline'].iloc[0]} (Holm-adjusted Mann-Whitney p < 0.05): " + (
-                ", ".join(significant["algo"]) if len(significant) else "none"
-            )
+            names = ", ".join(significant["algo"]) if len(significant) else "none"
+            against = rows["baseline"].iloc[0]
+            text += f" Significant differences against {against} (Holm-adjusted Mann-Whitney p < 0.05): {names}"
             if floor * len(comparisons) >= 0.05:
                 text += f" (with these seeds no p-value can go below {floor:.3g} before correction)"
             text += "."

@@ -1,6 +1,5 @@
 """
-The report as a document: headings, texts, tables and figures, rendered to markdown (tables by
-``DataFrame.to_markdown``) and to self-contained HTML (figures embedded), with readable table headers.
+The report as a document of headings, texts, tables and figures, rendered to markdown and to self-contained HTML.
 """
 
 from __future__ import annotations
@@ -85,14 +84,17 @@ def inline_html(text: str) -> str:
     return re.sub(r"(?<![\w/])_(?=\S)(.+?)(?<=\S)_(?![\w/])", r"<i>\1</i>", text)
 
 
+def _shown(frame: pd.DataFrame, columns: list[str] | None) -> list[str]:
+    return [column for column in (columns or list(frame.columns)) if column in frame.columns]
+
+
 def markdown_table(frame: pd.DataFrame, columns: list[str] | None = None) -> str:
     """
     :param frame: A table
     :param columns: Columns to show (default all)
-    :return: A GitHub-flavoured markdown table (``DataFrame.to_markdown``; floats to 4 significant digits, NaN as
-        n/a, readable headers)
+    :return: A GitHub-flavoured markdown table (floats to 4 significant digits, NaN as n/a, readable headers)
     """
-    columns = [column for column in (columns or list(frame.columns)) if column in frame.columns]
+    columns = _shown(frame, columns)
     if frame.empty or not columns:
         return "_(none)_"
     cells = frame[columns].map(_cell).rename(columns=header)
@@ -138,15 +140,11 @@ class Document:
                 body.append(f"<h{payload[0]}>{inline_html(payload[1])}</h{payload[0]}>")
             elif kind == "text":
                 body.append(f"<p>{inline_html(payload)}</p>")
+            elif kind == "table" and len(payload[0]):
+                shown = payload[0][_shown(*payload)].rename(columns=header)
+                body.append(shown.to_html(index=False, na_rep="n/a", float_format=_cell, border=0))
             elif kind == "table":
-                frame, columns = payload
-                shown = frame[[c for c in (columns or list(frame.columns)) if c in frame.columns]] if len(frame) else frame
-                shown = shown.rename(columns=header)
-                body.append(
-                    shown.to_html(index=False, na_rep="n/a", float_format=_cell, border=0)
-                    if len(frame)
-                    else "<p><i>(none)</i></p>"
-                )
+                body.append("<p><i>(none)</i></p>")
             else:
                 path, caption = payload
                 data = base64.b64encode(path.read_bytes()).decode()

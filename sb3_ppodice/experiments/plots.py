@@ -1,7 +1,6 @@
 """
-Figures for a sweep. Every function takes a matplotlib ``ax``, draws plain data on it and returns it; none creates
-figures or touches files (the report does). The step-size study's own are in
-:mod:`sb3_ppodice.experiments.stepsize.study_plots`.
+Figures for a sweep: each function draws plain data on a matplotlib ``ax`` and returns it (the report makes the
+figures and files). The step-size study's own are in :mod:`sb3_ppodice.experiments.stepsize.study_plots`.
 """
 
 from __future__ import annotations
@@ -27,16 +26,31 @@ __all__ = [
 ]
 
 Curve = tuple[ArrayLike, ArrayLike]
+Curves = Mapping[str, Sequence[Curve]]
+Styles = Mapping[str, tuple[Any, str]]
+Estimates = Mapping[str, tuple[float, tuple[float, float]]]
+
+
+def _grid(curves: Sequence[Curve], n_points: int) -> np.ndarray | None:
+    """``n_points`` from 0 to the curves' last timestep (None without points)."""
+    ends = [float(np.max(x)) for x, _ in curves if np.size(x)]
+    return np.linspace(0.0, max(ends), n_points) if ends else None
+
+
+def _timestep_axis(ax: Any, legend_size: str | None) -> None:
+    ax.set_xlabel("timesteps")
+    format_timesteps(ax)
+    if legend_size:
+        ax.legend(fontsize=legend_size)
 
 
 def mean_and_standard_error(curves: Sequence[Curve], grid: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    Curves on a common timestep grid: mean and standard error (std ddof=1 / sqrt(n)) over the curves defined
-    at each grid point.
+    Mean and standard error (std ddof=1 / sqrt(n)) of curves on a common timestep grid.
 
     :param curves: ``(timesteps, values)`` per seed
     :param grid: The grid
-    :return: ``(mean, standard error, count)`` on the grid (NaN where no curve is defined; SE 0 with one curve)
+    :return: ``(mean, standard error, count)`` over the curves defined at each point (NaN where none is; SE 0 with one)
     """
     g = np.asarray(grid, dtype=np.float64)
     values = np.array([curve_on_grid(x, y, g) for x, y in curves]) if curves else np.full((0, g.size), np.nan)
@@ -50,12 +64,7 @@ def mean_and_standard_error(curves: Sequence[Curve], grid: ArrayLike) -> tuple[n
 
 
 def plot_learning_curves(
-    ax: Any,
-    curves: Mapping[str, Sequence[Curve]],
-    n_points: int = 100,
-    title: str = "",
-    ylabel: str = "return",
-    styles: Mapping[str, tuple[Any, str]] | None = None,
+    ax: Any, curves: Curves, n_points: int = 100, title: str = "", ylabel: str = "return", styles: Styles | None = None
 ) -> Any:
     """
     Learning curves: per label, mean +- standard error across seeds on a common timestep grid.
@@ -68,19 +77,15 @@ def plot_learning_curves(
     :param styles: Label -> ``(colour, line style)`` (default: matplotlib's cycle)
     :return: ``ax``
     """
-    ends = [float(np.max(x)) for runs in curves.values() for x, _ in runs if np.size(x)]
-    grid = np.linspace(0.0, max(ends) if ends else 1.0, n_points)
+    grid = _grid([curve for runs in curves.values() for curve in runs], n_points)
+    grid = np.linspace(0.0, 1.0, n_points) if grid is None else grid
     for label, runs in curves.items():
         mean, sem, _ = mean_and_standard_error(runs, grid)
         color, style = (styles or {}).get(label, (None, "-"))
         (line,) = ax.plot(grid, mean, label=f"{label} (n={len(runs)})", color=color, linestyle=style)
         ax.fill_between(grid, mean - sem, mean + sem, alpha=0.25, color=line.get_color(), linewidth=0)
-    ax.set_xlabel("timesteps")
-    format_timesteps(ax)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    if curves:
-        ax.legend(fontsize="small")
+    ax.set(ylabel=ylabel, title=title)
+    _timestep_axis(ax, "small" if curves else None)
     return ax
 
 
@@ -109,22 +114,13 @@ def plot_heatmap(
     image = ax.imshow(np.ma.masked_invalid(data), cmap="viridis", aspect="auto")
     ax.set_xticks(range(len(col_labels)), [str(label) for label in col_labels])
     ax.set_yticks(range(len(row_labels)), [str(label) for label in row_labels])
-    ax.set_xlabel(col_name)
-    ax.set_ylabel(row_name)
-    ax.set_title(title)
+    ax.set(xlabel=col_name, ylabel=row_name, title=title)
     finite = data[np.isfinite(data)]
     middle = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
     for (row, col), value in np.ndenumerate(data):
-        text = "n/a" if not np.isfinite(value) else f"{value:.3g}"
-        ax.text(
-            col,
-            row,
-            text,
-            ha="center",
-            va="center",
-            color="black" if np.isfinite(value) and value > middle else "white",
-            fontsize="small",
-        )
+        defined = np.isfinite(value)
+        color = "black" if defined and value > middle else "white"
+        ax.text(col, row, f"{value:.3g}" if defined else "n/a", ha="center", va="center", color=color, fontsize="small")
     ax.figure.colorbar(image, ax=ax)
     return ax
 
@@ -139,21 +135,17 @@ def plot_boxplot(ax: Any, data: Mapping[str, ArrayLike], title: str = "", ylabel
     :param ylabel: Y label
     :return: ``ax``
     """
-    labels = list(data)
-    arrays = [np.asarray(data[label], dtype=np.float64) for label in labels]
+    arrays = [np.asarray(values, dtype=np.float64) for values in data.values()]
     ax.boxplot(arrays, showmeans=True)
-    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20, ha="right", fontsize="small")
+    ax.set_xticks(range(1, len(arrays) + 1), list(data), rotation=20, ha="right", fontsize="small")
     for position, values in enumerate(arrays, start=1):
         jitter = np.linspace(-0.08, 0.08, values.size) if values.size > 1 else np.zeros(values.size)
         ax.plot(position + jitter, values, "o", alpha=0.6, markersize=4)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set(ylabel=ylabel, title=title)
     return ax
 
 
-def plot_intervals(
-    ax: Any, estimates: Mapping[str, tuple[float, tuple[float, float]]], xlabel: str = "IQM", title: str = ""
-) -> Any:
+def plot_intervals(ax: Any, estimates: Estimates, xlabel: str = "IQM", title: str = "") -> Any:
     """
     Interval estimates (e.g. IQM with 95 % bootstrap CI) as horizontal bars with the point marked.
 
@@ -163,20 +155,15 @@ def plot_intervals(
     :param title: Axes title
     :return: ``ax``
     """
-    labels = list(estimates)
-    for index, label in enumerate(labels):
-        point, (low, high) = estimates[label]
+    for index, (point, (low, high)) in enumerate(estimates.values()):
         ax.plot([low, high], [index, index], linewidth=6, alpha=0.5, solid_capstyle="butt")
         ax.plot([point], [index], "k|", markersize=14)
-    ax.set_yticks(range(len(labels)), labels)
-    ax.set_xlabel(xlabel)
-    ax.set_title(title)
+    ax.set_yticks(range(len(estimates)), list(estimates))
+    ax.set(xlabel=xlabel, title=title)
     return ax
 
 
-def plot_probability_of_improvement(
-    ax: Any, estimates: Mapping[str, tuple[float, tuple[float, float]]], title: str = ""
-) -> Any:
+def plot_probability_of_improvement(ax: Any, estimates: Estimates, title: str = "") -> Any:
     """
     Probability of improvement ``P(X > Y)`` with intervals, and the 0.5 line (no difference).
 
@@ -193,7 +180,7 @@ def plot_probability_of_improvement(
 
 def format_timesteps(ax: Any) -> Any:
     """
-    Timestep ticks as ``0, 50k, 100k, 1M, 1.5M`` with at most 5 of them (plain numbers run into each other).
+    Timestep ticks as ``0, 50k, 100k, 1M, 1.5M``, at most 5 of them.
 
     :param ax: Matplotlib axes
     :return: ``ax``
@@ -203,9 +190,7 @@ def format_timesteps(ax: Any) -> Any:
     def label(value: float, _: Any) -> str:
         if abs(value) >= 1e6:
             return f"{value / 1e6:g}M"
-        if abs(value) >= 1e3:
-            return f"{value / 1e3:g}k"
-        return f"{value:g}"
+        return f"{value / 1e3:g}k" if abs(value) >= 1e3 else f"{value:g}"
 
     ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
     ax.xaxis.set_major_formatter(FuncFormatter(label))
@@ -214,8 +199,7 @@ def format_timesteps(ax: Any) -> Any:
 
 def label_colors(labels: Sequence[str], group_of: Mapping[str, str] | None = None) -> dict[str, tuple[Any, str]]:
     """
-    One colour per group (e.g. the algorithm) and, within a group, one line style per label, so that every
-    label can be told apart and a group keeps its colour across figures.
+    One colour per group (e.g. the algorithm) and, within a group, one line style per label.
 
     :param labels: The labels to draw
     :param group_of: Label -> group (default: each label is its own group)
@@ -225,33 +209,22 @@ def label_colors(labels: Sequence[str], group_of: Mapping[str, str] | None = Non
 
     palette = mpl.colormaps["tab10"].colors  # type: ignore[attr-defined]
     styles = ("-", "--", ":", "-.")
-    groups: list[str] = []
-    seen: dict[str, int] = {}
+    seen: dict[str, int] = {}  # group -> labels so far, in order of first appearance
     result: dict[str, tuple[Any, str]] = {}
     for label in labels:
         group = (group_of or {}).get(label, label)
-        if group not in groups:
-            groups.append(group)
-        index = seen.get(group, 0)
-        seen[group] = index + 1
-        result[label] = (palette[groups.index(group) % len(palette)], styles[index % len(styles)])
+        seen[group] = seen.get(group, -1) + 1
+        result[label] = (palette[list(seen).index(group) % len(palette)], styles[seen[group] % len(styles)])
     return result
 
 
-def plot_diagnostic(
-    ax: Any,
-    series: Mapping[str, Sequence[Curve]],
-    styles: Mapping[str, tuple[Any, str]],
-    key: str,
-    symlog: bool = False,
-) -> Any:
+def plot_diagnostic(ax: Any, series: Curves, styles: Styles, key: str, symlog: bool = False) -> Any:
     """
-    A diagnostic over time (entropy, KL, clip fraction, PPODICE's divergences), one thin line per run and the
-    median over runs in bold, one colour per label (see :func:`label_colors`).
+    A diagnostic over time (entropy, KL, divergences...): a thin line per run, the median over runs in bold.
 
     :param ax: Matplotlib axes
     :param series: Label -> ``(timesteps, values)`` per run
-    :param styles: Label -> ``(colour, line style)``
+    :param styles: Label -> ``(colour, line style)`` (see :func:`label_colors`)
     :param key: The diagnostic's name (y label)
     :param symlog: Symmetric log y axis (divergence estimates span many orders of magnitude)
     :return: ``ax``
@@ -260,20 +233,16 @@ def plot_diagnostic(
         color, style = styles.get(label, ("grey", "-"))
         for x, y in runs:
             ax.plot(x, y, color=color, linestyle=style, alpha=0.25, linewidth=0.7)
-        ends = [float(np.max(x)) for x, _ in runs if np.size(x)]
-        if ends:
-            grid = np.linspace(0.0, max(ends), 60)
+        grid = _grid(runs, 60)
+        if grid is not None:
             values = np.array([curve_on_grid(x, y, grid) for x, y in runs])
             values = np.where(np.isfinite(values), values, np.nan)
             defined = np.isfinite(values).any(axis=0)
             median = np.full(grid.shape, np.nan)
             median[defined] = np.nanmedian(values[:, defined], axis=0)
             ax.plot(grid, median, color=color, linestyle=style, linewidth=1.8, label=label)
-    ax.set_xlabel("timesteps")
-    ax.set_ylabel(key, fontsize="small")
     if symlog:
         ax.set_yscale("symlog", linthresh=1e-3)
-    format_timesteps(ax)
-    if series:
-        ax.legend(fontsize="x-small")
+    ax.set_ylabel(key, fontsize="small")
+    _timestep_axis(ax, "x-small" if series else None)
     return ax

@@ -1,15 +1,12 @@
 """
-The sweep report: ``report.md`` and a self-contained ``report.html`` (figures embedded) in the sweep folder,
-with the tables (per-configuration results, best configuration per algorithm/env, reliability ranking,
-significance tests) and the figures, answering which algorithm converges most reliably, fastest, and with the
-best final reward. Rebuildable at any time: everything is recomputed from the run folders.
+The sweep report, ``report.md`` and a self-contained ``report.html``: which algorithm converges most reliably, fastest,
+and with the best final reward. Rebuildable at any time: everything is recomputed from the run folders.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-
 
 from sb3_ppodice.experiments import analysis, kinds
 from sb3_ppodice.experiments.collect import collect, save_tables
@@ -40,8 +37,7 @@ class ReportFiles:
 
 def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportFiles:
     """
-    Collect the sweep folder, save the tables (``tables/``), draw the figures (``figures/``), write
-    ``report.md`` and ``report.html``.
+    Collect the sweep folder, write its ``tables/``, ``figures/``, ``report.md`` and ``report.html``.
 
     :param out_dir: The sweep folder
     :param n_resamples: Bootstrap resamples (default: the spec's ``bootstrap.n_resamples``)
@@ -50,16 +46,12 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
     out_dir = Path(out_dir)
     tables = collect(out_dir)
     table_files = save_tables(tables, out_dir / "tables")
-    settings = tables.settings
-    bootstrap = settings.get("bootstrap", {})
+    settings, runs = tables.settings, tables.runs
+    bootstrap, declared = settings.get("bootstrap", {}), settings.get("comparisons", {})
     n_resamples = int(n_resamples or bootstrap.get("n_resamples", 2000))
     seed = int(bootstrap.get("seed", 0))
-    comparisons_settings = settings.get("comparisons", {})
-    metric = comparisons_settings.get("metric", "final_eval_return")
-    runs = tables.runs
-    baseline = comparisons_settings.get("baseline") or (
-        "ppodice" if (runs["algo"] == "ppodice").any() else str(runs["algo"].iloc[0])
-    )
+    metric = declared.get("metric", "final_eval_return")
+    baseline = declared.get("baseline") or ("ppodice" if (runs["algo"] == "ppodice").any() else str(runs["algo"].iloc[0]))
 
     groups = analysis.group_table(runs, n_resamples, seed)
     best = analysis.best_configs(groups, metric)
@@ -79,7 +71,6 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
     )
     study_figures: list[Path] = []
     plugin = kinds.study(settings.get("kind"))
-    is_study = plugin is not None
     if plugin is not None:  # the study's section first; its many configurations get no generic per-configuration figures
         study_figures, study_files = plugin.add_report_section(doc, tables, out_dir)
         table_files.update(study_files)
@@ -107,15 +98,11 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
         doc.table(aggregate)
     doc.heading("Per-configuration results")
     doc.table(groups, analysis.group_columns(groups))
-    figures = (
-        draw_figures(tables, groups, best, comparisons, doc, out_dir / "figures", seed, n_resamples)
-        if len(best) and not is_study
-        else []
-    )
-    figures += study_figures
+    figures = study_figures
+    if len(best) and plugin is None:
+        figures = draw_figures(tables, groups, best, comparisons, doc, out_dir / "figures", seed, n_resamples)
 
-    markdown_path = out_dir / "report.md"
-    html_path = out_dir / "report.html"
+    markdown_path, html_path = out_dir / "report.md", out_dir / "report.html"
     markdown_path.write_text(doc.markdown(out_dir))
     html_path.write_text(doc.html(f"Sweep report: {name}"))
     return ReportFiles(markdown_path, html_path, figures, table_files, len(runs), status)

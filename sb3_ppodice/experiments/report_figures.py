@@ -1,6 +1,6 @@
 """
-The sweep report's figures: one colour per algorithm and one line style per configuration in every figure, drawn
-by :mod:`sb3_ppodice.experiments.plots` into the report's ``figures/`` folder.
+The sweep report's figures, drawn by :mod:`sb3_ppodice.experiments.plots` into the report's ``figures/`` folder: one
+colour per algorithm and one line style per configuration in every figure.
 """
 
 from __future__ import annotations
@@ -33,16 +33,8 @@ _PPODICE_DIAGNOSTICS = (
 )
 
 
-def _curves(
-    frame: pd.DataFrame, runs: pd.DataFrame, source: str, env_id: str, algo: str, config_hash: str
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    ids = runs[
-        (runs["env_id"] == env_id) & (runs["algo"] == algo) & (runs["config_hash"] == config_hash) & (runs["status"] == "ok")
-    ]["run_id"]
-    part = frame[(frame["source"] == source) & frame["run_id"].isin(set(ids))] if len(frame) else frame
-    return [
-        (group["timestep"].to_numpy(float), group["value"].to_numpy(float)) for _, group in part.groupby("run_id", sort=True)
-    ]
+def _by_run(frame: pd.DataFrame) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(g["timestep"].to_numpy(float), g["value"].to_numpy(float)) for _, g in frame.groupby("run_id", sort=True)]
 
 
 def _heatmap_axes(groups: pd.DataFrame) -> tuple[str, str | None] | None:
@@ -51,12 +43,13 @@ def _heatmap_axes(groups: pd.DataFrame) -> tuple[str, str | None] | None:
     if not numeric:
         return None
     rows = "hp.learning_rate" if "hp.learning_rate" in numeric else numeric[0]
-    cols = (
-        "hp.batch_size"
-        if "hp.batch_size" in numeric and rows != "hp.batch_size"
-        else next((k for k in numeric if k != rows), None)
-    )
-    return rows, cols
+    if "hp.batch_size" in numeric and rows != "hp.batch_size":
+        return rows, "hp.batch_size"
+    return rows, next((k for k in numeric if k != rows), None)
+
+
+def _label(algo: str, config: str) -> str:
+    return f"{algo} ({config})" if config and config != "defaults" else algo
 
 
 class _Figures:
@@ -72,6 +65,8 @@ class _Figures:
         self.tables, self.runs, self.groups, self.best, self.doc, self.folder = tables, tables.runs, groups, best, doc, folder
         self.written: list[Path] = []
         self.envs = sorted(best["env_id"].unique()) if len(best) else []
+        self.best_hash = {(row.env_id, row.algo): row.config_hash for row in best.itertuples()}
+        self.configs = {(row.algo, row.env_id, row.config_hash): row.config for row in groups.itertuples()}
         folder.mkdir(parents=True, exist_ok=True)
 
     def save(self, fig: Any, name: str, caption: str) -> None:
@@ -82,8 +77,29 @@ class _Figures:
         self.written.append(path)
         self.doc.figure(path, caption)
 
-    def best_hash(self, env_id: str, algo: str) -> str:
-        return str(self.best[(self.best.env_id == env_id) & (self.best.algo == algo)]["config_hash"].iloc[0])
+    def final_evals(self, env_id: str, algo: str, config_hash: str) -> np.ndarray:
+        return analysis.run_values(self.runs, algo, env_id, config_hash, "final_eval_return")
+
+    def styles(self, env_id: str) -> dict[str, tuple[Any, str]]:
+        """One colour per algorithm, one line style per configuration of it (the same in every figure)."""
+        chosen = self.groups[self.groups["env_id"] == env_id].sort_values(["algo", "config_hash"])
+        labels = [_label(row.algo, row.config) for row in chosen.itertuples()]
+        return plots.label_colors(labels, dict(zip(labels, chosen["algo"])))
+
+    def curves(self, source: str, env_id: str, algo: str, config_hash: str) -> list[tuple[np.ndarray, np.ndarray]]:
+        runs, frame = self.runs, self.tables.curves
+        chosen = runs[(runs["env_id"] == env_id) & (runs["algo"] == algo) & (runs["config_hash"] == config_hash)]
+        ids = set(chosen.loc[chosen["status"] == "ok", "run_id"])
+        return _by_run(frame[(frame["source"] == source) & frame["run_id"].isin(ids)] if len(frame) else frame)
+
+    def series(self, part: pd.DataFrame, env_id: str, key: str) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+        series = {}
+        for (algo, config_hash), group in part[part["key"] == key].groupby(["algo", "config_hash"], sort=True):
+            known = (algo, env_id, config_hash) in self.configs
+            series[_label(algo, self.configs[algo, env_id, config_hash]) if known else f"{algo} {config_hash}"] = _by_run(
+                group
+            )
+        return series
 
     def learning_curves(self) -> None:
         self.doc.heading("Learning curves")
@@ -92,12 +108,9 @@ class _Figures:
             fig, axes = self.plt.subplots(1, 2, figsize=(11, 3.8))
             for ax, source, title in zip(axes, ("train", "eval"), ("training episodes (Monitor)", "deterministic evaluation")):
                 curves = {
-                    self._label(row.algo, row.config): _curves(
-                        self.tables.curves, self.runs, source, env_id, row.algo, row.config_hash
-                    )
-                    for row in chosen.itertuples()
+                    _label(r.algo, r.config): self.curves(source, env_id, r.algo, r.config_hash) for r in chosen.itertuples()
                 }
-                plots.plot_learning_curves(ax, curves, title=f"{env_id}: {title}", styles=self._styles(env_id))
+                plots.plot_learning_curves(ax, curves, title=f"{env_id}: {title}", styles=self.styles(env_id))
             caption = f"{env_id}: best configuration per algorithm, mean +- standard error across seeds"
             self.save(fig, f"curves_{slug(env_id)}", caption)
 
@@ -112,11 +125,9 @@ class _Figures:
             row_values = sorted(part[row_key].dropna().unique())
             col_values = sorted(part[col_key].dropna().unique()) if col_key else ["-"]
             cells = np.full((len(row_values), len(col_values)), np.nan)
-            for _, group in part.iterrows():
-                if group[row_key] in row_values and (col_key is None or group[col_key] in col_values):
-                    cells[row_values.index(group[row_key]), col_values.index(group[col_key]) if col_key else 0] = group[
-                        "eval_mean"
-                    ]
+            for row, col, value in zip(part[row_key], part[col_key] if col_key else ["-"] * len(part), part["eval_mean"]):
+                if row in row_values and col in col_values:
+                    cells[row_values.index(row), col_values.index(col)] = value
             fig, ax = self.plt.subplots(figsize=(1.6 + 1.3 * len(col_values), 1.2 + 0.7 * len(row_values)))
             col_name = col_key[3:] if col_key else ""
             plots.plot_heatmap(ax, cells, row_values, col_values, row_key[3:], col_name, title=f"{algo} on {env_id}")
@@ -130,16 +141,12 @@ class _Figures:
         for env_id in self.envs:
             part = self.groups[self.groups["env_id"] == env_id]
             values = {
-                f"{row.algo}\n{row.config}": analysis.run_values(
-                    self.runs, row.algo, env_id, row.config_hash, "final_eval_return"
-                )
-                for row in part.itertuples()
+                f"{row.algo}\n{row.config}": self.final_evals(env_id, row.algo, row.config_hash) for row in part.itertuples()
             }
             fig, ax = self.plt.subplots(figsize=(max(5.0, 1.1 * len(values)), 4))
             plots.plot_boxplot(ax, values, title=f"{env_id}: final deterministic evaluation return")
-            self.save(
-                fig, f"boxplot_{slug(env_id)}", f"{env_id}: final evaluation return per configuration (one dot per seed)"
-            )
+            caption = f"{env_id}: final evaluation return per configuration (one dot per seed)"
+            self.save(fig, f"boxplot_{slug(env_id)}", caption)
 
     def intervals(self, comparisons: pd.DataFrame, seed: int, n_resamples: int) -> None:
         self.doc.heading("Interval estimates")
@@ -148,10 +155,7 @@ class _Figures:
             estimates = {row.algo: (row.eval_iqm, (row.eval_iqm_low, row.eval_iqm_high)) for row in chosen.itertuples()}
             improvement = {}
             for row in comparisons[comparisons["env_id"] == env_id].itertuples() if len(comparisons) else []:
-                a = analysis.run_values(self.runs, row.algo, env_id, self.best_hash(env_id, row.algo), "final_eval_return")
-                b = analysis.run_values(
-                    self.runs, row.baseline, env_id, self.best_hash(env_id, row.baseline), "final_eval_return"
-                )
+                a, b = (self.final_evals(env_id, algo, self.best_hash[env_id, algo]) for algo in (row.algo, row.baseline))
                 rng = analysis.group_rng(seed, "poi", env_id, row.algo)
                 improvement[f"{row.algo} > {row.baseline}"] = stats.probability_of_improvement_ci(a, b, n_resamples, rng=rng)
             fig, axes = self.plt.subplots(1, 2, figsize=(11, 1.5 + 0.5 * max(len(estimates), len(improvement), 1)))
@@ -159,25 +163,6 @@ class _Figures:
             plots.plot_probability_of_improvement(axes[1], improvement, title=f"{env_id}: probability of improvement")
             caption = f"{env_id}: IQM with 95 % CI (best configurations) and probability of improvement"
             self.save(fig, f"intervals_{slug(env_id)}", caption)
-
-    def _styles(self, env_id: str) -> dict[str, tuple[Any, str]]:
-        """One colour per algorithm, one line style per configuration of it (the same in every figure)."""
-        chosen = self.groups[self.groups["env_id"] == env_id].sort_values(["algo", "config_hash"])
-        labels = [self._label(row.algo, row.config) for row in chosen.itertuples()]
-        return plots.label_colors(labels, {self._label(r.algo, r.config): r.algo for r in chosen.itertuples()})
-
-    @staticmethod
-    def _label(algo: str, config: str) -> str:
-        return f"{algo} ({config})" if config and config != "defaults" else algo
-
-    def _series(self, part: pd.DataFrame, env_id: str, key: str) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
-        series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-        for (algo, config_hash), group in part[part["key"] == key].groupby(["algo", "config_hash"], sort=True):
-            info = self.groups[(self.groups.algo == algo) & (self.groups.env_id == env_id)]
-            info = info[info.config_hash == config_hash]
-            label = self._label(algo, info["config"].iloc[0]) if len(info) else f"{algo} {config_hash}"
-            series[label] = [(g["timestep"].to_numpy(float), g["value"].to_numpy(float)) for _, g in group.groupby("run_id")]
-        return series
 
     def diagnostics(self) -> None:
         diagnostics = self.tables.diagnostics
@@ -193,7 +178,7 @@ class _Figures:
                 if present & set(options)
             ]
             dice = [entry for entry in _PPODICE_DIAGNOSTICS if entry[0] in present]
-            styles = self._styles(env_id)
+            styles = self.styles(env_id)
             for panel, name, caption in (
                 (keys, "diagnostics", "policy diagnostics per update (thin: runs, bold: median)"),
                 (dice, "ppodice", "PPODICE's discriminator per update (thin: runs, bold: median)"),
@@ -202,7 +187,7 @@ class _Figures:
                     continue
                 fig, axes = self.plt.subplots(1, len(panel), figsize=(3.3 * len(panel), 3.0), squeeze=False)
                 for ax, (key, label, symlog) in zip(axes[0], panel):
-                    plots.plot_diagnostic(ax, self._series(part, env_id, key), styles, label, symlog=symlog)
+                    plots.plot_diagnostic(ax, self.series(part, env_id, key), styles, label, symlog=symlog)
                     ax.set_title(key, fontsize="x-small")
                 self.save(fig, f"{name}_{slug(env_id)}", f"{env_id}: {caption}")
 

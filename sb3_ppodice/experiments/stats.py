@@ -35,6 +35,9 @@ __all__ = [
 ]
 
 Interval = tuple[float, tuple[float, float]]
+Statistic = Callable[[NDArray[np.float64]], float]
+#: A seeded generator; None means ``np.random.default_rng(0)``
+Rng = np.random.Generator | None
 _NO_INTERVAL: Interval = (float("nan"), (float("nan"), float("nan")))
 #: Up to this many samples in all, Mann-Whitney p-values are exact (complete enumeration of the permutations).
 EXACT_MAX_N = 20
@@ -77,7 +80,7 @@ def cv(x: ArrayLike, small: float = 1e-3, scale: float | None = None) -> tuple[f
 def seed_summary(x: ArrayLike) -> dict[str, float]:
     """
     :param x: Values across seeds
-    :return: n, mean, std (ddof=1), sem, cv, cv_flag (1.0 if flagged), median, min, max
+    :return: n, mean, std (ddof=1), sem, cv, cv_flag (1.0 if flagged)
     """
     a = _array(x)
     n = a.size
@@ -90,9 +93,6 @@ def seed_summary(x: ArrayLike) -> dict[str, float]:
         "sem": std / math.sqrt(n) if n > 1 else float("nan"),
         "cv": value,
         "cv_flag": float(flagged),
-        "median": float(np.median(a)) if n else float("nan"),
-        "min": float(np.min(a)) if n else float("nan"),
-        "max": float(np.max(a)) if n else float("nan"),
     }
 
 
@@ -108,11 +108,7 @@ def iqm(x: ArrayLike) -> float:
 
 
 def bootstrap_ci(
-    x: ArrayLike,
-    statistic: Callable[[NDArray[np.float64]], float] = np.mean,
-    n_resamples: int = 2000,
-    confidence: float = 0.95,
-    rng: np.random.Generator | None = None,
+    x: ArrayLike, statistic: Statistic = np.mean, n_resamples: int = 2000, confidence: float = 0.95, rng: Rng = None
 ) -> Interval:
     """
     Percentile bootstrap interval of ``statistic``.
@@ -121,18 +117,14 @@ def bootstrap_ci(
     :param statistic: Function of a 1-d array
     :param n_resamples: Bootstrap resamples
     :param confidence: Interval coverage
-    :param rng: Seeded generator (default: ``np.random.default_rng(0)``)
+    :param rng: Seeded generator
     :return: ``(statistic(x), (low, high))``
     """
     return stratified_bootstrap_ci([x], statistic, n_resamples, confidence, rng)
 
 
 def stratified_bootstrap_ci(
-    strata: Sequence[ArrayLike],
-    statistic: Callable[[NDArray[np.float64]], float] = iqm,
-    n_resamples: int = 2000,
-    confidence: float = 0.95,
-    rng: np.random.Generator | None = None,
+    strata: Sequence[ArrayLike], statistic: Statistic = iqm, n_resamples: int = 2000, confidence: float = 0.95, rng: Rng = None
 ) -> Interval:
     """
     Stratified percentile bootstrap (rliable's): resample within each stratum, concatenate, apply ``statistic``.
@@ -141,7 +133,7 @@ def stratified_bootstrap_ci(
     :param statistic: Function of a 1-d array (default: IQM); the mean and the IQM are vectorised
     :param n_resamples: Bootstrap resamples
     :param confidence: Interval coverage
-    :param rng: Seeded generator (default: ``np.random.default_rng(0)``)
+    :param rng: Seeded generator
     :return: ``(statistic(all values), (low, high))``; NaNs if a stratum is empty
     """
     rng = np.random.default_rng(0) if rng is None else rng
@@ -158,9 +150,7 @@ def stratified_bootstrap_ci(
     return float(statistic(np.concatenate(arrays))), _percentile_interval(samples, confidence)
 
 
-def difference_ci(
-    a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidence: float = 0.95, rng: np.random.Generator | None = None
-) -> Interval:
+def difference_ci(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidence: float = 0.95, rng: Rng = None) -> Interval:
     """
     ``mean(a) - mean(b)`` with a percentile bootstrap interval (groups resampled independently).
 
@@ -301,7 +291,7 @@ class Comparison(NamedTuple):
     n_b: int
 
 
-def compare(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, rng: np.random.Generator | None = None) -> Comparison:
+def compare(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, rng: Rng = None) -> Comparison:
     """
     Everything reported for one comparison of ``a`` (e.g. an algorithm's best configuration) against ``b``.
 
@@ -317,7 +307,7 @@ def compare(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, rng: np.random.
 
 
 def probability_of_improvement_ci(
-    a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidence: float = 0.95, rng: np.random.Generator | None = None
+    a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidence: float = 0.95, rng: Rng = None
 ) -> Interval:
     """
     :func:`probability_of_improvement` with a percentile bootstrap interval (groups resampled independently).
