@@ -25,11 +25,9 @@ __all__ = [
     "time_to_threshold",
 ]
 
-#: Per-env (random, reference) returns for normalised scores ``(x - random) / (reference - random)``.
-#: random: mean return of uniformly random actions (gymnasium 1.4, episodes seeded 0..99 (30 for HalfCheetah,
-#: Walker2d, Ant), measured for this table);
-#: reference: the stated source. None of the MuJoCo references is a v5 number (see ECOSYSTEM.md): they only
-#: set a scale.
+#: Per-env (random, reference) returns for normalised scores ``(x - random) / (reference - random)``. random: mean return
+#: of uniformly random actions (gymnasium 1.4, episodes seeded 0..99 (30 for HalfCheetah, Walker2d, Ant), measured for
+#: this table); reference: the stated source. No MuJoCo reference is a v5 number (see ECOSYSTEM.md): they only set a scale.
 REFERENCE_SCORES: dict[str, tuple[float, float]] = {
     "CartPole-v1": (23.7, 500.0),  # reference: maximum return (episode cap)
     "Acrobot-v1": (-497.1, -100.0),  # reference: gymnasium's reward_threshold
@@ -155,8 +153,6 @@ def time_to_threshold(
     """
     x, y = _as_curve(timesteps, values)
     end = float(horizon if horizon is not None else (x[-1] if x.size else np.nan))
-    if y.size == 0:
-        return Censored(end, False)
     hits = np.flatnonzero(moving_average(y, window) >= threshold)
     return Censored(float(x[hits[0]]), True) if hits.size else Censored(end, False)
 
@@ -171,9 +167,7 @@ def smoothness(timesteps: ArrayLike, values: ArrayLike) -> tuple[float, float]:
     :return: ``(std, detrended std)``; NaN with fewer than 3 points in the second half
     """
     x, y = _as_curve(timesteps, values)
-    if x.size == 0:
-        return float("nan"), float("nan")
-    mask = x >= x[-1] / 2.0
+    mask = x >= (x[-1] / 2.0 if x.size else 0.0)
     xs, ys = x[mask], y[mask]
     if ys.size < 3:
         return float("nan"), float("nan")

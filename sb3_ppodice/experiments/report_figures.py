@@ -37,17 +37,6 @@ def _by_run(frame: pd.DataFrame) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(g["timestep"].to_numpy(float), g["value"].to_numpy(float)) for _, g in frame.groupby("run_id", sort=True)]
 
 
-def _heatmap_axes(groups: pd.DataFrame) -> tuple[str, str | None] | None:
-    keys = [column for column in groups.columns if column.startswith("hp.") and groups[column].notna().any()]
-    numeric = [key for key in keys if pd.to_numeric(groups[key], errors="coerce").notna().any()]
-    if not numeric:
-        return None
-    rows = "hp.learning_rate" if "hp.learning_rate" in numeric else numeric[0]
-    if "hp.batch_size" in numeric and rows != "hp.batch_size":
-        return rows, "hp.batch_size"
-    return rows, next((k for k in numeric if k != rows), None)
-
-
 def _label(algo: str, config: str) -> str:
     return f"{algo} ({config})" if config and config != "defaults" else algo
 
@@ -118,10 +107,13 @@ class _Figures:
         self.doc.heading("Hyperparameter heatmaps (mean final evaluation return)")
         n_before = len(self.written)
         for (algo, env_id), part in self.groups.groupby(["algo", "env_id"], sort=True):
-            axes_keys = _heatmap_axes(part)
-            if axes_keys is None or len(part) < 2:
+            keys = [column for column in part.columns if column.startswith("hp.") and part[column].notna().any()]
+            numeric = [key for key in keys if pd.to_numeric(part[key], errors="coerce").notna().any()]
+            if not numeric or len(part) < 2:
                 continue
-            row_key, col_key = axes_keys
+            row_key = "hp.learning_rate" if "hp.learning_rate" in numeric else numeric[0]
+            others = [key for key in numeric if key != row_key]
+            col_key = "hp.batch_size" if "hp.batch_size" in others else next(iter(others), None)
             row_values = sorted(part[row_key].dropna().unique())
             col_values = sorted(part[col_key].dropna().unique()) if col_key else ["-"]
             cells = np.full((len(row_values), len(col_values)), np.nan)
