@@ -164,15 +164,13 @@ class _Figures:
         for env_id in self.envs:
             part = diagnostics[diagnostics["env_id"] == env_id]
             present = set(part["key"])
-            keys = [
-                (next(k for k in options if k in present), name, False)
-                for options, name in _DIAGNOSTICS
-                if present & set(options)
+            policy = [
+                (next(k for k in keys if k in present), name, False) for keys, name in _DIAGNOSTICS if present & set(keys)
             ]
             dice = [entry for entry in _PPODICE_DIAGNOSTICS if entry[0] in present]
             styles = self.styles(env_id)
             for panel, name, caption in (
-                (keys, "diagnostics", "policy diagnostics per update (thin: runs, bold: median)"),
+                (policy, "diagnostics", "policy diagnostics per update (thin: runs, bold: median)"),
                 (dice, "ppodice", "PPODICE's discriminator per update (thin: runs, bold: median)"),
             ):
                 if not panel:
