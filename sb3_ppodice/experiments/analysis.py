@@ -139,8 +139,7 @@ def comparison_table(
     seed: int = 0,
 ) -> pd.DataFrame:
     """
-    The pre-declared family: per env, each algorithm's best configuration against the baseline's (effect sizes, then
-    Mann-Whitney U and Welch t, each Holm-adjusted within the family).
+    The pre-declared family: per env, each algorithm's best configuration against the baseline's (Holm within it).
 
     :param runs: The runs table
     :param best: From :func:`best_configs`
@@ -198,14 +197,13 @@ def reliability_ranking(groups: pd.DataFrame, best: pd.DataFrame) -> pd.DataFram
 
 def normalized_aggregate(runs: pd.DataFrame, best: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
     """
-    Per algorithm: IQM of the normalised final evaluation returns at the best configurations, stratified bootstrap
-    CI over the envs that have a reference score.
+    Per algorithm: IQM of normalised final evaluation returns at the best configurations, stratified bootstrap over envs.
 
     :param runs: The runs table
     :param best: From :func:`best_configs`
     :param n_resamples: Bootstrap resamples
     :param seed: Bootstrap seed
-    :return: One row per algorithm
+    :return: One row per algorithm (envs without a reference score left out)
     """
     rows = []
     for algo, chosen in best.groupby("algo", sort=True):

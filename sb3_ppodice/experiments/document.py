@@ -140,11 +140,11 @@ class Document:
                 body.append(f"<h{payload[0]}>{inline_html(payload[1])}</h{payload[0]}>")
             elif kind == "text":
                 body.append(f"<p>{inline_html(payload)}</p>")
-            elif kind == "table" and len(payload[0]):
-                shown = payload[0][_shown(*payload)].rename(columns=header)
-                body.append(shown.to_html(index=False, na_rep="n/a", float_format=_cell, border=0))
             elif kind == "table":
-                body.append("<p><i>(none)</i></p>")
+                frame, columns = payload
+                shown = frame[_shown(frame, columns)].rename(columns=header)
+                empty = "<p><i>(none)</i></p>"
+                body.append(shown.to_html(index=False, na_rep="n/a", float_format=_cell, border=0) if len(frame) else empty)
             else:
                 path, caption = payload
                 data = base64.b64encode(path.read_bytes()).decode()

@@ -159,8 +159,7 @@ def time_to_threshold(
 
 def smoothness(timesteps: ArrayLike, values: ArrayLike) -> tuple[float, float]:
     """
-    Smoothness over the second half (timestep >= half the last): std of the returns and of their residuals after
-    a least-squares line. Lower is smoother.
+    Std of the returns in the second half (timestep >= half the last), raw and around a least-squares line.
 
     :param timesteps: Timestep of each point
     :param values: Return of each point

@@ -193,8 +193,7 @@ def draw_figures(
     n_resamples: int,
 ) -> list[Path]:
     """
-    Draw the report's figures into ``folder`` and add them to ``doc``: learning curves, heatmaps, box plots,
-    interval estimates, diagnostics (the policy's and PPODICE's own).
+    Draw the report's figures (curves, heatmaps, box plots, intervals, diagnostics) into ``folder`` and ``doc``.
 
     :return: The PNG files
     """

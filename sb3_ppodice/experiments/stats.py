@@ -165,8 +165,7 @@ def difference_ci(a: ArrayLike, b: ArrayLike, n_resamples: int = 2000, confidenc
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
         return _NO_INTERVAL
-    samples = _resample(x, n_resamples, rng).mean(axis=1)
-    samples -= _resample(y, n_resamples, rng).mean(axis=1)
+    samples = _resample(x, n_resamples, rng).mean(axis=1) - _resample(y, n_resamples, rng).mean(axis=1)
     return float(x.mean() - y.mean()), _percentile_interval(samples, confidence)
 
 
@@ -223,8 +222,7 @@ def probability_of_improvement(a: ArrayLike, b: ArrayLike) -> float:
 
 def mann_whitney(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     """
-    Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``), exact up to ``EXACT_MAX_N`` samples, ties
-    included (scipy's ``"auto"`` uses the normal approximation with ties).
+    Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``), exact, ties included, up to ``EXACT_MAX_N`` samples.
 
     :param a: First group
     :param b: Second group
