@@ -159,7 +159,8 @@ def time_to_threshold(
 
 def smoothness(timesteps: ArrayLike, values: ArrayLike) -> tuple[float, float]:
     """
-    Std of the returns in the second half (timestep >= half the last), raw and around a least-squares line.
+    Std (ddof=1) of the returns in the second half (timestep >= half the last), raw and around a least-squares
+    line (ddof=2); lower is smoother.
 
     :param timesteps: Timestep of each point
     :param values: Return of each point

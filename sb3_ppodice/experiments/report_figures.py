@@ -84,10 +84,9 @@ class _Figures:
     def series(self, part: pd.DataFrame, env_id: str, key: str) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
         series = {}
         for (algo, config_hash), group in part[part["key"] == key].groupby(["algo", "config_hash"], sort=True):
-            known = (algo, env_id, config_hash) in self.configs
-            series[_label(algo, self.configs[algo, env_id, config_hash]) if known else f"{algo} {config_hash}"] = _by_run(
-                group
-            )
+            config = self.configs.get((algo, env_id, config_hash))
+            label = _label(algo, config) if config is not None else f"{algo} {config_hash}"
+            series[label] = _by_run(group)
         return series
 
     def learning_curves(self) -> None:

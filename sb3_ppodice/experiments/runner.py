@@ -2,6 +2,10 @@
 The local runner: each run in its own subprocess and process group, at most ``workers`` at a time, resumable.
 On Linux runs are forked from a pre-warmed fork server, elsewhere each is a fresh interpreter. Each run holds its
 folder's ``.lock`` for its whole life and dies with the runner; an unfinished folder is reset and rerun.
+
+- ``result.json`` is written last and atomically: a folder without it is unfinished, emptied and rerun.
+- Runs die with the runner: ``PR_SET_PDEATHSIG`` plus a watchdog thread; on SIGINT / SIGTERM the runner kills
+  its runs' process groups. One runner per sweep folder (``.sweep.lock``).
 """
 
 from __future__ import annotations
@@ -274,7 +278,7 @@ def run_sweep(
     launcher = launcher or default_launcher()
     if workers < 1:
         raise ValueError(f"workers={workers}: need at least 1")
-    with _interrupts_raise(), open_sweep(runs, out_dir, retry_failed, plan, seed_first) as (outcome, pending):
+    with open_sweep(runs, out_dir, retry_failed, plan, seed_first) as (outcome, pending), _interrupts_raise():
         running: dict[str, _Child] = {}
         display = Progress(pending, enabled=progress)
         try:

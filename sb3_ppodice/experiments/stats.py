@@ -1,5 +1,6 @@
 """
-Across-seed statistics: pure functions over arrays, randomness from an explicit seeded :class:`numpy.random.Generator`.
+Across-seed statistics: pure functions over arrays, randomness from an explicit seeded :class:`numpy.random.Generator`
+(``rng=None``: ``np.random.default_rng(0)``).
 Interval estimates return ``(point, (low, high))``; the order of reporting is in docs/experiments.md.
 """
 
@@ -80,7 +81,7 @@ def cv(x: ArrayLike, small: float = 1e-3, scale: float | None = None) -> tuple[f
 def seed_summary(x: ArrayLike) -> dict[str, float]:
     """
     :param x: Values across seeds
-    :return: n, mean, std (ddof=1), sem, cv, cv_flag (1.0 if flagged)
+    :return: n, mean, std (ddof=1), sem, cv, cv_flag (1.0 if flagged), median, min, max
     """
     a = _array(x)
     n = a.size
@@ -93,6 +94,9 @@ def seed_summary(x: ArrayLike) -> dict[str, float]:
         "sem": std / math.sqrt(n) if n > 1 else float("nan"),
         "cv": value,
         "cv_flag": float(flagged),
+        "median": float(np.median(a)) if n else float("nan"),
+        "min": float(np.min(a)) if n else float("nan"),
+        "max": float(np.max(a)) if n else float("nan"),
     }
 
 
@@ -222,7 +226,9 @@ def probability_of_improvement(a: ArrayLike, b: ArrayLike) -> float:
 
 def mann_whitney(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     """
-    Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``), exact, ties included, up to ``EXACT_MAX_N`` samples.
+    Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``), exact with ties up to ``EXACT_MAX_N`` samples in
+    all (scipy's ``"auto"`` uses the normal approximation under ties, which can go below the smallest possible p),
+    ``"auto"`` above.
 
     :param a: First group
     :param b: Second group
@@ -231,7 +237,9 @@ def mann_whitney(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
     x, y = _array(a), _array(b)
     if x.size == 0 or y.size == 0:
         return float("nan"), float("nan")
-    if min(x.size, y.size) == 1:  # exact: every pooled sample equally likely to be the single one (scipy needs two)
+    # exact: every pooled sample equally likely to be the single one (scipy needs two); the single sample's U is
+    # its average rank among the pooled samples minus 1
+    if min(x.size, y.size) == 1:
         observed, center = _u(x, y), x.size * y.size / 2.0
         spread = np.abs(sp_stats.rankdata(np.concatenate([x, y])) - 1.0 - center)
         return observed, float(np.mean(spread >= abs(observed - center) - 1e-12))

@@ -54,10 +54,13 @@ def _progress_callback(folder: Path, total: int) -> Any:
             now = time.monotonic()
             if now - self._last >= 1.0:
                 self._last = now
-                self._on_training_end()
+                self._write()
             return True
 
         def _on_training_end(self) -> None:
+            self._write()
+
+        def _write(self) -> None:
             atomic_write_json(
                 folder / PROGRESS_NAME, {"timesteps": int(self.num_timesteps), "total": total, "time": time.time()}
             )

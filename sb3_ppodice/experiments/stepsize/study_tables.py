@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -201,7 +202,7 @@ def save_study_tables(study: StudyTables, folder: str | Path) -> dict[str, Path]
     folder.mkdir(parents=True, exist_ok=True)
     parquet = importlib.util.find_spec("pyarrow") is not None
     written = {}
-    for name, frame in vars(study).items():  # runs, entropy, summary, cliffs
+    for name, frame in ((item.name, getattr(study, item.name)) for item in dataclasses.fields(study)):
         path = folder / f"study_{name}.{'parquet' if parquet else 'csv'}"
         (frame.to_parquet if parquet else frame.to_csv)(path, index=False)
         written[f"study_{name}"] = path
