@@ -109,6 +109,10 @@ def test_run_resume_rerun_on_change_and_report(tmp_path, capsys):
     (out / "report.md").unlink()
     assert main(["sweep", "report", str(out)]) == 0
     assert "The optimum per panel" in (out / "report.md").read_text()
+    # a grid still running (linear-adam and mlp-sgd, not linear-sgd or mlp-adam): the empty cells are left blank
+    (out / "panels" / "reinforce-softmax-mlp-adam").rename(out / "panels" / "reinforce-softmax-mlp-sgd")
+    assert main(["sweep", "report", str(out)]) == 0
+    assert (out / "figures" / "iterations.png").is_file() and "mlp-sgd" in (out / "report.md").read_text()
 
 
 def test_log_uniform_draws_keep_their_prefix_and_range():

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_ppodice.experiments.document import Document
+from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.store import load_panels
 from sb3_ppodice.experiments.layout import read_json
@@ -99,12 +100,18 @@ def optimum_table(agents: pd.DataFrame) -> pd.DataFrame:
 
 def _grid(panels: list[str]) -> tuple[plt.Figure, dict[str, plt.Axes]]:
     rows = sorted({p.rsplit("-", 1)[0] for p in panels})
-    cols = sorted({p.rsplit("-", 1)[1] for p in panels})
+    order = list(OPTIMIZERS)  # sgd, rmsprop, adam
+    cols = sorted(
+        {p.rsplit("-", 1)[1] for p in panels}, key=lambda name: (order.index(name) if name in order else len(order), name)
+    )
     fig, axes = plt.subplots(len(rows), len(cols), figsize=(3.4 * len(cols), 2.5 * len(rows)), squeeze=False, sharex=True)
     mapping = {}
     for i, row in enumerate(rows):
         for j, col in enumerate(cols):
             ax = axes[i][j]
+            if f"{row}-{col}" not in panels:  # a grid still running: no empty (and unscalable) log axes
+                ax.set_axis_off()
+                continue
             ax.set_title(f"{row.split('-', 1)[1]} / {col}", fontsize=8)
             ax.tick_params(labelsize=7)
             mapping[f"{row}-{col}"] = ax
