@@ -90,7 +90,10 @@ def _sweep_run(args: argparse.Namespace) -> int:
     if args.dry_run:
         counts = runner.sweep_status(runs, out_dir) if out_dir.is_dir() else {"ok": 0, "failed": 0}
         failed = 0 if args.retry_failed else counts["failed"]
-        print(plan_summary(spec, runs, workers, finished=counts["ok"], failed=failed))
+        allowed = ("unfinished", "missing", "failed") if args.retry_failed else ("unfinished", "missing")
+        left = [run for run in runs if out_dir.is_dir() and layout.classify(out_dir / run.run_id) in allowed]
+        measured = runner.measured_wall_times(runs, out_dir) if left else {}
+        print(plan_summary(spec, runs, workers, finished=counts["ok"], failed=failed, left=left, measured=measured))
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
     command = layout.command_line()

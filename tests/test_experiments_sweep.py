@@ -66,6 +66,16 @@ def test_tiny_sweep_end_to_end(tmp_path, capsys):
     assert before == {run.run_id: (out / run.run_id / "result.json").read_text() for run in runs}
     assert len(collect(out).runs) == 6
 
+    # a resumed sweep's dry run estimates the time left from the finished runs of the same configuration
+    gone, kept = [run for run in runs if run.algo == "ppodice"]
+    (out / gone.run_id / "result.json").unlink()
+    wall = json.loads((out / kept.run_id / "result.json").read_text())["wall_time_s"]
+    assert wall < 90  # printed in seconds
+    assert cli.main(["sweep", "run", str(spec_path), "--out", str(out), "--workers", "2", "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "5 finished (skipped), 0 failed; 1 to run" in text
+    assert f"left: 1 runs, about {wall:.0f} s with 2 worker(s) (1 of them from the wall times" in text
+
 
 def test_zoo_env_wrapper_and_callback_keys_are_honoured(tmp_path):
     """The zoo's env_wrapper and callback keys mean in a sweep what they mean through the zoo (common/config.py)."""

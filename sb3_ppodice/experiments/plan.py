@@ -316,7 +316,15 @@ def expand(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | None =
     return runs
 
 
-def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finished: int = 0, failed: int = 0) -> str:
+def plan_summary(
+    sweep: SweepSpec,
+    runs: Sequence[RunSpec],
+    workers: int,
+    finished: int = 0,
+    failed: int = 0,
+    left: Sequence[RunSpec] = (),
+    measured: Mapping[str, float] | None = None,
+) -> str:
     """
     The dry-run plan: runs per algorithm and env, timesteps, estimated cost, and the smallest p-value reachable.
 
@@ -325,6 +333,8 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     :param workers: Concurrent runs
     :param finished: Runs already finished in the output folder (skipped)
     :param failed: Runs already failed (kept unless retried)
+    :param left: The runs still to run (for the time left of a resumed sweep)
+    :param measured: Config hash -> wall time (s) of its finished runs, preferred to the rates for ``left``
     :return: Text
     """
     lines = [f"Sweep {sweep.name!r}: {len(runs)} runs"]
@@ -362,6 +372,17 @@ def plan_summary(sweep: SweepSpec, runs: Sequence[RunSpec], workers: int, finish
     )
     if finished or failed:
         lines.append(f"  already in the output folder: {finished} finished (skipped), {failed} failed; {to_run} to run")
+    if (finished or failed) and left:
+        rates = {run.run_id: cost for run, cost in zip(runs, costs)}
+        measured = measured or {}
+        left_seconds = [measured.get(run.config_hash, rates.get(run.run_id, 0.0)) for run in left]
+        n_measured = sum(run.config_hash in measured for run in left)
+        wall_left = max(max(left_seconds), sum(left_seconds) / max(1, workers))
+        lines.append(
+            f"  left: {len(left)} runs, about {_duration(wall_left)} with {workers} "
+            f"worker(s) ({n_measured} of them from the wall times of this folder's finished runs of the same "
+            "configuration, the rest from the rates above)"
+        )
     n_seeds = len(sweep.seeds)
     p_min = smallest_p_value(n_seeds, n_seeds)
     n_family = len(sweep.envs) * max(0, len(sweep.algorithms) - 1)

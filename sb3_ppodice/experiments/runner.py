@@ -15,6 +15,7 @@ import functools
 import os
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import threading
@@ -321,3 +322,17 @@ def sweep_status(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, int]:
     for run in runs:
         counts[classify(out_dir / run.run_id)] += 1
     return counts
+
+
+def measured_wall_times(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, float]:
+    """
+    :param runs: The sweep's runs
+    :param out_dir: The sweep folder
+    :return: Config hash -> median wall time (s) of its finished runs there
+    """
+    times: dict[str, list[float]] = {}
+    for run in runs:
+        result = read_json(out_dir / run.run_id / RESULT_NAME)
+        if result is not None and result.get("status") == "ok" and result.get("wall_time_s"):
+            times.setdefault(run.config_hash, []).append(float(result["wall_time_s"]))
+    return {key: statistics.median(values) for key, values in times.items()}
