@@ -1,0 +1,40 @@
+"""
+Where the batched step-size engine spends its time: cProfile of one short panel (adam, small step sizes, so episodes
+run to the 200-step limit). Quoted in docs/stepsize_study.md.
+
+    python benchmarks/profile_batched.py softmax mlp
+"""
+
+import argparse
+import cProfile
+import pstats
+
+import numpy as np
+import torch as th
+
+from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
+from sb3_ppodice.experiments.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policy", choices=POLICIES)
+    parser.add_argument("approximator", choices=APPROXIMATORS)
+    parser.add_argument("--agents", type=int, default=200)
+    parser.add_argument("--iterations", type=int, default=8)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    steps = tuple(float(x) for x in np.geomspace(1e-6, 1e-3, args.agents))
+    config = PanelConfig(
+        Policy(args.policy, args.approximator), "adam", steps, agent_seeds(0, args.agents), max_iterations=args.iterations
+    )
+    profile = cProfile.Profile()
+    profile.enable()
+    result = train_panel(config)
+    profile.disable()
+    print(f"{result.agent_steps:,} agent-steps")
+    pstats.Stats(profile).sort_stats("tottime").print_stats(18)
+
+
+if __name__ == "__main__":
+    main()
