@@ -88,12 +88,13 @@ def _sweep_run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else Path("runs") / spec.name
     workers = args.workers or os.cpu_count() or 1
     if args.dry_run:
-        counts = runner.sweep_status(runs, out_dir) if out_dir.is_dir() else {"ok": 0, "failed": 0}
-        failed = 0 if args.retry_failed else counts["failed"]
-        allowed = ("unfinished", "missing", "failed") if args.retry_failed else ("unfinished", "missing")
-        left = [run for run in runs if out_dir.is_dir() and layout.classify(out_dir / run.run_id) in allowed]
-        measured = runner.measured_wall_times(runs, out_dir) if left else {}
-        print(plan_summary(spec, runs, workers, finished=counts["ok"], failed=failed, left=left, measured=measured))
+        status = {run.run_id: layout.classify(out_dir / run.run_id) for run in runs}
+        finished = sum(value == "ok" for value in status.values())
+        failed = 0 if args.retry_failed else sum(value == "failed" for value in status.values())
+        kept = () if args.retry_failed else ("failed",)
+        left = [run for run in runs if status[run.run_id] not in ("ok", *kept)]
+        measured = runner.measured_wall_times(runs, out_dir) if finished and left else {}
+        print(plan_summary(spec, runs, workers, finished=finished, failed=failed, left=left, measured=measured))
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
     command = layout.command_line()

@@ -312,18 +312,6 @@ def run_sweep(
     return outcome
 
 
-def sweep_status(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, int]:
-    """
-    :param runs: The sweep's runs
-    :param out_dir: The sweep folder
-    :return: Counts per status (ok, failed, unfinished, missing)
-    """
-    counts = dict.fromkeys(("ok", "failed", "unfinished", "missing"), 0)
-    for run in runs:
-        counts[classify(out_dir / run.run_id)] += 1
-    return counts
-
-
 def measured_wall_times(runs: Sequence[RunSpec], out_dir: Path) -> dict[str, float]:
     """
     :param runs: The sweep's runs
