@@ -121,6 +121,7 @@ def _sweep_run(args: argparse.Namespace) -> int:
                 progress=not args.quiet,
                 command_line=command,
                 plan=plan,
+                seed_first=args.order == "seed",
             )
         else:
             outcome = runner.run_sweep(
@@ -199,7 +200,7 @@ def add_sweep_commands(subparsers: Any) -> None:
         "--order",
         choices=("cost", "seed"),
         default="cost",
-        help="local run order: longest first, or seed first (every algorithm and env gets a seed before the next one)",
+        help="run order: longest first, or seed first (every algorithm and env gets a seed before the next one)",
     )
     run.add_argument("--no-report", action="store_true", help="do not build the report at the end")
     run.add_argument("--quiet", action="store_true", help="no live progress display")

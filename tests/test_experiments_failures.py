@@ -8,7 +8,9 @@ import pytest
 from experiments_helpers import child_env, write_spec
 
 from sb3_ppodice import cli
+from sb3_ppodice.experiments.layout import RESULT_NAME
 from sb3_ppodice.experiments.plan import expand, load_spec
+from sb3_ppodice.experiments.runner import open_sweep
 
 
 def test_failing_and_crashing_runs(tmp_path, monkeypatch, capsys):
@@ -69,3 +71,21 @@ def test_order_seed_runs_every_algorithm_s_first_seed_first(tmp_path):
     started = sorted(runs, key=lambda run: json.loads((out / run.run_id / "status.json").read_text())["start"])
     # seed first, then longest first (a PPODICE step costs more than a PPO step)
     assert [(run.algo, run.seed) for run in started] == [("ppodice", 0), ("ppo", 0), ("ppodice", 1), ("ppo", 1)]
+
+
+def test_order_seed_ranks_seeds_by_the_spec_not_by_what_is_left(tmp_path):
+    """A resumed sweep whose first configuration has seeds 0 and 1 finished still runs the other's seed 0 first.
+
+    Ranking the seeds as they first appear among the runs left put seed 2 first here, and the other configuration's
+    seed 0 last (the MuJoCo sweep's PPO HalfCheetah seed 0 waited behind every seed 2-4 run).
+    """
+    runs = expand(load_spec(write_spec(tmp_path, seeds=[0, 1, 2])))  # plan order: ppo s0-s2, then ppodice s0-s2
+    out = tmp_path / "out"
+    for run in runs[:2]:  # ppo seeds 0 and 1 finished
+        (out / run.run_id).mkdir(parents=True)
+        (out / run.run_id / RESULT_NAME).write_text(json.dumps({"status": "ok"}))
+    with open_sweep(runs, out, retry_failed=False, plan=None, seed_first=True) as (outcome, pending):
+        assert sorted(outcome.skipped) == sorted(run.run_id for run in runs[:2])
+        assert [(run.algo, run.seed) for run in pending] == [("ppodice", 0), ("ppodice", 1), ("ppodice", 2), ("ppo", 2)]
+    with open_sweep(runs, out, retry_failed=False, plan=None) as (_, pending):  # longest first: PPODICE before PPO
+        assert [(run.algo, run.seed) for run in pending] == [("ppodice", 0), ("ppodice", 1), ("ppodice", 2), ("ppo", 2)]

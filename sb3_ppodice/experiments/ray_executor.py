@@ -80,6 +80,7 @@ def run_sweep_ray(
     progress: bool = True,
     command_line: str = "",
     plan: Mapping[str, Any] | None = None,
+    seed_first: bool = False,
 ) -> SweepOutcome:
     """
     Run a sweep as Ray tasks (resumable like the local runner); a task that raises is a failed run, with its error.
@@ -96,6 +97,8 @@ def run_sweep_ray(
     :param progress: Show progress on stderr
     :param command_line: The sweep command
     :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.layout.write_plan` (spec_text, command, settings)
+    :param seed_first: Submit every algorithm and env's first seed before any second one (see
+        :func:`~sb3_ppodice.experiments.runner.open_sweep`)
     :return: What was done
     """
     try:
@@ -103,7 +106,7 @@ def run_sweep_ray(
     except ImportError:
         raise RuntimeError("the Ray executor needs Ray: pip install 'sb3-ppodice[ray]'") from None
     out_dir = Path(out_dir).resolve()
-    with open_sweep(runs, out_dir, retry_failed, plan) as (outcome, pending):
+    with open_sweep(runs, out_dir, retry_failed, plan, seed_first) as (outcome, pending):
         started_here = not ray.is_initialized()
         if started_here:
             address = address or os.environ.get("RAY_ADDRESS")

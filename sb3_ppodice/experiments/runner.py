@@ -86,7 +86,8 @@ def open_sweep(
     :param out_dir: The sweep folder
     :param retry_failed: Rerun failed runs
     :param plan: Keyword arguments of :func:`~sb3_ppodice.experiments.layout.write_plan`, or None
-    :param seed_first: Order by seed first (as seeds first appear): each algorithm and env gets a seed before a second
+    :param seed_first: Order by seed first (in the spec's seed order, whatever has finished): each algorithm and env
+        gets a seed before a second
     :return: The outcome to fill in and the runs to do, longest first (estimated cost, stable), so that no long run
         is left alone at the end
     """
@@ -104,7 +105,9 @@ def open_sweep(
             else:
                 to_run.append(run)
         costs = {run.run_id: estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in to_run}
-        rank = {seed: i for i, seed in enumerate(dict.fromkeys(run.seed for run in to_run))} if seed_first else {}
+        # ranked over all the runs, not those left: a seed finished for one configuration must not move back a seed
+        # that another configuration still lacks (seed 0 of one env ran last after seeds 1-2 of the others had)
+        rank = {seed: i for i, seed in enumerate(dict.fromkeys(run.seed for run in runs))} if seed_first else {}
         yield outcome, sorted(to_run, key=lambda run: (rank.get(run.seed, 0), -costs[run.run_id]))
 
 
