@@ -49,3 +49,16 @@ def test_tiny_ray_sweep(tmp_path, local_ray):
     assert outcome.exit_code == 0
     _check_folder(returned / runs[0].run_id)
     assert not (returned / runs[0].run_id / ".result.json.tmp").exists()
+
+
+def test_ray_order_seed(tmp_path, local_ray):
+    """``--order seed`` holds for Ray too: with one run in flight, every algorithm's seed 0 starts before any seed 1."""
+    from sb3_ppodice.experiments.ray_executor import run_sweep_ray
+
+    spec_path = write_spec(tmp_path, n_timesteps=256, evaluation={"freq": 256, "n_episodes": 1})
+    runs = expand(load_spec(spec_path))  # plan order: ppo s0, ppo s1, ppodice s0, ppodice s1
+    out = tmp_path / "out"
+    outcome = run_sweep_ray(runs, out, workers=1, progress=False, seed_first=True)
+    assert outcome.exit_code == 0
+    started = sorted(runs, key=lambda run: json.loads((out / run.run_id / "status.json").read_text())["start"])
+    assert [(run.algo, run.seed) for run in started] == [("ppodice", 0), ("ppo", 0), ("ppodice", 1), ("ppo", 1)]

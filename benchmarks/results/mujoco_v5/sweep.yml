@@ -16,11 +16,11 @@ seeds: [0, 1, 2, 3, 4]
 evaluation: {freq: 10000, n_episodes: 10, deterministic: true}
 diagnostics: true
 algorithms:
-  ppo: {hyperparams_file: ../sb3_ppodice/hyperparams/paper/ppo.yml}
+  ppo: {hyperparams_file: ../hyperparams/paper/ppo.yml}
   ppodice: {}
   ppodice_authors:
     class: sb3_ppodice.PPODICE
-    hyperparams_file: ../sb3_ppodice/hyperparams/paper/ppodice.yml
+    hyperparams_file: ../hyperparams/paper/ppodice.yml
     hyperparams: {n_disc_steps: 1, disc_lr_factor: 1.0, disc_lr_schedule: constant}
 comparisons:
   baseline: ppo
