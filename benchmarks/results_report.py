@@ -97,7 +97,7 @@ def comparison_lines(comparisons: pd.DataFrame, env_id: str) -> str:
             f"| {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])} | {_fmt(c['difference'])}"
             f" [{_fmt(c['difference_low'])}, {_fmt(c['difference_high'])}] | {c['probability_of_improvement']:.2f}"
             f" | {c['mann_whitney_u']:.1f} | {c['mann_whitney_p']:.3f} ({c['mann_whitney_p_holm']:.3f})"
-            f" | {c['smallest_possible_p']:.3f} | {c['cohens_d']:.2f} |"
+            f" | {c['smallest_possible_p']:.3f} | {_fmt(c['cohens_d'], 2)} |"
         )
     return "\n".join(lines) if len(lines) > 2 else "(no comparison yet: PPO and a PPODICE entry both need finished seeds)"
 
@@ -124,7 +124,7 @@ def published_lines(groups: pd.DataFrame) -> str:
     for env_id, (mean, sd, cv) in PUBLISHED_PPO.items():
         row = groups[(groups["env_id"] == env_id) & (groups["algo"] == BASELINE) & (groups["n_ok"] > 0)]
         ours = "not finished" if row.empty else f"{_fmt(row.iloc[0]['eval_mean'])} +- {_fmt(row.iloc[0]['eval_std'])}"
-        ours += "" if row.empty else f", {_fmt(row.iloc[0]['eval_cv'], 3)} ({int(row.iloc[0]['n_ok'])} seeds)"
+        ours += "" if row.empty else f", {_fmt(row.iloc[0]['eval_cv'], 3)} ({int(row.iloc[0]['n_ok'])} seed{'s' if row.iloc[0]['n_ok'] != 1 else ''})"
         lines.append(f"| {env_id} | {mean:,.1f} +- {sd:,.1f}, {cv:.3f} | {ours} |")
     return "\n".join(lines)
 
