@@ -124,7 +124,8 @@ def published_lines(groups: pd.DataFrame) -> str:
     for env_id, (mean, sd, cv) in PUBLISHED_PPO.items():
         row = groups[(groups["env_id"] == env_id) & (groups["algo"] == BASELINE) & (groups["n_ok"] > 0)]
         ours = "not finished" if row.empty else f"{_fmt(row.iloc[0]['eval_mean'])} +- {_fmt(row.iloc[0]['eval_std'])}"
-        ours += "" if row.empty else f", {_fmt(row.iloc[0]['eval_cv'], 3)} ({int(row.iloc[0]['n_ok'])} seed{'s' if row.iloc[0]['n_ok'] != 1 else ''})"
+        n_ok = 0 if row.empty else int(row.iloc[0]["n_ok"])
+        ours += "" if row.empty else f", {_fmt(row.iloc[0]['eval_cv'], 3)} ({n_ok} seed{'s' if n_ok != 1 else ''})"
         lines.append(f"| {env_id} | {mean:,.1f} +- {sd:,.1f}, {cv:.3f} | {ours} |")
     return "\n".join(lines)
 
