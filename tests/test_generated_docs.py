@@ -13,7 +13,7 @@ SCRIPTS = {
     "results_report": ["mujoco_v5"],
     "stepsize_report": ["stepsize_seed"],
     "spec_keys_doc": [],
-    "stepsize_ppo_report": ["stepsize_batched_small", "stepsize_ppo_small"],
+    "stepsize_ppo_report": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
 }
 
 

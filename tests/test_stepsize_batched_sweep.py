@@ -152,3 +152,17 @@ def test_optimum_table_by_hand():
     assert (row["diverged"], row["frozen"], row["agents"]) == (2, 1, 20)
     # windows starting at 11, 12 keep 4 / 5 and 3 / 5 successes; the one starting at 13 has 2 / 5 < 1 / 2: the cliff
     assert row["cliff_step_size"] == pytest.approx(step_sizes[15]) and row["success_past_cliff"] == pytest.approx(0.4)
+
+
+def test_figure_titles_name_the_algorithm_when_a_folder_holds_two():
+    import matplotlib.pyplot as plt
+
+    from sb3_ppodice.experiments.stepsize.batched.report import _grid
+
+    for panels, titles in (
+        (["ppo-softmax-mlp-sgd", "reinforce-softmax-mlp-sgd"], ["ppo-softmax-mlp / sgd", "reinforce-softmax-mlp / sgd"]),
+        (["reinforce-softmax-mlp-sgd", "reinforce-softmax-linear-sgd"], ["softmax-linear / sgd", "softmax-mlp / sgd"]),
+    ):
+        fig, axes = _grid(panels)
+        assert sorted(ax.get_title() for ax in axes.values()) == titles
+        plt.close(fig)

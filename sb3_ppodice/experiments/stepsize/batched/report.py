@@ -106,13 +106,14 @@ def _grid(panels: list[str]) -> tuple[plt.Figure, dict[str, plt.Axes]]:
     )
     fig, axes = plt.subplots(len(rows), len(cols), figsize=(3.4 * len(cols), 2.5 * len(rows)), squeeze=False, sharex=True)
     mapping = {}
+    several_algorithms = len({row.split("-", 1)[0] for row in rows}) > 1  # else the title leaves the algorithm out
     for i, row in enumerate(rows):
         for j, col in enumerate(cols):
             ax = axes[i][j]
             if f"{row}-{col}" not in panels:  # a grid still running: no empty (and unscalable) log axes
                 ax.set_axis_off()
                 continue
-            ax.set_title(f"{row.split('-', 1)[1]} / {col}", fontsize=8)
+            ax.set_title(f"{row if several_algorithms else row.split('-', 1)[1]} / {col}", fontsize=8)
             ax.tick_params(labelsize=7)
             mapping[f"{row}-{col}"] = ax
     return fig, mapping
