@@ -88,13 +88,9 @@ def _sweep_run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else Path("runs") / spec.name
     workers = args.workers or os.cpu_count() or 1
     if args.dry_run:
-        status = {run.run_id: layout.classify(out_dir / run.run_id) for run in runs}
-        finished = sum(value == "ok" for value in status.values())
-        failed = 0 if args.retry_failed else sum(value == "failed" for value in status.values())
-        kept = () if args.retry_failed else ("failed",)
-        left = [run for run in runs if status[run.run_id] not in ("ok", *kept)]
+        finished, kept_failed, left = runner.resume_split(runs, out_dir, args.retry_failed)
         measured = runner.measured_wall_times(runs, out_dir) if finished and left else {}
-        print(plan_summary(spec, runs, workers, finished=finished, failed=failed, left=left, measured=measured))
+        print(plan_summary(spec, runs, workers, len(finished), len(kept_failed), left=left, measured=measured))
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
     command = layout.command_line()

@@ -74,6 +74,24 @@ class SweepOutcome:
             print(f"\n[sweep] FAILED {run_id}: {result.get('error')}", file=sys.stderr)
 
 
+def resume_split(
+    runs: Sequence[RunSpec], out_dir: Path, retry_failed: bool
+) -> tuple[list[RunSpec], list[RunSpec], list[RunSpec]]:
+    """
+    The resume policy: finished runs are skipped, failed ones kept unless ``retry_failed``, the rest run.
+
+    :param runs: The sweep's runs
+    :param out_dir: The sweep folder
+    :param retry_failed: Rerun failed runs
+    :return: ``(finished, kept_failed, to_run)``, each in plan order
+    """
+    split: tuple[list[RunSpec], list[RunSpec], list[RunSpec]] = ([], [], [])
+    for run in runs:
+        status = classify(out_dir / run.run_id)
+        split[0 if status == "ok" else 1 if status == "failed" and not retry_failed else 2].append(run)
+    return split
+
+
 @contextlib.contextmanager
 def open_sweep(
     runs: Sequence[RunSpec], out_dir: Path, retry_failed: bool, plan: Mapping[str, Any] | None, seed_first: bool = False
@@ -95,15 +113,9 @@ def open_sweep(
     with sweep_lock(out_dir):
         if plan is not None:
             write_plan(out_dir, runs, **plan)
-        to_run = []
-        for run in runs:
-            status = classify(out_dir / run.run_id)
-            if status == "ok":
-                outcome.skipped.append(run.run_id)
-            elif status == "failed" and not retry_failed:
-                outcome.kept_failed.append(run.run_id)
-            else:
-                to_run.append(run)
+        finished, kept_failed, to_run = resume_split(runs, out_dir, retry_failed)
+        outcome.skipped.extend(run.run_id for run in finished)
+        outcome.kept_failed.extend(run.run_id for run in kept_failed)
         costs = {run.run_id: estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation) for run in to_run}
         # ranked over all the runs, not those left: a seed finished for one configuration must not move back a seed
         # that another configuration still lacks (seed 0 of one env ran last after seeds 1-2 of the others had)
