@@ -229,9 +229,8 @@ class REINFORCE(OnPolicyAlgorithm):
         self.logger.record("train/value_loss", value_loss.item())
         self.logger.record("train/entropy", entropy_mean.item())
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record(
-            "train/episode_return_mean", float(data.returns[self.rollout_buffer.episode_starts.flatten() > 0.5].mean())
-        )
+        starts = th.as_tensor(self.rollout_buffer.episode_starts.flatten() > 0.5, device=data.returns.device)
+        self.logger.record("train/episode_return_mean", float(data.returns[starts].mean()))
 
     def learn(
         self: SelfREINFORCE,
