@@ -45,7 +45,10 @@ PANELS = (
     ("KL(old || new), mean", "diag/kl_mean"),
     ("clip fraction", "diag/clip_fraction"),
     ("held-out divergence", "train/divergence_heldout"),
+    ("discriminator units active", "train/disc_active_fraction"),
 )
+#: Steps after which the discriminator's health is also summarised on its own (the first updates are its warm-up)
+HEALTH_AFTER = 100_000
 
 
 def _fmt(x: float, digits: int = 0) -> str:
@@ -119,6 +122,38 @@ def cost_lines(runs: pd.DataFrame) -> str:
     return "\n".join(lines) if len(lines) > 2 else "(no PPO / PPODICE pair of the same env and seed has finished yet)"
 
 
+def health_lines(tables: Tables, env_id: str) -> str:
+    """
+    The discriminator's health per PPODICE entry, over every update of its finished seeds: the held-out divergence
+    (median and 5th percentile; below 0 the discriminator scores its own rollout better than a fresh one, i.e. it
+    overfits), the share of updates where it is below 0 (all, and after the first 100k steps), and the share of its
+    hidden units still active at the last update (median and min over seeds).
+    """
+    finished = set(tables.runs.loc[(tables.runs["status"] == "ok") & (tables.runs["env_id"] == env_id), "run_id"])
+    diag = tables.diagnostics
+    diag = diag[diag["run_id"].isin(finished)]
+    header = (
+        "| algorithm | seeds | held-out D: median / 5th pct | updates with held-out D < 0: all / after 100k |"
+        " units active at the end: median [min] |"
+    )
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for algo in [a for a in LABELS if a != BASELINE]:
+        mine = diag[diag["algo"] == algo]
+        heldout = mine[mine["key"] == "train/divergence_heldout"]
+        active = mine[mine["key"] == "train/disc_active_fraction"]
+        if heldout.empty:
+            continue
+        values, late = heldout["value"], heldout.loc[heldout["timestep"] > HEALTH_AFTER, "value"]
+        last = active.sort_values("timestep").groupby("run_id")["value"].last()
+        share_late = f"{(late < 0).mean():.0%}" if len(late) else "n/a"
+        active_text = f"{last.median():.2f} [{last.min():.2f}]" if len(last) else "n/a"
+        lines.append(
+            f"| {LABELS[algo]} | {heldout['run_id'].nunique()} | {values.median():.2g} / {values.quantile(0.05):.2g}"
+            f" | {(values < 0).mean():.0%} / {share_late} | {active_text} |"
+        )
+    return "\n".join(lines) if len(lines) > 2 else "(no finished PPODICE run yet)"
+
+
 def published_lines(groups: pd.DataFrame) -> str:
     lines = ["| env | published PPO (SB3 defaults) mean +- sd, CV | our PPO (paper recipe) mean +- sd, CV |", "|---|---|---|"]
     for env_id, (mean, sd, cv) in PUBLISHED_PPO.items():
@@ -147,7 +182,7 @@ def curves_figure(tables: Tables, env_id: str, path: Path) -> None:
 
     colors = plots.label_colors(list(LABELS))
     finished = set(tables.runs.loc[tables.runs["status"] == "ok", "run_id"])  # never a running run's partial curves
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(3.0 * len(PANELS), 2.8))
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(2.8 * len(PANELS), 2.8))
     for ax, (title, key) in zip(axes, PANELS, strict=True):
         for algo, label in LABELS.items():
             if key is None:
@@ -166,7 +201,7 @@ def curves_figure(tables: Tables, env_id: str, path: Path) -> None:
         ax.tick_params(labelsize=7)
         plots.format_timesteps(ax)
         ax.grid(alpha=0.3)
-    axes[-1].set_yscale("symlog", linthresh=1e-3)
+    axes[[key for _, key in PANELS].index("train/divergence_heldout")].set_yscale("symlog", linthresh=1e-3)
     fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.suptitle(f"{env_id}: median over finished seeds", fontsize=9)
     fig.tight_layout(rect=(0, 0.1, 1, 1))
@@ -188,11 +223,14 @@ def generated_block(figures: bool) -> str:
         parts.append(env_table(groups, runs, env_id))
         parts.append("")
         parts.append(comparison_lines(comparisons, env_id))
+        parts.append("\nThe discriminator's health (train/divergence_heldout, train/disc_active_fraction):\n")
+        parts.append(health_lines(tables, env_id))
         figure = REPO / "docs" / "figures" / f"results_{env_id.split('-')[0].lower()}.png"
         if figures:
             curves_figure(tables, env_id, figure)
         parts.append(
-            f"\n![{env_id}: evaluation return, entropy, KL, clip fraction, held-out divergence](figures/{figure.name})\n"
+            f"\n![{env_id}: evaluation return, entropy, KL, clip fraction, held-out divergence, units active]"
+            f"(figures/{figure.name})\n"
         )
     parts += [
         "\n### Compute cost\n",
