@@ -55,19 +55,26 @@ class Tables:
 
 def read_monitor_curve(folder: Path) -> tuple[np.ndarray, np.ndarray]:
     """
-    The training curve from SB3 Monitor files (all envs merged by wall time; timestep = cumulative length).
+    The training curve from SB3 Monitor files (all envs merged by wall time; timestep = cumulative length). A run
+    resumed from a checkpoint has one more segment per resume in ``segment_<k>/`` (its clock restarts): the
+    segments follow each other in order.
 
     :param folder: The run's ``monitor`` folder
     :return: ``(timesteps, returns)`` of each episode
     """
-    frames = []
-    for path in sorted(folder.glob("*.monitor.csv")):
-        frame = pd.read_csv(path, skiprows=1)
-        if len(frame):
-            frames.append(frame[["r", "l", "t"]])
-    if not frames:
+    segments = [folder, *sorted(folder.glob("segment_*"), key=lambda path: int(path.name.rsplit("_", 1)[1]))]
+    parts = []
+    for segment in segments:
+        frames = []
+        for path in sorted(segment.glob("*.monitor.csv")):
+            frame = pd.read_csv(path, skiprows=1)
+            if len(frame):
+                frames.append(frame[["r", "l", "t"]])
+        if frames:
+            parts.append(pd.concat(frames).sort_values("t", kind="stable"))
+    if not parts:
         return np.zeros(0), np.zeros(0)
-    episodes = pd.concat(frames).sort_values("t", kind="stable")
+    episodes = pd.concat(parts)
     return np.cumsum(episodes["l"].to_numpy(dtype=np.float64)), episodes["r"].to_numpy(dtype=np.float64)
 
 

@@ -9,15 +9,19 @@ import fcntl
 import json
 import os
 import shlex
+import shutil
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sb3_ppodice.experiments.spec import RunSpec
 
 __all__ = [
+    "CHECKPOINT_POINTER",
+    "CHECKPOINT_PREFIX",
     "COMMAND_NAME",
     "LOCK_NAME",
     "PLAN_NAME",
@@ -27,11 +31,14 @@ __all__ = [
     "SPEC_COPY_NAME",
     "STATUS_NAME",
     "SWEEP_LOCK_NAME",
+    "Checkpoint",
     "FolderInUse",
     "SweepBusy",
     "atomic_write_json",
     "classify",
     "command_line",
+    "empty_run_folder",
+    "latest_checkpoint",
     "load_plan",
     "lock_file",
     "read_json",
@@ -48,6 +55,9 @@ PLAN_NAME = "plan.json"
 SPEC_COPY_NAME = "sweep.yml"
 COMMAND_NAME = "command.txt"
 SWEEP_LOCK_NAME = ".sweep.lock"
+#: A run's mid-run checkpoints (:mod:`~sb3_ppodice.experiments.checkpoint`): ``checkpoint-<timesteps>/`` and its pointer
+CHECKPOINT_POINTER = "checkpoint.json"
+CHECKPOINT_PREFIX = "checkpoint-"
 
 
 class FolderInUse(RuntimeError):
@@ -124,6 +134,67 @@ def sweep_lock(out_dir: Path) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """
+    A saved checkpoint of a run folder.
+
+    :param path: Its folder (``checkpoint-<timesteps>``)
+    :param timesteps: Timesteps trained when it was saved
+    :param segment: The segment that saved it (0: the run's first process)
+    :param seconds: Seconds of training behind it, over all segments (what the run's wall time adds up)
+    :param resumed_from: The boundaries the segments before it resumed from
+    """
+
+    path: Path
+    timesteps: int
+    segment: int
+    seconds: float
+    resumed_from: tuple[int, ...]
+
+
+def latest_checkpoint(folder: Path, run_id: str) -> Checkpoint | None:
+    """
+    :param folder: A run folder
+    :param run_id: The run it must belong to (a folder reused for another run is not resumed)
+    :return: Its latest complete checkpoint, or None
+    """
+    pointer = read_json(folder / CHECKPOINT_POINTER)
+    if pointer is None or pointer.get("run_id") != run_id:
+        return None
+    path = folder / str(pointer.get("dir", ""))
+    if not path.name.startswith(CHECKPOINT_PREFIX) or not (path / "state.pkl").is_file() or not (path / "model.zip").is_file():
+        return None
+    return Checkpoint(
+        path,
+        int(pointer["timesteps"]),
+        int(pointer["segment"]),
+        float(pointer["seconds"]),
+        tuple(int(t) for t in pointer.get("resumed_from", ())),
+    )
+
+
+def empty_run_folder(folder: Path, run: RunSpec, keep: Sequence[str]) -> Checkpoint | None:
+    """
+    Empty a run folder for a new start, but keep its latest checkpoint when it has one of this run.
+
+    :param folder: The run folder (locked by the caller)
+    :param run: The run about to start there (checkpoints only kept when it takes them)
+    :param keep: Names never removed (the lock file)
+    :return: The checkpoint kept (the run will resume from it), or None
+    """
+    checkpoint = latest_checkpoint(folder, run.run_id) if run.checkpoint_freq else None
+    kept = set(keep) | ({CHECKPOINT_POINTER, checkpoint.path.name} if checkpoint is not None else set())
+    for entry in folder.iterdir():
+        if entry.name in kept:
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    return checkpoint
 
 
 def classify(folder: Path) -> str:

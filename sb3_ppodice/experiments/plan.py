@@ -133,6 +133,12 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
         typed = SweepFile.model_validate(spec)
     except ValidationError as error:
         raise spec_checks.validation_error(error, source) from None
+    if typed.checkpoint_freq is not None and plugin is not None:
+        raise SpecError(
+            "checkpoint_freq",
+            f"{typed.checkpoint_freq}: only for kind 'sweep' (a study's runs are short), not {kind!r}",
+            source,
+        )
     name = typed.name if typed.name is not None else Path(source).stem if source else "sweep"
     if not name or safe_name(name) != name:
         raise SpecError("name", f"{name!r}: use letters, digits, '.', '_' or '-'", source)
@@ -175,6 +181,7 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
         source=source,
         kind=kind,
         study=study,
+        checkpoint_freq=int(typed.checkpoint_freq or 0),
     )
 
 
@@ -282,6 +289,7 @@ def configuration_runs(
             hyperparams_source=source,
             package_version=version,
             stopping=dict(stopping or {}),
+            checkpoint_freq=sweep.checkpoint_freq,
         )
         runs.append(RunSpec.from_dict({**run.to_dict(), "config_hash": config_hash(run.to_dict())}))
     return runs

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
-import shutil
 import signal
 import statistics
 import subprocess
@@ -30,7 +29,7 @@ from sb3_ppodice.experiments.integration import estimate_seconds
 from sb3_ppodice.experiments.progress import Progress
 from sb3_ppodice.experiments.spec import RunSpec
 from sb3_ppodice.experiments.layout import LOCK_NAME, RESULT_NAME, RUN_NAME, FolderInUse, atomic_write_json, classify
-from sb3_ppodice.experiments.layout import lock_file, read_json, sweep_lock, write_plan
+from sb3_ppodice.experiments.layout import empty_run_folder, lock_file, read_json, sweep_lock, write_plan
 from sb3_ppodice.experiments.train import ERROR_TAIL_CHARS
 
 __all__ = ["SweepOutcome", "execute_run", "open_sweep", "prepare_folder", "run_sweep"]
@@ -125,7 +124,8 @@ def open_sweep(
 
 def prepare_folder(run: RunSpec, folder: Path) -> int:
     """
-    Lock a run folder, empty it (but for the lock file) and write ``run.json``.
+    Lock a run folder, empty it (but for the lock file, and a checkpoint of this run to resume from) and write
+    ``run.json``.
 
     :param run: The run
     :param folder: Its folder
@@ -136,11 +136,7 @@ def prepare_folder(run: RunSpec, folder: Path) -> int:
     fd = lock_file(
         folder / LOCK_NAME, FolderInUse(f"{folder} is in use by another process (its lock is held); not touching it")
     )
-    for entry in folder.iterdir():
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry)
-        elif entry.name != LOCK_NAME:
-            entry.unlink()
+    empty_run_folder(folder, run, keep=(LOCK_NAME,))
     atomic_write_json(folder / RUN_NAME, run.to_dict())
     return fd
 

@@ -130,6 +130,11 @@ class SweepFile(Block):
     n_timesteps: Any = Field(description="training length: a positive integer, or a mapping env id -> positive integer")
     evaluation: EvaluationBlock | None = Field(None, description="the evaluation protocol")
     diagnostics: bool = Field(False, description="attach the policy diagnostics callback")
+    checkpoint_freq: Count | None = Field(
+        None,
+        description="timesteps between mid-run checkpoints: an interrupted run resumes from its last one instead of "
+        "starting over (kind sweep only; not part of the run ids)",
+    )
     algorithms: Annotated[dict[str, AlgorithmBlock | None], Field(min_length=1)] = Field(
         description="algorithm name (a zoo name: " + ", ".join(sorted(integration.ALGORITHMS)) + "; or any name with 'class') "
         "-> its entry"
@@ -176,6 +181,7 @@ class SweepSpec:
     :param source: The file it came from
     :param kind: ``"sweep"`` or ``"stepsize_study"``
     :param study: The validated study block (kind ``stepsize_study``; drawn step sizes included), else empty
+    :param checkpoint_freq: Timesteps between mid-run checkpoints of every run (0: none)
     """
 
     name: str
@@ -192,6 +198,7 @@ class SweepSpec:
     source: str | None = None
     kind: str = "sweep"
     study: dict[str, Any] = field(default_factory=dict)
+    checkpoint_freq: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """:return: Plain data (JSON/YAML-serialisable)"""
@@ -217,6 +224,8 @@ class RunSpec:
     :param package_version: sb3-ppodice version, part of the hash
     :param config_hash: Hash of everything above except ``sweep`` and ``seed``
     :param stopping: A study run's early stop ``{"threshold", "n_episodes", "max_iterations"}``; empty: not hashed
+    :param checkpoint_freq: Timesteps between mid-run checkpoints (:mod:`~sb3_ppodice.experiments.checkpoint`), 0: none;
+        never hashed (it does not change what an uninterrupted run computes) and left out of :meth:`to_dict` when 0
     """
 
     sweep: str
@@ -233,6 +242,7 @@ class RunSpec:
     package_version: str
     config_hash: str = ""
     stopping: dict[str, Any] = field(default_factory=dict)
+    checkpoint_freq: int = 0
 
     @property
     def run_id(self) -> str:
@@ -245,8 +255,11 @@ class RunSpec:
         return ", ".join(f"{key}={value}" for key, value in self.point.items()) or "defaults"
 
     def to_dict(self) -> dict[str, Any]:
-        """:return: Plain data (JSON-serialisable)"""
-        return asdict(self)
+        """:return: Plain data (JSON-serialisable); no ``checkpoint_freq`` when 0 (the files of runs before it existed)"""
+        data = asdict(self)
+        if not data["checkpoint_freq"]:
+            del data["checkpoint_freq"]
+        return data
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
@@ -259,7 +272,7 @@ def config_hash(run: Mapping[str, Any]) -> str:
     :param run: A run's fields (``RunSpec.to_dict()``)
     :return: 10 hex digits of the SHA-256 of its canonical JSON, without ``sweep``, ``seed`` and the hash itself
     """
-    payload = {key: value for key, value in run.items() if key not in ("sweep", "seed", "config_hash")}
+    payload = {key: value for key, value in run.items() if key not in ("sweep", "seed", "config_hash", "checkpoint_freq")}
     if not payload.get("stopping"):
         payload.pop("stopping", None)  # plain sweeps: the same ids as before the field existed
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)

@@ -81,7 +81,7 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.logger import configure
 
-    from sb3_ppodice.experiments import integration
+    from sb3_ppodice.experiments import checkpoint, integration
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -96,10 +96,16 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     atomic_write_json(folder / "versions.json", package_versions())
     atomic_write_json(folder / STATUS_NAME, {"status": "running", "pid": os.getpid(), "host": platform.node(), "start": start})
 
+    resumed = checkpoint.latest(folder, run.run_id) if run.checkpoint_freq else None
+    progress_rows = checkpoint.restore_files(folder, resumed) if resumed is not None else ""
     model, env, eval_env, entry_callbacks = integration.build_training(
-        run.algo_class, run.env_id, run.hyperparams, run.seed, str(folder / "monitor")
+        run.algo_class, run.env_id, run.hyperparams, run.seed, str(checkpoint.monitor_dir(folder, resumed))
     )
+    if resumed is not None:
+        model, env = checkpoint.resume(integration.algorithm_class(run.algo_class), resumed, env, eval_env, run.seed)
+        print(f"[train_one] {run.run_id}: resuming from {resumed.path.name}", flush=True)
     model.set_logger(configure(str(folder), ["csv"]))
+    checkpoint.prefill_progress(model, progress_rows)
     callbacks = [
         EvalCallback(
             eval_env,
@@ -119,10 +125,19 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
         callbacks.append(diagnostics)
     stop_callbacks = _stopping_callbacks(run, folder)
     callbacks.extend(stop_callbacks)
+    if run.checkpoint_freq:  # last: it copies what the others wrote at the boundary
+        saver = checkpoint.CheckpointCallback(
+            folder, run.run_id, run.checkpoint_freq, callbacks, resumed, lambda: time.time() - start
+        )
+        callbacks.append(saver)
     print(f"[train_one] {run.run_id}: {note}", flush=True)
     learn_start = time.time()
-    model.learn(total_timesteps=run.n_timesteps, callback=CallbackList(callbacks))
+    done = resumed.timesteps if resumed is not None else 0
+    model.learn(total_timesteps=run.n_timesteps - done, callback=CallbackList(callbacks), reset_num_timesteps=done == 0)
     summary: dict[str, Any] = {"timesteps": int(model.num_timesteps), "learn_seconds": time.time() - learn_start}
+    if resumed is not None:  # the seconds behind the checkpoint: run_child adds them to the wall time
+        summary["resumed_from"] = [*resumed.resumed_from, resumed.timesteps]
+        summary["seconds_before_resume"] = resumed.seconds
     if stop_callbacks:  # what the stopping rules saw: reached or not, where, and how long the run was
         lower_bound, cap = stop_callbacks
         summary["stopping"] = {
@@ -139,6 +154,7 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
         env.save(str(folder / "vecnormalize.pkl"))
     env.close()
     eval_env.close()
+    checkpoint.remove(folder)  # the run is complete: its checkpoints (model zips) are not results
     return {**summary, "train_seconds": time.time() - start, "diagnostics": note}
 
 
@@ -217,7 +233,9 @@ def run_child(folder: Path, parent_pid: int | None, lock_fd: int | None, runner_
             tail = traceback.format_exc()[-ERROR_TAIL_CHARS:]
             print(tail, file=sys.stderr, flush=True)
             result = {"status": "failed", "error": f"{type(error).__name__}: {error}", "error_tail": tail}
-        result.update(run_id=run.run_id, wall_time_s=time.time() - start, pid=os.getpid(), end=time.time())
+        # a resumed run: the seconds behind its checkpoint too (not those lost after it)
+        previous = float(result.get("seconds_before_resume", 0.0))
+        result.update(run_id=run.run_id, wall_time_s=previous + time.time() - start, pid=os.getpid(), end=time.time())
         atomic_write_json(folder / RESULT_NAME, result)
         return 0 if result["status"] == "ok" else 1
     finally:

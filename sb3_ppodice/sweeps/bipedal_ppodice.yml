@@ -11,5 +11,7 @@ envs: [BipedalWalker-v3]
 seeds: [0]
 evaluation: {freq: 50000, n_episodes: 10, deterministic: true}
 diagnostics: true
+# longer than a sitting (about 4 h on one core): an interrupted run resumes from its last checkpoint
+checkpoint_freq: 250000
 algorithms:
   ppodice: {}
