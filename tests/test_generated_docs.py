@@ -48,3 +48,56 @@ def test_every_finished_stepsize_panel_is_counted() -> None:
     module = load_script("stepsize_report")
     finished = len(list((REPO / "benchmarks" / "results" / "stepsize_seed" / "panels").glob("*/panel.json")))
     assert f"\n{finished} of 12 panels finished" in module.generated_block()
+
+
+def _tables(rows: list[dict], curves: list[tuple]):
+    import pandas as pd
+
+    from sb3_ppodice.experiments.collect import Tables
+
+    frame = pd.DataFrame(curves, columns=["run_id", "env_id", "source", "timestep", "value"])
+    return Tables(pd.DataFrame(rows), frame, pd.DataFrame(columns=["run_id", "key", "timestep", "value"]), {})
+
+
+def test_td3_section_compares_at_the_td3_budget() -> None:
+    """Each PPO-family run is read at its last evaluation at or before TD3's budget, not at its own end."""
+    module = load_script("results_report")
+    td3 = _tables(
+        [{"run_id": f"td3/{s}", "seed": s, "status": "ok", "n_timesteps": 300, "wall_time_s": 600.0} for s in (0, 1)],
+        [("td3/0", "Hopper-v5", "eval", 300, 100.0), ("td3/1", "Hopper-v5", "eval", 300, 200.0)],
+    )
+    main = _tables(
+        [
+            {"run_id": "ppo/0", "seed": 0, "status": "ok", "env_id": "Hopper-v5", "algo": "ppo"},
+            {"run_id": "ppo/1", "seed": 1, "status": "ok", "env_id": "Hopper-v5", "algo": "ppo"},
+        ],
+        [("ppo/0", "Hopper-v5", "eval", t, v) for t, v in ((100, 1.0), (250, 10.0), (350, 99.0))]
+        + [("ppo/1", "Hopper-v5", "eval", t, v) for t, v in ((300, 30.0), (1000, 99.0))],
+    )
+    text = module.td3_lines(main, td3)
+    assert "| 2 | 0: 100 / 1: 200 | 150 +- 71 | 10.0 min |" in text
+    assert "evaluated at 300) | 2 | 0: 10 / 1: 30 | 20 +- 14 | - |" in text
+    assert module.td3_lines(main, None).startswith("(not run yet")
+
+
+def test_bipedal_section_gives_the_100_episode_verdict(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    module = load_script("results_report")
+    monkeypatch.setattr(module, "REPO", tmp_path)
+    run_id = "ppodice/BipedalWalker-v3/abc/seed_0"
+    tables = _tables(
+        [{"run_id": run_id, "status": "ok", "n_timesteps": 5_000_000, "final_eval_return": 301.25, "wall_time_s": 7200.0}], []
+    )
+    assert "not evaluated yet" in module.bipedal_lines(tables)
+    folder = tmp_path / "benchmarks" / "results" / module.BIPEDAL_SWEEP / run_id
+    folder.mkdir(parents=True)
+    verdict = {"mean": 299.5, "std": 12.25, "min": 250.0, "threshold": 300.0, "solved": False}
+    (folder / module.VERDICT_NAME).write_text(json.dumps(verdict))
+    text = module.bipedal_lines(tables)
+    assert "| 5,000,000 | 301.2 | 299.50 +- 12.25 (min 250.00) | not solved (> 300) | 2.0 h |" in text
+    (folder / "checkpoint.json").write_text(json.dumps({"timesteps": 786432}))
+    assert module.bipedal_lines(None) == (
+        "(in progress: checkpoint at 786,432 timesteps; `sb3-ppodice sweep run sweeps/bipedal_ppodice.yml"
+        " --out benchmarks/results/bipedal_ppodice --workers 1` resumes it)"
+    )
