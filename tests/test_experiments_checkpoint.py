@@ -60,6 +60,7 @@ def _probe(monkeypatch):
                 "eval_calls": evaluation.n_calls,
                 "eval_steps": list(evaluation.evaluations_timesteps),
                 "dice_rng": model._dice_generator.get_state().clone(),
+                "initial_states": [x.copy() for x in model.rollout_buffer._initial_states],
             }
 
     monkeypatch.setattr(checkpoint.CheckpointCallback, "_on_rollout_start", probed)
@@ -149,7 +150,7 @@ def test_resumed_run_reads_as_one_run(runs):
     ea, eb = read_eval_curve(full / "evaluations.npz"), read_eval_curve(stopped / "evaluations.npz")
     assert ea[0].tolist() == eb[0].tolist() == [512, 1024, 1536, 2048]
     assert ea[1][0] == eb[1][0]  # before the boundary: the same evaluation
-    assert (stopped / "monitor" / "segment_1").is_dir() and not (full / "monitor" / "segment_1").exists()
+    assert (stopped / "monitor" / f"from_{FREQ}").is_dir() and not list((full / "monitor").glob("from_*"))
     n_first = 0
     for path in sorted((stopped / "monitor").glob("*.monitor.csv")):  # segment 0, per env: the same first episodes
         mine = pd.read_csv(path, skiprows=1)[["r", "l"]]
@@ -158,11 +159,13 @@ def test_resumed_run_reads_as_one_run(runs):
         n_first += len(mine)
     tb, rb = read_monitor_curve(stopped / "monitor")
     assert 0 < n_first < len(rb)
+    assert tb[n_first - 1] <= FREQ < tb[n_first]  # the resumed episodes count on from the boundary
     assert tb[-1] <= N and np.all(np.diff(tb) > 0)
 
 
 def test_resume_is_deterministic(runs, tmp_path):
-    """Resuming the same stopped folder twice gives the same run (the continuation is seeded, not lucky)."""
+    """Resuming the same stopped folder twice gives the same run (the continuation is seeded, not lucky), also
+    from a copy of the folder elsewhere: what it writes goes to its own folder, not to the one that saved it."""
     run = runs["run"]
     folder = tmp_path / "again"
     shutil.copytree(runs["tmp"] / "stopped_copy", folder)
@@ -171,6 +174,8 @@ def test_resume_is_deterministic(runs, tmp_path):
     a, b = (pd.read_csv(f / "progress.csv") for f in (runs["tmp"] / "stopped", folder))
     columns = [c for c in a.columns if c not in _TIME]
     pd.testing.assert_frame_equal(a[columns], b[columns])
+    ea, eb = read_eval_curve(runs["tmp"] / "stopped" / "evaluations.npz"), read_eval_curve(folder / "evaluations.npz")
+    assert ea[0].tolist() == eb[0].tolist() == [512, 1024, 1536, 2048] and ea[1].tolist() == eb[1].tolist()
 
 
 def test_a_folder_of_another_run_or_without_checkpoints_starts_over(runs, tmp_path):
@@ -205,17 +210,29 @@ def test_checkpoint_freq_must_be_a_positive_count(tmp_path, value):
 
 
 def test_read_monitor_curve_puts_segments_in_order(tmp_path):
-    """Each segment's clock restarts: segment 1's early times must still come after segment 0's episodes."""
+    """Each segment's clock restarts, and its episodes count on from its boundary (those running there were lost):
+    segment ``from_100``'s early times still come after segment 0's episodes, and before ``from_1000``'s."""
     header = '#{"t_start": 0.0, "env_id": "x"}\n'
     monitor = tmp_path / "monitor"
-    (monitor / "segment_1").mkdir(parents=True)
-    (monitor / "segment_10").mkdir()
+    (monitor / "from_100").mkdir(parents=True)
+    (monitor / "from_1000").mkdir()
     (monitor / "0.monitor.csv").write_text(header + "r,l,t\n1,10,5.0\n2,10,9.0\n")
-    (monitor / "segment_1" / "0.monitor.csv").write_text(header + "r,l,t\n3,10,0.5\n")
-    (monitor / "segment_10" / "0.monitor.csv").write_text(header + "r,l,t\n5,10,0.1\n")
-    (monitor / "segment_1" / "1.monitor.csv").write_text(header + "r,l,t\n4,10,0.7\n")
+    (monitor / "from_100" / "0.monitor.csv").write_text(header + "r,l,t\n3,10,0.5\n")
+    (monitor / "from_1000" / "0.monitor.csv").write_text(header + "r,l,t\n5,10,0.1\n")
+    (monitor / "from_100" / "1.monitor.csv").write_text(header + "r,l,t\n4,10,0.7\n")
     timesteps, returns = read_monitor_curve(monitor)
-    assert returns.tolist() == [1, 2, 3, 4, 5] and timesteps.tolist() == [10, 20, 30, 40, 50]
+    assert returns.tolist() == [1, 2, 3, 4, 5] and timesteps.tolist() == [10, 20, 110, 120, 1010]
+
+
+def test_a_cut_short_checkpoint_is_not_resumed(runs, tmp_path):
+    """A model zip cut short (a power cut before it reached the disk) makes the run start over, not fail forever."""
+    run, folder = runs["run"], tmp_path / "cut"
+    shutil.copytree(runs["tmp"] / "stopped_copy", folder)
+    kept = latest_checkpoint(folder, run.run_id)
+    assert kept is not None
+    data = (kept.path / "model.zip").read_bytes()
+    (kept.path / "model.zip").write_bytes(data[: len(data) // 2])
+    assert latest_checkpoint(folder, run.run_id) is None
 
 
 def test_checkpoint_freq_is_refused_for_a_study(tmp_path):

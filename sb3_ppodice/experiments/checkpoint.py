@@ -17,15 +17,25 @@ one. The folder holds what :func:`resume` needs to go on as if the run had not s
 
 What a resumed run does *not* reproduce: the episodes running at the boundary restart (the envs are reset and
 reseeded with ``seed + timesteps``, the evaluation env with ``seed + 10_000 + timesteps``), so a resumed run is not
-bit-identical to an uninterrupted one after the boundary; it is identical up to it. Its Monitor files of segment
-``k >= 1`` go to ``monitor/segment_<k>/`` (:func:`~sb3_ppodice.experiments.collect.read_monitor_curve` reads the
-segments in order), ``time/iterations`` and ``time/fps`` in ``progress.csv`` count within a segment, and
+bit-identical to an uninterrupted one after the boundary; it is identical up to it. The Monitor files of the
+segment resumed at ``T`` timesteps go to ``monitor/from_<T>/``
+(:func:`~sb3_ppodice.experiments.collect.read_monitor_curve` counts their episodes on from ``T``),
+``time/iterations``, ``time/time_elapsed`` and ``time/fps`` in ``progress.csv`` count within a segment, and
 ``result.json`` lists the boundaries the run resumed from.
+
+What is restored of each callback: its random generators and its plain numeric attributes (counters, flags, best
+values), never strings or paths (the folder may have moved), nor the names a callback lists in its
+``checkpoint_exclude`` attribute (e.g. a wall-clock time).
+
+Not covered (not used by the shipped sweeps): gSDE's exploration matrix with ``sde_sample_freq=-1`` (redrawn at
+the boundary), and an off-policy replay buffer with ``optimize_memory_usage=True`` (the reset at the boundary
+overwrites the last transition's next observation).
 """
 
 from __future__ import annotations
 
 import copy
+import os
 import pickle
 import random
 import shutil
@@ -60,7 +70,7 @@ __all__ = [
 #: The run files that grow while it trains, restored from the checkpoint's copies on resume
 GROWING_FILES = ("progress.csv", "diagnostics.csv", "evaluations.npz")
 MONITOR = "monitor"
-_SIMPLE = (bool, int, float, str, type(None))
+_SIMPLE = (bool, int, float)
 _NOT_RESTORED = frozenset({"verbose", "model", "parent", "logger", "locals", "globals"})
 
 
@@ -75,7 +85,7 @@ def remove(folder: Path) -> None:
 
 def monitor_dir(folder: Path, checkpoint: Checkpoint | None) -> Path:
     """:return: Where the Monitor files of the segment starting from ``checkpoint`` go"""
-    return folder / MONITOR if checkpoint is None else folder / MONITOR / f"segment_{checkpoint.segment + 1}"
+    return folder / MONITOR if checkpoint is None else folder / MONITOR / f"from_{checkpoint.timesteps}"
 
 
 def restore_files(folder: Path, checkpoint: Checkpoint) -> str:
@@ -115,9 +125,27 @@ def _set_rng_states(obj: Any, states: dict[str, Any]) -> None:
             value.bit_generator.state = state
 
 
+def _initial_states(model: BaseAlgorithm) -> Any:
+    """:return: PPODICE's FIFO of episode-start observations (a deque), or None for other algorithms"""
+    return getattr(getattr(model, "rollout_buffer", None), "_initial_states", None)
+
+
+def _fsync_tree(folder: Path, recurse: bool = True) -> None:
+    """Flush a folder's files (all below it with ``recurse``) and the folder entries themselves to disk."""
+    for path in [*(sorted(folder.rglob("*")) if recurse else ()), folder]:
+        if not (path.is_file() or path.is_dir()) or path.is_symlink():
+            continue
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
 def _callback_state(callback: BaseCallback) -> dict[str, Any]:
     """A callback's counters and flags (plain values) and its random generators."""
-    simple = {k: v for k, v in vars(callback).items() if isinstance(v, _SIMPLE) and k not in _NOT_RESTORED}
+    excluded = _NOT_RESTORED | set(getattr(callback, "checkpoint_exclude", ()))
+    simple = {k: v for k, v in vars(callback).items() if isinstance(v, _SIMPLE) and k not in excluded}
     return {"simple": simple, "rngs": _rng_states(callback)}
 
 
@@ -213,6 +241,9 @@ class CheckpointCallback(BaseCallback):
             "callbacks": [_callback_state(callback) for callback in self.others],
             # the resumed envs' reset adds their first observations to these: put them back at the boundary
             "normalization": None if env is None else (copy.deepcopy(env.obs_rms), copy.deepcopy(env.ret_rms)),
+            # PPODICE's FIFO of episode-start observations (initial_states="episode_starts") lives in the rollout
+            # buffer, which SB3's zip does not hold
+            "initial_states": _initial_states(model),
         }
         with open(partial / "state.pkl", "wb") as file:
             pickle.dump(state, file)
@@ -222,8 +253,10 @@ class CheckpointCallback(BaseCallback):
                 shutil.copy2(self.folder / file_name, partial / "files" / file_name)
         if (self.folder / MONITOR).is_dir():
             shutil.copytree(self.folder / MONITOR, partial / "files" / MONITOR)
+        _fsync_tree(partial)  # on disk before the pointer names it and the older checkpoint goes (a power cut)
         shutil.rmtree(final, ignore_errors=True)
         partial.rename(final)
+        _fsync_tree(self.folder, recurse=False)
         before = self.resumed.seconds if self.resumed is not None else 0.0
         resumed_from = [*self.resumed.resumed_from, self.resumed.timesteps] if self.resumed is not None else []
         atomic_write_json(
@@ -254,6 +287,10 @@ class CheckpointCallback(BaseCallback):
         env = model.get_vec_normalize_env()
         if env is not None and state["normalization"] is not None:
             env.obs_rms, env.ret_rms = copy.deepcopy(state["normalization"])
+        fifo = _initial_states(model)
+        if fifo is not None and state.get("initial_states") is not None:
+            fifo.clear()
+            fifo.extend(state["initial_states"])
         for name in ("ep_info_buffer", "ep_success_buffer"):  # SB3's zip holds them too; set them, not extend them
             buffer = getattr(model, name)
             if buffer is not None:

@@ -56,26 +56,27 @@ class Tables:
 def read_monitor_curve(folder: Path) -> tuple[np.ndarray, np.ndarray]:
     """
     The training curve from SB3 Monitor files (all envs merged by wall time; timestep = cumulative length). A run
-    resumed from a checkpoint has one more segment per resume in ``segment_<k>/`` (its clock restarts): the
-    segments follow each other in order.
+    resumed from a checkpoint at ``T`` timesteps has the episodes after it in ``from_<T>/`` (its clock restarts):
+    their timesteps count on from ``T``, since the episodes running at the checkpoint were lost, not finished.
 
     :param folder: The run's ``monitor`` folder
     :return: ``(timesteps, returns)`` of each episode
     """
-    segments = [folder, *sorted(folder.glob("segment_*"), key=lambda path: int(path.name.rsplit("_", 1)[1]))]
-    parts = []
-    for segment in segments:
+    resumed = [(int(path.name.split("_", 1)[1]), path) for path in folder.glob("from_*") if path.name[5:].isdigit()]
+    timesteps, returns = [], []
+    for start, segment in [(0, folder), *sorted(resumed)]:
         frames = []
         for path in sorted(segment.glob("*.monitor.csv")):
             frame = pd.read_csv(path, skiprows=1)
             if len(frame):
                 frames.append(frame[["r", "l", "t"]])
         if frames:
-            parts.append(pd.concat(frames).sort_values("t", kind="stable"))
-    if not parts:
+            episodes = pd.concat(frames).sort_values("t", kind="stable")
+            timesteps.append(start + np.cumsum(episodes["l"].to_numpy(dtype=np.float64)))
+            returns.append(episodes["r"].to_numpy(dtype=np.float64))
+    if not timesteps:
         return np.zeros(0), np.zeros(0)
-    episodes = pd.concat(parts)
-    return np.cumsum(episodes["l"].to_numpy(dtype=np.float64)), episodes["r"].to_numpy(dtype=np.float64)
+    return np.concatenate(timesteps), np.concatenate(returns)
 
 
 def read_eval_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,7 @@ import shlex
 import shutil
 import sys
 import time
+import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -155,6 +156,16 @@ class Checkpoint:
     resumed_from: tuple[int, ...]
 
 
+def _complete_zip(path: Path) -> bool:
+    """:return: Whether ``path`` is a readable SB3 model zip whose members all pass their CRC check (``is_zipfile``
+    is not enough: the torch files inside are zips too, and a file cut short still holds their end records)"""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return {"data", "policy.pth"} <= set(archive.namelist()) and archive.testzip() is None
+    except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, ValueError):
+        return False
+
+
 def latest_checkpoint(folder: Path, run_id: str) -> Checkpoint | None:
     """
     :param folder: A run folder
@@ -165,7 +176,9 @@ def latest_checkpoint(folder: Path, run_id: str) -> Checkpoint | None:
     if pointer is None or pointer.get("run_id") != run_id:
         return None
     path = folder / str(pointer.get("dir", ""))
-    if not path.name.startswith(CHECKPOINT_PREFIX) or not (path / "state.pkl").is_file() or not (path / "model.zip").is_file():
+    if not path.name.startswith(CHECKPOINT_PREFIX) or not (path / "state.pkl").is_file():
+        return None
+    if not _complete_zip(path / "model.zip"):  # missing or cut short: start over rather than fail on every retry
         return None
     return Checkpoint(
         path,

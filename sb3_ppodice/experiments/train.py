@@ -49,6 +49,7 @@ def _progress_callback(folder: Path, total: int) -> Any:
         """Write ``progress.json`` (timesteps done) at most once a second, for the runner's live display."""
 
         _last = 0.0
+        checkpoint_exclude = ("_last",)  # a time.monotonic() reading: meaningless in another process
 
         def _on_step(self) -> bool:
             now = time.monotonic()
