@@ -55,6 +55,9 @@ PANELS = (
 )
 #: Steps after which the discriminator's health is also summarised on its own (the first updates are its warm-up)
 HEALTH_AFTER = 100_000
+#: A held-out divergence this close to 0 means a constant discriminator (dead units), not a good estimate: live
+#: discriminators of these runs are never that close (measured: no update of the authors' setting below 1e-5)
+CONSTANT_D = 1e-6
 
 
 def _fmt(x: float, digits: int = 0) -> str:
@@ -132,14 +135,15 @@ def health_lines(tables: Tables, env_id: str) -> str:
     """
     The discriminator's health per PPODICE entry, over every update of its finished seeds: the held-out divergence
     (median and 5th percentile; below 0 the discriminator scores its own rollout better than a fresh one, i.e. it
-    overfits), the share of updates where it is below 0 (all, and after the first 100k steps), and the share of its
-    hidden units still active at the last update (median and min over seeds).
+    overfits); after the first 100k steps, the share of updates where it is 0 up to 1e-6 (the discriminator is
+    constant: the regulariser does not act), below 0 and above 0; and the share of its hidden units still active at
+    the last update (median and min over seeds).
     """
     finished = set(tables.runs.loc[(tables.runs["status"] == "ok") & (tables.runs["env_id"] == env_id), "run_id"])
     diag = tables.diagnostics
     diag = diag[diag["run_id"].isin(finished)]
     header = (
-        "| algorithm | seeds | held-out D: median / 5th pct | updates with held-out D < 0: all / after 100k |"
+        "| algorithm | seeds | held-out D: median / 5th pct | updates after 100k: D = 0 (constant) / D < 0 / D > 0 |"
         " units active at the end: median [min] |"
     )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
@@ -151,11 +155,12 @@ def health_lines(tables: Tables, env_id: str) -> str:
             continue
         values, late = heldout["value"], heldout.loc[heldout["timestep"] > HEALTH_AFTER, "value"]
         last = active.sort_values("timestep").groupby("run_id")["value"].last()
-        share_late = f"{(late < 0).mean():.0%}" if len(late) else "n/a"
+        shares = ((late.abs() <= CONSTANT_D).mean(), (late < -CONSTANT_D).mean(), (late > CONSTANT_D).mean())
+        share_late = " / ".join(f"{share:.0%}" for share in shares) if len(late) else "n/a"
         active_text = f"{last.median():.2f} [{last.min():.2f}]" if len(last) else "n/a"
         lines.append(
             f"| {LABELS[algo]} | {heldout['run_id'].nunique()} | {values.median():.2g} / {values.quantile(0.05):.2g}"
-            f" | {(values < 0).mean():.0%} / {share_late} | {active_text} |"
+            f" | {share_late} | {active_text} |"
         )
     return "\n".join(lines) if len(lines) > 2 else "(no finished PPODICE run yet)"
 
