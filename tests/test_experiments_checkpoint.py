@@ -21,18 +21,21 @@ from sb3_ppodice.experiments.train import train_one
 N, FREQ, CRASH = 2048, 768, 1280  # 8 envs x 32 steps = 256 per rollout: checkpoints at 768 and 1536
 
 
+def _spec(tmp_path, **changes):
+    """The checkpointed one-run spec of these tests."""
+    settings = {
+        "n_timesteps": N,
+        "seeds": [0],
+        "evaluation": {"freq": 512, "n_episodes": 2},
+        "diagnostics": True,
+        "checkpoint_freq": FREQ,
+        "algorithms": {"ppodice": {"hyperparams": {"normalize": True}}},
+    }
+    return write_spec(tmp_path, **{**settings, **changes})
+
+
 def _run(tmp_path, **changes):
-    spec = write_spec(
-        tmp_path,
-        n_timesteps=N,
-        seeds=[0],
-        evaluation={"freq": 512, "n_episodes": 2},
-        diagnostics=True,
-        checkpoint_freq=FREQ,
-        algorithms={"ppodice": {"hyperparams": {"normalize": True}}},
-        **changes,
-    )
-    (run,) = expand(load_spec(spec))
+    (run,) = expand(load_spec(_spec(tmp_path, **changes)))
     return run
 
 
@@ -189,16 +192,7 @@ def test_a_folder_of_another_run_or_without_checkpoints_starts_over(runs, tmp_pa
 
 def test_checkpoint_freq_is_not_part_of_the_run_id(tmp_path):
     with_checkpoints = _run(tmp_path)
-    spec = write_spec(
-        tmp_path,
-        name="plain",
-        n_timesteps=N,
-        seeds=[0],
-        evaluation={"freq": 512, "n_episodes": 2},
-        diagnostics=True,
-        algorithms={"ppodice": {"hyperparams": {"normalize": True}}},
-    )
-    (plain,) = expand(load_spec(spec))
+    (plain,) = expand(load_spec(_spec(tmp_path, name="plain", checkpoint_freq=None)))
     assert plain.run_id == with_checkpoints.run_id and with_checkpoints.checkpoint_freq == FREQ
     assert "checkpoint_freq" not in plain.to_dict() and with_checkpoints.to_dict()["checkpoint_freq"] == FREQ
 
@@ -248,16 +242,7 @@ def test_checkpoint_freq_is_refused_for_a_study(tmp_path):
 def test_dry_run_names_the_runs_that_resume_from_a_checkpoint(runs, tmp_path, capsys):
     from sb3_ppodice.cli import main
 
-    run = runs["run"]
-    spec = write_spec(
-        tmp_path,
-        n_timesteps=N,
-        seeds=[0],
-        evaluation={"freq": 512, "n_episodes": 2},
-        diagnostics=True,
-        checkpoint_freq=FREQ,
-        algorithms={"ppodice": {"hyperparams": {"normalize": True}}},
-    )
+    run, spec = runs["run"], _spec(tmp_path)
     out = tmp_path / "out"
     shutil.copytree(runs["tmp"] / "stopped_copy", out / run.run_id)
     assert main(["sweep", "run", str(spec), "--out", str(out), "--dry-run", "--workers", "1"]) == 0
