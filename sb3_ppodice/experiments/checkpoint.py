@@ -77,10 +77,16 @@ _NOT_RESTORED = frozenset({"verbose", "model", "parent", "logger", "locals", "gl
 def remove(folder: Path) -> None:
     """Remove a finished run's checkpoints and their pointer."""
     (folder / POINTER_NAME).unlink(missing_ok=True)
-    for old in folder.glob(f"{PREFIX}*"):
-        shutil.rmtree(old, ignore_errors=True)
+    _remove_checkpoints(folder)
     for partial in folder.glob(f".{PREFIX}*.partial"):
         shutil.rmtree(partial, ignore_errors=True)
+
+
+def _remove_checkpoints(folder: Path, keep: str | None = None) -> None:
+    """Remove the folder's ``checkpoint-*/`` but ``keep`` (a name)."""
+    for old in folder.glob(f"{PREFIX}*"):
+        if old.name != keep:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def monitor_dir(folder: Path, checkpoint: Checkpoint | None) -> Path:
@@ -196,7 +202,6 @@ class CheckpointCallback(BaseCallback):
         if resumed is not None:
             with open(resumed.path / "state.pkl", "rb") as file:
                 self._state = pickle.load(file)
-        self.saved: list[int] = []
 
     def _on_step(self) -> bool:
         return True
@@ -270,10 +275,7 @@ class CheckpointCallback(BaseCallback):
                 "resumed_from": resumed_from,
             },
         )
-        for old in self.folder.glob(f"{PREFIX}*"):
-            if old.name != name:
-                shutil.rmtree(old, ignore_errors=True)
-        self.saved.append(timesteps)
+        _remove_checkpoints(self.folder, keep=name)
         return final
 
     def _restore(self, state: dict[str, Any]) -> None:
