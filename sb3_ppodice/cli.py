@@ -90,11 +90,18 @@ def _sweep_run(args: argparse.Namespace) -> int:
     if args.dry_run:
         finished, kept_failed, left = runner.resume_split(runs, out_dir, args.retry_failed)
         measured = runner.measured_wall_times(runs, out_dir) if finished and left else {}
-        print(plan_summary(spec, runs, workers, len(finished), len(kept_failed), left=left, measured=measured))
-        for run in left:  # an interrupted run of a spec with checkpoint_freq goes on from its latest checkpoint
+        resumed: dict[str, int] = {}  # an interrupted run of a spec with checkpoint_freq goes on from its latest checkpoint
+        for run in left:
             kept = layout.latest_checkpoint(out_dir / run.run_id, run.run_id) if run.checkpoint_freq else None
             if kept is not None:
-                print(f"  {run.run_id}: resumes from its checkpoint at {kept.timesteps:,} of {run.n_timesteps:,} timesteps")
+                resumed[run.run_id] = kept.timesteps
+        print(
+            plan_summary(spec, runs, workers, len(finished), len(kept_failed), left=left, measured=measured, resumed=resumed)
+        )
+        for run in left:
+            if run.run_id in resumed:
+                at = f"{resumed[run.run_id]:,} of {run.n_timesteps:,}"
+                print(f"  {run.run_id}: resumes from its checkpoint at {at} timesteps")
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
     command = layout.command_line()

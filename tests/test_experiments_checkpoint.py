@@ -15,6 +15,7 @@ from sb3_ppodice import PPODICE
 from sb3_ppodice.experiments import checkpoint
 from sb3_ppodice.experiments.collect import read_eval_curve, read_monitor_curve
 from sb3_ppodice.experiments.layout import CHECKPOINT_POINTER, empty_run_folder, latest_checkpoint
+from sb3_ppodice.experiments.integration import estimate_seconds
 from sb3_ppodice.experiments.plan import SpecError, expand, load_spec
 from sb3_ppodice.experiments.train import train_one
 
@@ -246,5 +247,10 @@ def test_dry_run_names_the_runs_that_resume_from_a_checkpoint(runs, tmp_path, ca
     out = tmp_path / "out"
     shutil.copytree(runs["tmp"] / "stopped_copy", out / run.run_id)
     assert main(["sweep", "run", str(spec), "--out", str(out), "--dry-run", "--workers", "1"]) == 0
-    assert f"{run.run_id}: resumes from its checkpoint at 768 of 2,048 timesteps" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert f"{run.run_id}: resumes from its checkpoint at 768 of 2,048 timesteps" in text
+    # the time left counts only the 1,280 timesteps after the checkpoint
+    full = estimate_seconds(run.algo_class, run.env_id, run.n_timesteps, run.evaluation)
+    assert f"left: 1 runs, about {full * (2048 - 768) / 2048:.0f} s with 1 worker(s)" in text
+    assert "1 resume from a checkpoint and count only the timesteps after it" in text
     assert (out / run.run_id / CHECKPOINT_POINTER).is_file()  # a dry run writes and removes nothing

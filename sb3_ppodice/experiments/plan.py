@@ -332,6 +332,7 @@ def plan_summary(
     failed: int = 0,
     left: Sequence[RunSpec] = (),
     measured: Mapping[str, float] | None = None,
+    resumed: Mapping[str, int] | None = None,
 ) -> str:
     """
     The dry-run plan: runs per algorithm and env, timesteps, estimated cost, and the smallest p-value reachable.
@@ -343,6 +344,7 @@ def plan_summary(
     :param failed: Runs already failed (kept unless retried)
     :param left: The runs still to run (for the time left of a resumed sweep)
     :param measured: Config hash -> wall time (s) of its finished runs, preferred to the rates for ``left``
+    :param resumed: Run id -> timesteps of the checkpoint a run of ``left`` resumes from; only the rest is counted
     :return: Text
     """
     lines = [f"Sweep {sweep.name!r}: {len(runs)} runs"]
@@ -380,16 +382,24 @@ def plan_summary(
     )
     if finished or failed:
         lines.append(f"  already in the output folder: {finished} finished (skipped), {failed} failed; {to_run} to run")
-    if (finished or failed) and left:
+    resumed = resumed or {}
+    if (finished or failed or resumed) and left:
         rates = {run.run_id: cost for run, cost in zip(runs, costs)}
         measured = measured or {}
-        left_seconds = [measured.get(run.config_hash, rates.get(run.run_id, 0.0)) for run in left]
+        left_seconds = [
+            measured.get(run.config_hash, rates.get(run.run_id, 0.0))
+            * (1.0 - min(resumed.get(run.run_id, 0), run.n_timesteps) / max(1, run.n_timesteps))
+            for run in left
+        ]
         n_measured = sum(run.config_hash in measured for run in left)
+        n_resumed = sum(run.run_id in resumed for run in left)
         wall_left = max(max(left_seconds), sum(left_seconds) / max(1, workers))
         lines.append(
             f"  left: {len(left)} runs, about {_duration(wall_left)} with {workers} "
             f"worker(s) ({n_measured} of them from the wall times of this folder's finished runs of the same "
-            "configuration, the rest from the rates above)"
+            "configuration, the rest from the rates above"
+            + (f"; {n_resumed} resume from a checkpoint and count only the timesteps after it" if n_resumed else "")
+            + ")"
         )
     n_seeds = len(sweep.seeds)
     p_min = smallest_p_value(n_seeds, n_seeds)
