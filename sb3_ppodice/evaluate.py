@@ -7,7 +7,7 @@ Deterministic evaluation of a saved model, with the "solved" verdict the field u
 SB3 zips record the policy class, not the algorithm, so the algorithm (and the env) come from the run folder when
 there is one: an rl-zoo3 run (``<Env>/args.yml``) or a sweep run of this package (``config.yml`` / ``config.json``
 with ``algo`` and ``env``), else from ``--algo`` / ``--env``. The run's ``vecnormalize.pkl`` is loaded with
-``training=False, norm_reward=False``. The threshold comes from ``--threshold``, else from the table below, else
+``training=False, norm_reward=False``. The threshold comes from ``--threshold``, else from ``sb3_ppodice.evaluate.SOLVED_THRESHOLDS``, else
 from gymnasium's ``reward_threshold`` of the env (BipedalWalker-v3: 300, over 100 consecutive episodes).
 """
 
@@ -233,13 +233,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _description() -> str:
+    """:return: The module docstring as ``--help`` text (without the reST literal markers)"""
+    return (__doc__ or "").strip().replace("``", "")
+
+
 def add_evaluate_command(subparsers: Any) -> None:
     """
     Register ``sb3-ppodice evaluate`` (see ``sb3_ppodice.cli.COMMANDS``).
 
     :param subparsers: The top-level parser's subparsers
     """
-    parser = subparsers.add_parser("evaluate", help="deterministic evaluation with the solved verdict", description=__doc__)
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="deterministic evaluation with the solved verdict",
+        description=_description(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,  # keeps the example commands on their own lines
+    )
     add_arguments(parser).set_defaults(handler=run)
 
 

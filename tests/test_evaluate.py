@@ -89,3 +89,13 @@ def test_thresholds():
     assert solved_threshold("BipedalWalker-v3") == 300.0
     assert solved_threshold("Hopper-v5") == 3800.0  # gymnasium's registry
     assert solved_threshold("Pendulum-v1") is None
+
+
+def test_help_keeps_the_example_commands_on_their_own_lines(capsys):
+    from sb3_ppodice.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    lines = capsys.readouterr().out.splitlines()
+    assert "    python -m sb3_ppodice.evaluate MODEL --algo ppodice --env BipedalWalker-v3 --episodes 100" in lines
+    assert not any("``" in line for line in lines)
