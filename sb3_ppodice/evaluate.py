@@ -7,8 +7,9 @@ Deterministic evaluation of a saved model, with the "solved" verdict the field u
 SB3 zips record the policy class, not the algorithm, so the algorithm (and the env) come from the run folder when
 there is one: an rl-zoo3 run (``<Env>/args.yml``) or a sweep run of this package (``config.yml`` / ``config.json``
 with ``algo`` and ``env``), else from ``--algo`` / ``--env``. The run's ``vecnormalize.pkl`` is loaded with
-``training=False, norm_reward=False``. The threshold comes from ``--threshold``, else from ``sb3_ppodice.evaluate.SOLVED_THRESHOLDS``, else
-from gymnasium's ``reward_threshold`` of the env (BipedalWalker-v3: 300, over 100 consecutive episodes).
+``training=False, norm_reward=False``. The threshold comes from ``--threshold``, else from
+``sb3_ppodice.evaluate.SOLVED_THRESHOLDS``, else from gymnasium's ``reward_threshold`` of the env
+(BipedalWalker-v3: 300, over 100 consecutive episodes).
 """
 
 import argparse
