@@ -10,7 +10,7 @@ REPO = Path(__file__).resolve().parents[1]
 #: script -> the sweep folders it reads
 SCRIPTS = {
     "defaults_report": ["defaults_cartpole", "defaults_hopper"],
-    "results_report": ["mujoco_v5"],
+    "results_report": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
     "stepsize_report": ["stepsize_seed"],
     "spec_keys_doc": [],
     "stepsize_ppo_report": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
@@ -95,7 +95,7 @@ def test_bipedal_section_gives_the_100_episode_verdict(tmp_path: Path, monkeypat
     verdict = {"mean": 299.5, "std": 12.25, "min": 250.0, "threshold": 300.0, "solved": False}
     (folder / module.VERDICT_NAME).write_text(json.dumps(verdict))
     text = module.bipedal_lines(tables)
-    assert "| 5,000,000 | 301.2 | 299.50 +- 12.25 (min 250.00) | not solved (> 300) | 2.0 h |" in text
+    assert "| 5,000,000 | 301.2 | 299.50 +- 12.25 (min 250.00) | not solved (the bar: mean > 300) | 2.0 h |" in text
     (folder / "checkpoint.json").write_text(json.dumps({"timesteps": 786432}))
     assert module.bipedal_lines(None) == (
         "(in progress: checkpoint at 786,432 timesteps; `sb3-ppodice sweep run sweeps/bipedal_ppodice.yml"

@@ -11,7 +11,8 @@ envs: [BipedalWalker-v3]
 seeds: [0]
 evaluation: {freq: 50000, n_episodes: 10, deterministic: true}
 diagnostics: true
-# longer than a sitting (about 4 h on one core): an interrupted run resumes from its last checkpoint
+# about 1.3 h on one core here (measured: 4,514 s, beside a TD3 run on the other core); an interrupted run resumes
+# from its last checkpoint
 checkpoint_freq: 250000
 algorithms:
   ppodice: {}
