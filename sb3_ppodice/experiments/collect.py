@@ -90,6 +90,23 @@ def read_eval_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
         return data["timesteps"].astype(np.float64), data["results"].mean(axis=1).astype(np.float64)
 
 
+def _label_the_final_flush(timesteps: pd.Series) -> pd.Series:
+    """
+    SB3 dumps ``time/total_timesteps`` before each update, so the last update's ``train/*`` values reach
+    progress.csv after training, in a row without a timestep. That update ran at the last dumped timestep:
+    rows after the last labelled one get it, instead of being dropped.
+
+    :param timesteps: The file's timestep column
+    :return: The column with its trailing gaps filled
+    """
+    labelled = timesteps.notna().to_numpy().nonzero()[0]
+    if len(labelled) == 0 or labelled[-1] == len(timesteps) - 1:
+        return timesteps
+    filled = timesteps.copy()
+    filled.iloc[labelled[-1] + 1 :] = timesteps.iloc[labelled[-1]]
+    return filled
+
+
 def _read_diagnostics(folder: Path) -> pd.DataFrame:
     frames = []
     for name, keys in (("progress.csv", _DIAGNOSTIC_KEYS), ("diagnostics.csv", None)):
@@ -103,6 +120,7 @@ def _read_diagnostics(folder: Path) -> pd.DataFrame:
         column = next((c for c in _TIMESTEP_COLUMNS if c in frame.columns), None)
         if column is None:
             continue
+        frame[column] = _label_the_final_flush(frame[column])
         chosen = [c for c in (keys or frame.columns) if c in frame.columns and c != column and c not in _NOT_DIAGNOSTICS]
         numeric = [c for c in chosen if pd.api.types.is_numeric_dtype(frame[c])]
         if not numeric:

@@ -1,0 +1,33 @@
+"""``collect``: what the harness reads from a run folder's files."""
+
+from pathlib import Path
+
+import pandas as pd
+
+from sb3_ppodice.experiments.collect import _read_diagnostics
+
+RUN = Path(__file__).resolve().parents[1] / "benchmarks/results/mujoco_v5/ppodice/Hopper-v5/b551560b8a/seed_0"
+
+
+def test_the_last_update_flushed_after_training_keeps_its_timestep(tmp_path: Path) -> None:
+    # SB3 dumps time/total_timesteps before each update: the last update's train/* values come in a row of their own
+    (tmp_path / "progress.csv").write_text(
+        "time/total_timesteps,train/disc_active_fraction,train/approx_kl\n"
+        "1024,,\n"
+        "2048,0.9,0.01\n"
+        ",0.5,0.02\n"
+    )
+    frame = _read_diagnostics(tmp_path)
+    active = frame[frame["key"] == "train/disc_active_fraction"]
+    assert active["timestep"].tolist() == [2048, 2048] and active["value"].tolist() == [0.9, 0.5]
+    assert frame[frame["key"] == "train/approx_kl"]["value"].tolist() == [0.01, 0.02]
+
+
+def test_a_committed_run_keeps_its_final_update() -> None:
+    raw = pd.read_csv(RUN / "progress.csv")
+    assert pd.isna(raw["time/total_timesteps"].iloc[-1])  # the layout this guards against
+    frame = _read_diagnostics(RUN)
+    active = frame[frame["key"] == "train/disc_active_fraction"]
+    assert len(active) == raw["train/disc_active_fraction"].notna().sum()
+    assert active["value"].iloc[-1] == raw["train/disc_active_fraction"].iloc[-1]
+    assert active["timestep"].iloc[-1] == raw["time/total_timesteps"].max()
