@@ -12,10 +12,7 @@ RUN = Path(__file__).resolve().parents[1] / "benchmarks/results/mujoco_v5/ppodic
 def test_the_last_update_flushed_after_training_keeps_its_timestep(tmp_path: Path) -> None:
     # SB3 dumps time/total_timesteps before each update: the last update's train/* values come in a row of their own
     (tmp_path / "progress.csv").write_text(
-        "time/total_timesteps,train/disc_active_fraction,train/approx_kl\n"
-        "1024,,\n"
-        "2048,0.9,0.01\n"
-        ",0.5,0.02\n"
+        "\n".join(["time/total_timesteps,train/disc_active_fraction,train/approx_kl", "1024,,", "2048,0.9,0.01", ",0.5,0.02"])
     )
     frame = _read_diagnostics(tmp_path)
     active = frame[frame["key"] == "train/disc_active_fraction"]
