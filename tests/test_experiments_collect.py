@@ -28,3 +28,15 @@ def test_a_committed_run_keeps_its_final_update() -> None:
     assert len(active) == raw["train/disc_active_fraction"].notna().sum()
     assert active["value"].iloc[-1] == raw["train/disc_active_fraction"].iloc[-1]
     assert active["timestep"].iloc[-1] == raw["time/total_timesteps"].max()
+
+
+def test_a_one_seed_sweep_reports_no_interval() -> None:
+    from sb3_ppodice.experiments import analysis
+    from sb3_ppodice.experiments.collect import collect
+
+    runs = collect(RUN.parents[4] / "bipedal_ppodice").runs  # one BipedalWalker run
+    groups = analysis.group_table(runs, n_resamples=200)
+    assert groups["eval_iqm"].notna().all() and groups["eval_iqm_low"].isna().all()
+    ranking = analysis.reliability_ranking(groups, analysis.best_configs(groups))
+    (text,) = analysis.answers(ranking, pd.DataFrame())
+    assert "no CI: one seed" in text and "95 % CI" not in text

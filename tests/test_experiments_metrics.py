@@ -83,6 +83,16 @@ def test_stratified_bootstrap_resamples_within_strata():
     assert low < high
 
 
+def test_one_seed_has_no_interval():
+    # resampling a single value always gives it back: a zero-width "95 % CI" would claim a certainty one seed lacks
+    point, (low, high) = stats.bootstrap_ci([267.5], np.mean)
+    assert point == 267.5 and math.isnan(low) and math.isnan(high)
+    point, (low, high) = stats.stratified_bootstrap_ci([[1.0], [3.0]])  # one seed per env
+    assert point == 2.0 and math.isnan(low) and math.isnan(high)
+    _, (low, high) = stats.stratified_bootstrap_ci([[1.0], [3.0, 5.0]], np.mean, n_resamples=200)  # one stratum varies
+    assert low < high
+
+
 def test_effect_sizes_hand_computed():
     a, b = [1.0, 2.0, 3.0], [4.0, 5.0, 6.0]
     assert stats.cohens_d(a, b) == pytest.approx(-3.0)

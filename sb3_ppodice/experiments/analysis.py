@@ -236,9 +236,14 @@ def answers(ranking: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
         final = part.sort_values("rank_final").iloc[0]
         reliable = part.sort_values("rank_reliability").iloc[0]
         fastest = part.sort_values("rank_speed").iloc[0]
+        interval = (
+            "no CI: one seed"
+            if pd.isna(final["eval_iqm_low"])
+            else f"95 % CI [{_fmt(final['eval_iqm_low'])}, {_fmt(final['eval_iqm_high'])}]"
+        )
         text = (
-            f"**{env_id}**: best final reward: {final['algo']} (IQM {_fmt(final['eval_iqm'])}, 95 % CI "
-            f"[{_fmt(final['eval_iqm_low'])}, {_fmt(final['eval_iqm_high'])}], {final['config']}); "
+            f"**{env_id}**: best final reward: {final['algo']} "
+            f"(IQM {_fmt(final['eval_iqm'])}, {interval}, {final['config']}); "
             f"most reliable: {reliable['algo']} ({reliable['reached_fraction']:.0%} of seeds reached the threshold, "
             f"across-seed std {_fmt(reliable['eval_std'])}); "
             f"fastest: {fastest['algo']} (median T80 {_fmt(fastest['t80_median'])} steps)."

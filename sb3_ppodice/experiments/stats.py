@@ -138,12 +138,15 @@ def stratified_bootstrap_ci(
     :param n_resamples: Bootstrap resamples
     :param confidence: Interval coverage
     :param rng: Seeded generator
-    :return: ``(statistic(all values), (low, high))``; NaNs if a stratum is empty
+    :return: ``(statistic(all values), (low, high))``; NaNs if a stratum is empty; a NaN interval if no stratum
+        has two values (one seed has no spread to resample: the interval would be the point, not a 95 % CI)
     """
     rng = np.random.default_rng(0) if rng is None else rng
     arrays = [_array(stratum) for stratum in strata]
     if not arrays or any(a.size == 0 for a in arrays):
         return _NO_INTERVAL
+    if all(a.size < 2 for a in arrays):
+        return float(statistic(np.concatenate(arrays))), (float("nan"), float("nan"))
     resamples = np.concatenate([_resample(a, n_resamples, rng) for a in arrays], axis=1)
     if statistic is np.mean:
         samples = resamples.mean(axis=1)
