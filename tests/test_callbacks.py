@@ -112,6 +112,7 @@ def test_runs_log_every_update(algo: type[BaseAlgorithm], env_id: str, tmp_path:
     # No update is lost: each one's values reach progress.csv, the last one through the final dump
     rows = progress.dropna(subset=["diagnostics/iteration"])
     assert rows["diagnostics/iteration"].tolist() == [1, 2, 3]
+    assert progress["time/total_timesteps"].notna().all()  # the final dump's row is labelled too
     assert rows["diagnostics/timesteps"].tolist() == [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT]
     # SB3's train/* and our diagnostics/* of one row describe the same update
     np.testing.assert_array_equal(rows["train/n_updates"], rows["diagnostics/n_updates"])

@@ -93,7 +93,8 @@ def read_eval_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def _label_the_final_flush(timesteps: pd.Series) -> pd.Series:
     """
     SB3 dumps ``time/total_timesteps`` before each update, so the last update's ``train/*`` values reach
-    progress.csv after training, in a row without a timestep. That update ran at the last dumped timestep:
+    progress.csv after training, in a row without a timestep (``PolicyDiagnosticsCallback`` labels that row
+    since 2026-12-21; run folders written before have it bare). That update ran at the last dumped timestep:
     rows after the last labelled one get it, instead of being dropped.
 
     :param timesteps: The file's timestep column

@@ -221,8 +221,9 @@ class PolicyDiagnosticsCallback(EventCallback):
     def _on_training_end(self) -> None:
         self._diagnose()
         # Values recorded since the logger's last dump (the last update's, SB3's train/* included) would
-        # never be written: dump them now.
+        # never be written: dump them now, in a row labelled with its timestep like SB3's own dumps.
         if "diagnostics/timesteps" in self.logger.name_to_value:
+            self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
             self.logger.dump(self.num_timesteps)
         self._csv.flush()
 
