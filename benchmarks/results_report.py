@@ -277,6 +277,7 @@ def curves_figure(tables: Tables, env_id: str, path: Path, td3: Tables | None = 
     colors = plots.label_colors(list(LABELS))
     finished = set(tables.runs.loc[tables.runs["status"] == "ok", "run_id"])  # never a running run's partial curves
     fig, axes = plt.subplots(1, len(PANELS), figsize=(2.8 * len(PANELS), 2.8))
+    n_td3 = 0
     for ax, (title, key) in zip(axes, PANELS, strict=True):
         for algo, label in LABELS.items():
             if key is None:
@@ -298,6 +299,7 @@ def curves_figure(tables: Tables, env_id: str, path: Path, td3: Tables | None = 
             if len(frame):
                 median = frame.groupby("timestep")["value"].median()
                 ax.plot(median.index, median.to_numpy(), color="black", linestyle=":", lw=1.2, label=TD3_LABEL)
+                n_td3 = int(frame["run_id"].nunique())
         if key is None and threshold is not None:
             ax.axhline(threshold, color="grey", linestyle="--", lw=0.8, label=f"solved: mean > {threshold:g}")
         ax.set_title(title, fontsize=8)
@@ -309,6 +311,8 @@ def curves_figure(tables: Tables, env_id: str, path: Path, td3: Tables | None = 
     runs = tables.runs
     n_runs = int(((runs["env_id"] == env_id) & runs["run_id"].isin(finished)).sum())
     what = "one run" if n_runs == 1 else f"median over the finished seeds of each algorithm ({n_runs} runs)"
+    if n_td3:
+        what += f"; TD3 on its own budget: median of {n_td3} run{'s' if n_td3 > 1 else ''}"
     fig.suptitle(f"{env_id}: {what}", fontsize=9)
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path, dpi=110)
