@@ -6,6 +6,10 @@ Each iteration every agent still in the batch runs ``E`` episodes; an agent succ
 episode returns have a lower bound ``mean - 3 sd / sqrt(E)`` at or above the threshold, fails at the iteration cap
 or when its parameters stop being finite, and then leaves the batch (the work shrinks as agents finish). The
 update of the iteration follows its check, so a successful agent is never updated past its success.
+
+A panel can hand its state to a callback after every iteration and be resumed from such a state
+(:mod:`~sb3_ppodice.experiments.stepsize.batched.checkpoint`); the resumed panel ends with the same numbers as one that
+ran through.
 """
 
 import math
@@ -16,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch as th
 
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import PanelState
 from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
 from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
@@ -152,19 +157,53 @@ def _finite(params: Params) -> th.Tensor:
     return th.stack(flags).all(dim=0)
 
 
-def train_panel(config: PanelConfig, progress: Callable[[str], None] | None = None, every: int = 100) -> PanelResult:
+def _check_resume(config: PanelConfig, resume: PanelState) -> None:
+    agents = resume.agents
+    if not (
+        len(agents.get("seed", ())) == len(config.seeds)
+        and np.array_equal(agents["seed"], np.asarray(config.seeds, dtype=np.int64))
+        and np.array_equal(agents["step_size"], np.asarray(config.step_sizes, dtype=np.float64))
+        and resume.optimizer.name == config.optimizer
+        and all(values.shape[0] == config.max_iterations for values in resume.curves.values())
+        and 0 < resume.iteration < config.max_iterations
+    ):
+        raise ValueError(
+            f"the state to resume (iteration {resume.iteration}, optimizer {resume.optimizer.name!r},"
+            f" {len(agents.get('seed', ()))} agents) is not one of this panel ({config.optimizer!r},"
+            f" {len(config.seeds)} agents, {config.max_iterations} iterations): its seeds, step sizes or settings differ"
+        )
+
+
+def train_panel(
+    config: PanelConfig,
+    progress: Callable[[str], None] | None = None,
+    every: int = 100,
+    resume: PanelState | None = None,
+    checkpoint: Callable[[PanelState], None] | None = None,
+) -> PanelResult:
     """
     Train every agent of the panel to success, the iteration cap or divergence.
 
     :param progress: Called with a one-line status every ``every`` iterations
+    :param resume: A state taken by ``checkpoint`` from a run of the same panel: go on from there
+    :param checkpoint: Called after every iteration that leaves agents training, with the panel's state (live
+        tensors: save or copy them before the next iteration, e.g. with
+        :func:`~sb3_ppodice.experiments.stepsize.batched.checkpoint.save_state`)
+    :raises ValueError: If ``resume`` is not a state of this panel
     """
-    started = time.perf_counter()
-    policy, world = config.policy, TwoGoalWorld(discrete=config.policy.discrete)
+    if resume is None:
+        state, generators = _start(config)
+    else:
+        _check_resume(config, resume)
+        state, generators = resume, resume.generators()
+    return _train(config, state, generators, progress, every, checkpoint)
+
+
+def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
+    """:return: A panel's state before its first iteration, and the agents' generators"""
     n_total = len(config.seeds)
-    params, generators = init_agents(policy, config.seeds)
+    params, generators = init_agents(config.policy, config.seeds)
     optimizer = BatchedOptimizer(config.optimizer, th.as_tensor(config.step_sizes, dtype=th.float64), params)
-    start_obs = world.reset((1,)).to(th.float32)
-    ids = th.arange(n_total)
     agents = {
         "step_size": np.asarray(config.step_sizes, dtype=np.float64),
         "seed": np.asarray(config.seeds, dtype=np.int64),
@@ -180,10 +219,27 @@ def train_panel(config: PanelConfig, progress: Callable[[str], None] | None = No
         name: np.full((config.max_iterations, n_total), np.nan, dtype=np.float32)
         for name in ("return", "entropy", "far_fraction")
     }
-    agent_steps = agent_steps_skipped = 0
-    iteration = 0
+    return PanelState(0, th.arange(n_total), params, optimizer, [], agents, curves, 0, 0, 0.0), generators
+
+
+def _train(
+    config: PanelConfig,
+    state: PanelState,
+    generators: list[th.Generator],
+    progress: Callable[[str], None] | None,
+    every: int,
+    checkpoint: Callable[[PanelState], None] | None,
+) -> PanelResult:
+    """The iterations after the first ``state.iteration`` ones."""
+    started = time.perf_counter() - state.wall_s
+    policy, world = config.policy, TwoGoalWorld(discrete=config.policy.discrete)
+    start_obs = world.reset((1,)).to(th.float32)
+    n_total = len(config.seeds)
+    params, optimizer, ids, agents, curves = state.params, state.optimizer, state.ids, state.agents, state.curves
+    agent_steps, agent_steps_skipped = state.agent_steps, state.agent_steps_skipped
+    iteration = done = state.iteration
     frozen_ok = config.fast_forward and config.optimizer in FROZEN_EXACT and policy.discrete
-    for iteration in range(1, config.max_iterations + 1):
+    for iteration in range(done + 1, config.max_iterations + 1):
         noise = draw_noise(policy, generators, config.n_episodes, world.max_steps)
         episodes, grads, deterministic = _iterate(config, world, params, noise)
         lengths = episodes.lengths.sum(dim=1)
@@ -239,6 +295,14 @@ def train_panel(config: PanelConfig, progress: Callable[[str], None] | None = No
             ids, generators, params, grads = _subset(finite, ids, generators, params, grads)
             if len(ids) == 0:
                 break
+        if checkpoint is not None:
+            states = [generator.get_state() for generator in generators]
+            elapsed = time.perf_counter() - started
+            checkpoint(
+                PanelState(
+                    iteration, ids, params, optimizer, states, agents, curves, agent_steps, agent_steps_skipped, elapsed
+                )
+            )
         if progress is not None and iteration % every == 0:
             progress(f"iteration {iteration}: {len(ids)}/{n_total} agents training, {time.perf_counter() - started:.0f} s")
     return PanelResult(agents, curves, time.perf_counter() - started, agent_steps, agent_steps_skipped, iteration)

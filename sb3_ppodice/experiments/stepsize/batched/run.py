@@ -1,7 +1,10 @@
 """
 Run a ``stepsize_batched`` sweep: every panel not yet finished, ``workers`` panels at a time, each in its own
-process with one torch thread. ``sb3-ppodice sweep run SPEC`` hands a spec of this kind to :func:`run_command`,
-and ``sb3-ppodice sweep report DIR`` a folder of this kind to :func:`report_command`.
+process with one torch thread. A running panel saves a checkpoint every :data:`CHECKPOINT_EVERY_S` seconds
+(``<out>/checkpoints/<panel>.npz``); a stopped sweep resumes each panel from its checkpoint, with the same results
+as if it had not stopped, and deletes the checkpoint once the panel is written. ``sb3-ppodice sweep run SPEC``
+hands a spec of this kind to :func:`run_command`, and ``sb3-ppodice sweep report DIR`` a folder of this kind to
+:func:`report_command`.
 """
 
 import argparse
@@ -20,11 +23,28 @@ import numpy as np
 
 from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, command_line, read_json, sweep_lock
 from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import CheckpointError, PanelState, load_state, save_state
 from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
 from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedFile, BatchedSpec, Panel, load_batched_spec
-from sb3_ppodice.experiments.stepsize.batched.store import PANEL_FILE, panel_done, panel_folder, write_panel
+from sb3_ppodice.experiments.stepsize.batched.store import (
+    PANEL_FILE,
+    checkpoint_iteration,
+    checkpoint_path,
+    panel_done,
+    panel_folder,
+    write_panel,
+)
 
-__all__ = ["SCHEMA", "STEPS_PER_SECOND", "plan_lines", "report_command", "run_batched", "run_command"]
+__all__ = [
+    "CHECKPOINT_EVERY_S",
+    "SCHEMA",
+    "STEPS_PER_SECOND",
+    "plan_lines",
+    "report_command",
+    "run_batched",
+    "run_command",
+    "run_panel",
+]
 
 #: The spec file's typed model
 SCHEMA = BatchedFile
@@ -43,6 +63,8 @@ STEPS_PER_SECOND: dict[tuple[str, str, str], float] = {
     ("ppo", "mlp", "squashed_gaussian"): 4e4,
 }
 _MAX_STEPS = 200
+#: Seconds between two checkpoints of a running panel
+CHECKPOINT_EVERY_S = 300.0
 
 
 def _duration(seconds: float) -> str:
@@ -79,7 +101,11 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
             total += seconds
             if kind in measured:
                 expected, n_expected = expected + float(np.median(measured[kind])), n_expected + 1
-        lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{'  (finished)' if panel in done else ''}")
+        note = "  (finished)" if panel in done else ""
+        resumed = None if panel in done else checkpoint_iteration(out_dir, spec, panel)
+        if resumed is not None:
+            note = f"  (resumes at iteration {resumed + 1} of {spec.max_iterations}, from its checkpoint)"
+        lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{note}")
     parallel = max(1, min(workers, len(panels) - len(done) or 1))
     lines.append(
         f"  left: at most {_duration(total / parallel)} with {workers} worker(s)"
@@ -94,14 +120,45 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     return lines
 
 
+def run_panel(spec: BatchedSpec, panel: Panel, out_dir: Path, every_s: float = CHECKPOINT_EVERY_S) -> float:
+    """
+    Train one panel, from its checkpoint if it has one for these settings, saving a checkpoint every ``every_s``
+    seconds; write the panel and delete the checkpoint.
+
+    :return: The panel's wall time (over every segment)
+    """
+
+    def say(line: str) -> None:
+        print(f"  {panel.name}: {line}", flush=True)
+
+    path, panel_hash = checkpoint_path(out_dir, panel), spec.panel_hash(panel)
+    resume = None
+    if path.is_file():
+        try:
+            resume = load_state(path, panel_hash)
+            say(f"resuming at iteration {resume.iteration + 1} from {path}")
+        except CheckpointError as error:
+            say(f"starting over: {error}")
+    last = time.perf_counter()
+
+    def save(state: PanelState) -> None:
+        nonlocal last
+        if time.perf_counter() - last >= every_s:
+            save_state(path, state, panel_hash)
+            last = time.perf_counter()
+
+    result = train_panel(spec.panel_config(panel), progress=say, resume=resume, checkpoint=save)
+    write_panel(out_dir, spec, panel, result)
+    path.unlink(missing_ok=True)
+    return result.wall_s
+
+
 def _run_panel(payload: tuple[BatchedSpec, Panel, str]) -> tuple[str, float]:
     import torch as th
 
     th.set_num_threads(1)
     spec, panel, out_dir = payload
-    result = train_panel(spec.panel_config(panel), progress=lambda line: print(f"  {panel.name}: {line}", flush=True))
-    write_panel(Path(out_dir), spec, panel, result)
-    return panel.name, result.wall_s
+    return panel.name, run_panel(spec, panel, Path(out_dir))
 
 
 def _init_worker(parent: int) -> None:

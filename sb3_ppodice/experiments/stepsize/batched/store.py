@@ -8,6 +8,7 @@ The folder of a ``stepsize_batched`` sweep: one folder per finished panel, writt
     <out>/panels/<panel>/panel.json     hash of the panel's settings, wall time, agent-steps, versions
     <out>/panels/<panel>/agents.parquet one row per agent: step size, seed, success, iterations, final return / entropy
     <out>/panels/<panel>/curves.parquet return, entropy and far-goal fraction per agent at log-spaced iterations
+    <out>/checkpoints/<panel>.npz       a running panel's last checkpoint (deleted once the panel is written)
 
 A panel is written into a hidden temporary folder and renamed into place when complete, so an interrupted sweep
 leaves no half panel behind; a panel whose ``panel.json`` hash differs from the spec's is computed again.
@@ -22,14 +23,27 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import read_iteration
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelResult
 from sb3_ppodice.experiments.stepsize.batched.spec import BatchedSpec, Panel
 from sb3_ppodice.experiments.layout import atomic_write_json, read_json
 from sb3_ppodice.experiments.train import package_versions
 
-__all__ = ["PANELS_DIR", "PANEL_FILE", "curve_iterations", "load_panels", "panel_done", "panel_folder", "write_panel"]
+__all__ = [
+    "CHECKPOINTS_DIR",
+    "PANELS_DIR",
+    "PANEL_FILE",
+    "checkpoint_iteration",
+    "checkpoint_path",
+    "curve_iterations",
+    "load_panels",
+    "panel_done",
+    "panel_folder",
+    "write_panel",
+]
 
 PANELS_DIR = "panels"
+CHECKPOINTS_DIR = "checkpoints"
 AGENTS_FILE = "agents.parquet"
 CURVES_FILE = "curves.parquet"
 PANEL_FILE = "panel.json"
@@ -39,6 +53,16 @@ CURVE_POINTS = 120
 
 def panel_folder(out_dir: Path, panel: Panel) -> Path:
     return out_dir / PANELS_DIR / panel.name
+
+
+def checkpoint_path(out_dir: Path, panel: Panel) -> Path:
+    """:return: Where a running panel keeps its checkpoint"""
+    return out_dir / CHECKPOINTS_DIR / f"{panel.name}.npz"
+
+
+def checkpoint_iteration(out_dir: Path, spec: BatchedSpec, panel: Panel) -> int | None:
+    """:return: The iteration of the panel's checkpoint for the spec's current settings, or None"""
+    return read_iteration(checkpoint_path(out_dir, panel), spec.panel_hash(panel))
 
 
 def panel_done(out_dir: Path, spec: BatchedSpec, panel: Panel) -> bool:

@@ -1,0 +1,174 @@
+"""
+A panel's state between two iterations, and its file: a panel stopped halfway resumes where its last checkpoint was
+taken and ends with the same numbers, bit for bit, as a panel that ran through.
+
+The state is everything :func:`~sb3_ppodice.experiments.stepsize.batched.engine.train_panel` carries from one
+iteration to the next: the iteration, which agents are still training, their parameters, optimiser state and
+generator states, the per-agent table and curves so far, and the counters. The file is one compressed ``.npz`` of
+plain arrays (loaded with ``allow_pickle=False``: no code runs on load), tied to the panel's settings by their hash.
+"""
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+
+from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.policies import Params
+
+__all__ = ["FORMAT", "CheckpointError", "PanelState", "load_state", "read_iteration", "save_state"]
+
+#: Version of the file layout
+FORMAT = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be used for this panel (other settings, other layout, unreadable)."""
+
+
+@dataclass
+class PanelState:
+    """
+    :param iteration: Iterations completed (the next one is ``iteration + 1``)
+    :param ids: Panel index of each agent still training, ``(n,)`` int64
+    :param params: Their parameters, ``(n, ...)``
+    :param optimizer: Their optimiser (step sizes and state of the same ``n`` agents)
+    :param generator_states: Their generators' states, in ``ids`` order
+    :param agents: The per-agent table so far (every agent of the panel)
+    :param curves: The per-iteration curves so far, ``(max_iterations, N)`` each
+    :param agent_steps: Environment steps taken so far
+    :param agent_steps_skipped: Steps of fast-forwarded iterations so far
+    :param wall_s: Wall time spent so far (over every segment)
+    """
+
+    iteration: int
+    ids: th.Tensor
+    params: Params
+    optimizer: BatchedOptimizer
+    generator_states: list[th.Tensor]
+    agents: dict[str, np.ndarray]
+    curves: dict[str, np.ndarray]
+    agent_steps: int
+    agent_steps_skipped: int
+    wall_s: float
+
+    def generators(self) -> list[th.Generator]:
+        """:return: New generators in the saved states"""
+        out = []
+        for state in self.generator_states:
+            generator = th.Generator()
+            generator.set_state(state)
+            out.append(generator)
+        return out
+
+
+def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
+    optimizer = state.optimizer
+    meta = {
+        "format": FORMAT,
+        "hash": panel_hash,
+        "iteration": state.iteration,
+        "agent_steps": state.agent_steps,
+        "agent_steps_skipped": state.agent_steps_skipped,
+        "wall_s": state.wall_s,
+        "optimizer": optimizer.name,
+        "optimizer_steps": optimizer.steps,
+        # in their order: the gradient norm sums the parameters in it, so another order rounds differently
+        "params": list(state.params),
+        "buffers": list(optimizer.state),
+        "agents": list(state.agents),
+        "curves": list(state.curves),
+    }
+    arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta)), "ids": state.ids.numpy()}
+    arrays.update({f"param.{key}": value.detach().numpy() for key, value in state.params.items()})
+    arrays["opt.step_sizes"] = optimizer.step_sizes.numpy()
+    if optimizer.agent_steps is not None:
+        arrays["opt.agent_steps"] = optimizer.agent_steps.numpy()
+    for name, buffers in optimizer.state.items():
+        arrays.update({f"opt.{name}.{key}": value.numpy() for key, value in buffers.items()})
+    states = [generator.numpy() for generator in state.generator_states]
+    arrays["generators"] = np.stack(states) if states else np.zeros((0, 0), dtype=np.uint8)
+    arrays.update({f"agents.{key}": value for key, value in state.agents.items()})
+    arrays.update({f"curves.{key}": value for key, value in state.curves.items()})
+    return arrays
+
+
+def save_state(path: str | Path, state: PanelState, panel_hash: str) -> Path:
+    """
+    Write the state atomically (a temporary file renamed into place): a stop while writing keeps the last checkpoint.
+
+    :param panel_hash: :meth:`~sb3_ppodice.experiments.stepsize.batched.spec.BatchedSpec.panel_hash` of the panel
+    :return: The file
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as handle:
+        np.savez_compressed(handle, **_arrays(state, panel_hash))  # type: ignore[arg-type]
+    os.replace(tmp, path)
+    return path
+
+
+def _meta(data: Any, path: Path) -> dict[str, Any]:
+    try:
+        meta = json.loads(str(data["meta"]))
+    except (KeyError, ValueError) as error:
+        raise CheckpointError(f"{path} is not a panel checkpoint ({error})") from error
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path} has checkpoint format {meta.get('format')!r}; this version reads {FORMAT}")
+    return meta
+
+
+def read_iteration(path: str | Path, panel_hash: str) -> int | None:
+    """:return: The iteration a checkpoint was taken at, or None if there is none usable for ``panel_hash``"""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = _meta(data, path)
+    except (OSError, ValueError):
+        return None
+    return int(meta["iteration"]) if meta["hash"] == panel_hash else None
+
+
+def _tensor(array: np.ndarray) -> th.Tensor:
+    return th.from_numpy(np.array(array, copy=True))
+
+
+def load_state(path: str | Path, panel_hash: str) -> PanelState:
+    """
+    :raises CheckpointError: If the file is not a checkpoint of this layout, or was taken for other settings
+    """
+    path = Path(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as error:
+        raise CheckpointError(f"cannot read the checkpoint {path}: {error}") from error
+    with data:
+        meta = _meta(data, path)
+        if meta["hash"] != panel_hash:
+            raise CheckpointError(f"{path} was taken for other settings (hash {meta['hash']}, this panel {panel_hash})")
+        params = {key: _tensor(data[f"param.{key}"]) for key in meta["params"]}
+        optimizer = BatchedOptimizer(meta["optimizer"], _tensor(data["opt.step_sizes"]), params)
+        optimizer.steps = int(meta["optimizer_steps"])
+        if "opt.agent_steps" in data:
+            optimizer.agent_steps = _tensor(data["opt.agent_steps"])
+        optimizer.state = {name: {key: _tensor(data[f"opt.{name}.{key}"]) for key in params} for name in meta["buffers"]}
+        generators = [_tensor(row) for row in data["generators"]]
+        return PanelState(
+            iteration=int(meta["iteration"]),
+            ids=_tensor(data["ids"]),
+            params=params,
+            optimizer=optimizer,
+            generator_states=generators,
+            agents={key: np.array(data[f"agents.{key}"]) for key in meta["agents"]},
+            curves={key: np.array(data[f"curves.{key}"]) for key in meta["curves"]},
+            agent_steps=int(meta["agent_steps"]),
+            agent_steps_skipped=int(meta["agent_steps_skipped"]),
+            wall_s=float(meta["wall_s"]),
+        )

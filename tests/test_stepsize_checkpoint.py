@@ -1,0 +1,118 @@
+"""A step-size panel stopped halfway and resumed from its checkpoint ends with the numbers of one that ran through."""
+
+import numpy as np
+import pytest
+import yaml
+
+from sb3_ppodice.cli import main
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import CheckpointError, PanelState, load_state, save_state
+from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, train_panel
+from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+from sb3_ppodice.experiments.stepsize.batched.run import run_panel
+from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
+from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder
+
+HASH = "0123456789abcdef"
+
+
+def _config(policy: Policy, optimizer: str, **kwargs) -> PanelConfig:
+    step_sizes = np.geomspace(1e-3, 30.0, 6)
+    settings = {"n_episodes": 4, "max_iterations": 8, **kwargs}
+    return PanelConfig(policy, optimizer, tuple(float(x) for x in step_sizes), agent_seeds(5, 6), **settings)
+
+
+def _saving_at(path, iteration: int):
+    def checkpoint(state: PanelState) -> None:
+        if state.iteration == iteration:
+            save_state(path, state, HASH)
+
+    return checkpoint
+
+
+def _assert_same(a: PanelResult, b: PanelResult) -> None:
+    for key in a.agents:
+        assert np.array_equal(a.agents[key], b.agents[key], equal_nan=True), key
+    for key in a.curves:
+        assert np.array_equal(a.curves[key], b.curves[key], equal_nan=True), key
+    assert (a.agent_steps, a.agent_steps_skipped, a.iterations_run) == (b.agent_steps, b.agent_steps_skipped, b.iterations_run)
+
+
+@pytest.mark.parametrize(
+    "policy, optimizer, algorithm",
+    [
+        (Policy("softmax", "linear"), "sgd", "reinforce"),  # the tile gradient, fast-forwarded agents
+        (Policy("squashed_gaussian", "mlp"), "adam", "reinforce"),  # autograd, normal noise, Adam's moments
+        (Policy("softmax", "linear", baseline=True), "adam", "ppo"),  # minibatch shuffles, per-agent step counts
+    ],
+    ids=["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"],
+)
+def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, policy, optimizer, algorithm):
+    config = _config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
+    through = train_panel(config)
+    path = tmp_path / "panel.npz"
+    stop_at = 2
+    train_panel(config, checkpoint=_saving_at(path, stop_at))
+    state = load_state(path, HASH)
+    # the state is really halfway: agents still training, their iterations after it not recorded yet
+    training = state.ids.numpy()
+    assert state.iteration == stop_at and len(training) > 0
+    assert np.isnan(state.curves["return"][stop_at:, training]).all()
+    assert not np.isnan(state.curves["return"][:stop_at]).any()
+    resumed = train_panel(config, resume=state)
+    _assert_same(through, resumed)
+
+
+def test_checkpoint_of_other_settings_is_refused(tmp_path):
+    config = _config(Policy("softmax", "linear"), "adam")
+    path = tmp_path / "panel.npz"
+    train_panel(config, checkpoint=_saving_at(path, 1))
+    with pytest.raises(CheckpointError, match="taken for other settings"):
+        load_state(path, "fedcba9876543210")
+    state = load_state(path, HASH)
+    other = PanelConfig(config.policy, "adam", config.step_sizes, agent_seeds(6, 6), n_episodes=4, max_iterations=8)
+    with pytest.raises(ValueError, match="not one of this panel"):
+        train_panel(other, resume=state)
+    (tmp_path / "junk.npz").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot read the checkpoint"):
+        load_state(tmp_path / "junk.npz", HASH)
+
+
+SPEC = {
+    "name": "tiny",
+    "kind": "stepsize_batched",
+    "study": {
+        "policies": ["softmax"],
+        "approximators": ["mlp"],
+        "optimizers": ["adam"],
+        "step_sizes": {"low": 1e-3, "high": 10.0, "n": 6},
+        "n_episodes": 4,
+        "max_iterations": 6,
+    },
+}
+
+
+def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
+    spec_path = tmp_path / "spec.yml"
+    spec_path.write_text(yaml.safe_dump(SPEC))
+    spec = load_batched_spec(spec_path)
+    (panel,) = spec.panels
+    through, stopped = tmp_path / "through", tmp_path / "stopped"
+    run_panel(spec, panel, through)
+    assert not checkpoint_path(through, panel).exists()  # deleted once the panel is written
+    # a sweep stopped after iteration 3: its checkpoint is all that is left of the panel
+    path = checkpoint_path(stopped, panel)
+    train_panel(spec.panel_config(panel), checkpoint=_saving_at(path, 3))
+    save_state(path, load_state(path, HASH), spec.panel_hash(panel))  # the runner's hash, as run_panel writes it
+    assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--dry-run"]) == 0
+    assert "(resumes at iteration 4 of 6, from its checkpoint)" in capfd.readouterr().out
+    assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--no-report"]) == 0
+    assert "resuming at iteration 4" in capfd.readouterr().out
+    assert not path.exists() and (panel_folder(stopped, panel) / "panel.json").is_file()
+    a, b = load_panels(through)[0], load_panels(stopped)[0]
+    assert a.drop(columns="panel").equals(b.drop(columns="panel"))
+    # a checkpoint of other settings is not used: the panel starts over, with the same results
+    train_panel(spec.panel_config(panel), checkpoint=_saving_at(path, 3))  # hash HASH, not the spec's
+    (panel_folder(stopped, panel) / "panel.json").unlink()
+    assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--no-report"]) == 0
+    assert "starting over" in capfd.readouterr().out
+    assert load_panels(stopped)[0].drop(columns="panel").equals(a.drop(columns="panel"))
