@@ -1,5 +1,7 @@
 """A step-size panel stopped halfway and resumed from its checkpoint ends with the numbers of one that ran through."""
 
+import json
+
 import numpy as np
 import pytest
 import yaml
@@ -60,6 +62,7 @@ def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, policy
     assert not np.isnan(state.curves["return"][:stop_at]).any()
     resumed = train_panel(config, resume=state)
     _assert_same(through, resumed)
+    assert through.resumed_at == () and resumed.resumed_at == (stop_at,)
 
 
 def test_checkpoint_of_other_settings_is_refused(tmp_path):
@@ -107,7 +110,11 @@ def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
     assert "(resumes at iteration 4 of 6, from its checkpoint)" in capfd.readouterr().out
     assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--no-report"]) == 0
     assert "resuming at iteration 4" in capfd.readouterr().out
-    assert not path.exists() and (panel_folder(stopped, panel) / "panel.json").is_file()
+    assert not path.exists()
+    info = json.loads((panel_folder(stopped, panel) / "panel.json").read_text())
+    assert info["resumed_at"] == [3] and "resumed_at" not in json.loads(
+        (panel_folder(through, panel) / "panel.json").read_text()
+    )
     a, b = load_panels(through)[0], load_panels(stopped)[0]
     assert a.drop(columns="panel").equals(b.drop(columns="panel"))
     # a checkpoint of other settings is not used: the panel starts over, with the same results

@@ -43,6 +43,7 @@ class PanelState:
     :param agent_steps: Environment steps taken so far
     :param agent_steps_skipped: Steps of fast-forwarded iterations so far
     :param wall_s: Wall time spent so far (over every segment)
+    :param resumed_at: The iterations after which earlier segments resumed, in order
     """
 
     iteration: int
@@ -55,6 +56,7 @@ class PanelState:
     agent_steps: int
     agent_steps_skipped: int
     wall_s: float
+    resumed_at: tuple[int, ...] = ()
 
     def generators(self) -> list[th.Generator]:
         """:return: New generators in the saved states"""
@@ -75,6 +77,7 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
         "agent_steps": state.agent_steps,
         "agent_steps_skipped": state.agent_steps_skipped,
         "wall_s": state.wall_s,
+        "resumed_at": list(state.resumed_at),
         "optimizer": optimizer.name,
         "optimizer_steps": optimizer.steps,
         # in their order: the gradient norm sums the parameters in it, so another order rounds differently
@@ -171,4 +174,5 @@ def load_state(path: str | Path, panel_hash: str) -> PanelState:
             agent_steps=int(meta["agent_steps"]),
             agent_steps_skipped=int(meta["agent_steps_skipped"]),
             wall_s=float(meta["wall_s"]),
+            resumed_at=tuple(int(i) for i in meta.get("resumed_at", ())),  # not in the first checkpoints of 2026-12-22
         )

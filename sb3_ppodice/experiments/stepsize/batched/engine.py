@@ -85,9 +85,12 @@ class PanelResult:
         final_entropy, final_far_fraction``
     :param curves: Per iteration and agent: ``(max_iterations, N)`` arrays ``return``, ``entropy``,
         ``far_fraction`` (NaN after the agent left)
-    :param wall_s: Wall time of the panel
+    :param wall_s: Wall time of the panel (over every segment; the work lost after a segment's last checkpoint is
+        not counted)
     :param agent_steps: Environment steps taken by all agents together
     :param agent_steps_skipped: Steps of the fast-forwarded iterations of frozen agents (not simulated)
+    :param iterations_run: The last iteration any agent ran
+    :param resumed_at: The iterations after which the panel was resumed from a checkpoint, in order
     """
 
     agents: dict[str, np.ndarray]
@@ -97,6 +100,7 @@ class PanelResult:
     agent_steps_skipped: int = 0
     iterations_run: int = 0
     log: list[str] = field(default_factory=list)
+    resumed_at: tuple[int, ...] = ()
 
 
 def agent_seeds(panel_seed: int, n_agents: int) -> tuple[int, ...]:
@@ -196,6 +200,7 @@ def train_panel(
     else:
         _check_resume(config, resume)
         state, generators = resume, resume.generators()
+        state.resumed_at = (*state.resumed_at, state.iteration)
     return _train(config, state, generators, progress, every, checkpoint)
 
 
@@ -300,9 +305,20 @@ def _train(
             elapsed = time.perf_counter() - started
             checkpoint(
                 PanelState(
-                    iteration, ids, params, optimizer, states, agents, curves, agent_steps, agent_steps_skipped, elapsed
+                    iteration,
+                    ids,
+                    params,
+                    optimizer,
+                    states,
+                    agents,
+                    curves,
+                    agent_steps,
+                    agent_steps_skipped,
+                    elapsed,
+                    state.resumed_at,
                 )
             )
         if progress is not None and iteration % every == 0:
             progress(f"iteration {iteration}: {len(ids)}/{n_total} agents training, {time.perf_counter() - started:.0f} s")
-    return PanelResult(agents, curves, time.perf_counter() - started, agent_steps, agent_steps_skipped, iteration)
+    wall_s = time.perf_counter() - started
+    return PanelResult(agents, curves, wall_s, agent_steps, agent_steps_skipped, iteration, resumed_at=state.resumed_at)

@@ -102,6 +102,7 @@ def write_panel(out_dir: Path, spec: BatchedSpec, panel: Panel, result: PanelRes
         "agent_steps": result.agent_steps,
         "agent_steps_fast_forwarded": result.agent_steps_skipped,
         "iterations_run": result.iterations_run,
+        **({"resumed_at": list(result.resumed_at)} if result.resumed_at else {}),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "versions": package_versions(),
     }
