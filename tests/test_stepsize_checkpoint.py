@@ -7,7 +7,13 @@ import pytest
 import yaml
 
 from sb3_ppodice.cli import main
-from sb3_ppodice.experiments.stepsize.batched.checkpoint import CheckpointError, PanelState, load_state, save_state
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
+    CheckpointError,
+    PanelState,
+    load_state,
+    read_iteration,
+    save_state,
+)
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, train_panel
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.run import run_panel
@@ -60,9 +66,15 @@ def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, policy
     assert state.iteration == stop_at and len(training) > 0
     assert np.isnan(state.curves["return"][stop_at:, training]).all()
     assert not np.isnan(state.curves["return"][:stop_at]).any()
-    resumed = train_panel(config, resume=state)
+    if optimizer == "sgd":  # the case is the one named: by the checkpoint some agents had been fast-forwarded
+        assert (state.agents["frozen_at"] > 0).any()
+    resumed = train_panel(config, resume=state, checkpoint=_saving_at(tmp_path / "again.npz", stop_at + 1))
     _assert_same(through, resumed)
     assert through.resumed_at == () and resumed.resumed_at == (stop_at,)
+    # a checkpoint of a resumed run resumes too
+    again = train_panel(config, resume=load_state(tmp_path / "again.npz", HASH))
+    _assert_same(through, again)
+    assert again.resumed_at == (stop_at, stop_at + 1)
 
 
 def test_checkpoint_of_other_settings_is_refused(tmp_path):
@@ -75,9 +87,14 @@ def test_checkpoint_of_other_settings_is_refused(tmp_path):
     other = PanelConfig(config.policy, "adam", config.step_sizes, agent_seeds(6, 6), n_episodes=4, max_iterations=8)
     with pytest.raises(ValueError, match="not one of this panel"):
         train_panel(other, resume=state)
-    (tmp_path / "junk.npz").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="cannot read the checkpoint"):
-        load_state(tmp_path / "junk.npz", HASH)
+    # damaged files: not a zip, empty, cut short
+    whole = path.read_bytes()
+    for name, content in (("junk", b"not a checkpoint"), ("empty", b""), ("cut", whole[: len(whole) // 2])):
+        (tmp_path / f"{name}.npz").write_bytes(content)
+        with pytest.raises(CheckpointError, match="cannot read the checkpoint"):
+            load_state(tmp_path / f"{name}.npz", HASH)
+        assert read_iteration(tmp_path / f"{name}.npz", HASH) is None
+    assert read_iteration(path, HASH) == 1 and read_iteration(path, "fedcba9876543210") is None
 
 
 SPEC = {
@@ -100,8 +117,9 @@ def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
     spec = load_batched_spec(spec_path)
     (panel,) = spec.panels
     through, stopped = tmp_path / "through", tmp_path / "stopped"
-    run_panel(spec, panel, through)
+    run_panel(spec, panel, through, every_s=0.0)  # a checkpoint after every iteration
     assert not checkpoint_path(through, panel).exists()  # deleted once the panel is written
+    assert not list((through / "checkpoints").iterdir())  # no temporary file left either
     # a sweep stopped after iteration 3: its checkpoint is all that is left of the panel
     path = checkpoint_path(stopped, panel)
     train_panel(spec.panel_config(panel), checkpoint=_saving_at(path, 3))

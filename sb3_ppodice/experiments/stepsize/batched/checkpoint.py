@@ -10,6 +10,8 @@ plain arrays (loaded with ``allow_pickle=False``: no code runs on load), tied to
 
 import json
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +39,8 @@ class PanelState:
     :param ids: Panel index of each agent still training, ``(n,)`` int64
     :param params: Their parameters, ``(n, ...)``
     :param optimizer: Their optimiser (step sizes and state of the same ``n`` agents)
-    :param generator_states: Their generators' states, in ``ids`` order
+    :param generator_states: Their generators' states, in ``ids`` order (empty only before the first iteration,
+        whose generators the engine creates itself)
     :param agents: The per-agent table so far (every agent of the panel)
     :param curves: The per-iteration curves so far, ``(max_iterations, N)`` each
     :param agent_steps: Environment steps taken so far
@@ -102,27 +105,39 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
 
 def save_state(path: str | Path, state: PanelState, panel_hash: str) -> Path:
     """
-    Write the state atomically (a temporary file renamed into place): a stop while writing keeps the last checkpoint.
+    Write the state to a temporary file, flush it to disk, and rename it into place: a stop while writing keeps the
+    last checkpoint whole.
 
     :param panel_hash: :meth:`~sb3_ppodice.experiments.stepsize.batched.spec.BatchedSpec.panel_hash` of the panel
     :return: The file
+    :raises OSError: If it cannot be written (the temporary file is removed)
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as handle:
-        np.savez_compressed(handle, **_arrays(state, panel_hash))  # type: ignore[arg-type]
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **_arrays(state, panel_hash))  # type: ignore[arg-type]
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
+
+
+#: What reading a damaged or foreign file can raise (a truncated zip, a missing member, a corrupt stream)
+_UNREADABLE = (OSError, ValueError, EOFError, KeyError, TypeError, zipfile.BadZipFile, zlib.error)
 
 
 def _meta(data: Any, path: Path) -> dict[str, Any]:
     try:
         meta = json.loads(str(data["meta"]))
-    except (KeyError, ValueError) as error:
+    except _UNREADABLE as error:
         raise CheckpointError(f"{path} is not a panel checkpoint ({error})") from error
-    if meta.get("format") != FORMAT:
-        raise CheckpointError(f"{path} has checkpoint format {meta.get('format')!r}; this version reads {FORMAT}")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise CheckpointError(f"{path} has checkpoint format {found!r}; this version reads {FORMAT}")
     return meta
 
 
@@ -134,9 +149,9 @@ def read_iteration(path: str | Path, panel_hash: str) -> int | None:
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = _meta(data, path)
-    except (OSError, ValueError):
+        return int(meta["iteration"]) if meta["hash"] == panel_hash else None
+    except (CheckpointError, *_UNREADABLE):
         return None
-    return int(meta["iteration"]) if meta["hash"] == panel_hash else None
 
 
 def _tensor(array: np.ndarray) -> th.Tensor:
@@ -145,34 +160,43 @@ def _tensor(array: np.ndarray) -> th.Tensor:
 
 def load_state(path: str | Path, panel_hash: str) -> PanelState:
     """
-    :raises CheckpointError: If the file is not a checkpoint of this layout, or was taken for other settings
+    :raises CheckpointError: If the file cannot be read, is not a checkpoint of this layout, or was taken for other
+        settings
     """
     path = Path(path)
     try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
-        raise CheckpointError(f"cannot read the checkpoint {path}: {error}") from error
-    with data:
-        meta = _meta(data, path)
-        if meta["hash"] != panel_hash:
-            raise CheckpointError(f"{path} was taken for other settings (hash {meta['hash']}, this panel {panel_hash})")
-        params = {key: _tensor(data[f"param.{key}"]) for key in meta["params"]}
-        optimizer = BatchedOptimizer(meta["optimizer"], _tensor(data["opt.step_sizes"]), params)
-        optimizer.steps = int(meta["optimizer_steps"])
-        if "opt.agent_steps" in data:
-            optimizer.agent_steps = _tensor(data["opt.agent_steps"])
-        optimizer.state = {name: {key: _tensor(data[f"opt.{name}.{key}"]) for key in params} for name in meta["buffers"]}
-        generators = [_tensor(row) for row in data["generators"]]
-        return PanelState(
-            iteration=int(meta["iteration"]),
-            ids=_tensor(data["ids"]),
-            params=params,
-            optimizer=optimizer,
-            generator_states=generators,
-            agents={key: np.array(data[f"agents.{key}"]) for key in meta["agents"]},
-            curves={key: np.array(data[f"curves.{key}"]) for key in meta["curves"]},
-            agent_steps=int(meta["agent_steps"]),
-            agent_steps_skipped=int(meta["agent_steps_skipped"]),
-            wall_s=float(meta["wall_s"]),
-            resumed_at=tuple(int(i) for i in meta.get("resumed_at", ())),  # not in the first checkpoints of 2026-12-22
-        )
+        with np.load(path, allow_pickle=False) as data:
+            meta = _meta(data, path)
+            if meta.get("hash") != panel_hash:
+                raise CheckpointError(
+                    f"{path} was taken for other settings (hash {meta.get('hash')}, this panel {panel_hash})"
+                )
+            return _state(data, meta)
+    except CheckpointError:
+        raise
+    except _UNREADABLE as error:
+        raise CheckpointError(f"cannot read the checkpoint {path}: {error!r}") from error
+
+
+def _state(data: Any, meta: dict[str, Any]) -> PanelState:
+    """The state from an open checkpoint file"""
+    params = {key: _tensor(data[f"param.{key}"]) for key in meta["params"]}
+    optimizer = BatchedOptimizer(meta["optimizer"], _tensor(data["opt.step_sizes"]), params)
+    optimizer.steps = int(meta["optimizer_steps"])
+    if "opt.agent_steps" in data:
+        optimizer.agent_steps = _tensor(data["opt.agent_steps"])
+    optimizer.state = {name: {key: _tensor(data[f"opt.{name}.{key}"]) for key in params} for name in meta["buffers"]}
+    generators = [_tensor(row) for row in data["generators"]]
+    return PanelState(
+        iteration=int(meta["iteration"]),
+        ids=_tensor(data["ids"]),
+        params=params,
+        optimizer=optimizer,
+        generator_states=generators,
+        agents={key: np.array(data[f"agents.{key}"]) for key in meta["agents"]},
+        curves={key: np.array(data[f"curves.{key}"]) for key in meta["curves"]},
+        agent_steps=int(meta["agent_steps"]),
+        agent_steps_skipped=int(meta["agent_steps_skipped"]),
+        wall_s=float(meta["wall_s"]),
+        resumed_at=tuple(int(i) for i in meta.get("resumed_at", ())),  # absent from files saved before it existed
+    )

@@ -189,7 +189,8 @@ def train_panel(
     Train every agent of the panel to success, the iteration cap or divergence.
 
     :param progress: Called with a one-line status every ``every`` iterations
-    :param resume: A state taken by ``checkpoint`` from a run of the same panel: go on from there
+    :param resume: A state taken by ``checkpoint`` from a run of the same panel: go on from there (the state is
+        consumed: its tensors and arrays are updated in place)
     :param checkpoint: Called after every iteration that leaves agents training, with the panel's state (live
         tensors: save or copy them before the next iteration, e.g. with
         :func:`~sb3_ppodice.experiments.stepsize.batched.checkpoint.save_state`)

@@ -144,7 +144,10 @@ def run_panel(spec: BatchedSpec, panel: Panel, out_dir: Path, every_s: float = C
     def save(state: PanelState) -> None:
         nonlocal last
         if time.perf_counter() - last >= every_s:
-            save_state(path, state, panel_hash)
+            try:
+                save_state(path, state, panel_hash)
+            except OSError as error:  # e.g. a full disk: the panel goes on, and tries again at the next interval
+                say(f"checkpoint at iteration {state.iteration} not saved: {error}")
             last = time.perf_counter()
 
     result = train_panel(spec.panel_config(panel), progress=say, resume=resume, checkpoint=save)
