@@ -2,8 +2,8 @@
 # gamma = 1, no baseline) x softmax / squashed Gaussian x linear on 16 tilings x 4 tiles per dimension / 2 x 32 ReLU
 # network x SGD / RMSprop / Adam = 12 panels, each with the same 800 step sizes drawn log-uniformly in [1e-8, 1e4].
 # An agent stops when mean - 3 sd / sqrt(50) of an iteration's returns reaches 5 (only a policy that mostly reaches
-# the far +10 goal does), or at 2,000 iterations. Panels are committed as they finish; a stopped sweep resumes at
-# the first unfinished panel:
+# the far +10 goal does), or at 2,000 iterations. Panels are committed as they finish; a running panel saves a
+# checkpoint every 5 min, and a stopped sweep resumes each unfinished panel from its last one (same results):
 #   sb3-ppodice sweep run sweeps/stepsize_seed.yml --dry-run
 #   sb3-ppodice sweep run sweeps/stepsize_seed.yml --out benchmarks/results/stepsize_seed --workers 2
 name: stepsize_seed
