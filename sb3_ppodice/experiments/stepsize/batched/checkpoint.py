@@ -22,7 +22,7 @@ import torch as th
 from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params
 
-__all__ = ["FORMAT", "CheckpointError", "PanelState", "load_state", "read_iteration", "save_state"]
+__all__ = ["FORMAT", "UNREADABLE", "CheckpointError", "PanelState", "load_state", "read_iteration", "save_state", "write_npz"]
 
 #: Version of the file layout
 FORMAT = 1
@@ -103,12 +103,11 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
     return arrays
 
 
-def save_state(path: str | Path, state: PanelState, panel_hash: str) -> Path:
+def write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> Path:
     """
-    Write the state to a temporary file, flush it to disk, and rename it into place: a stop while writing keeps the
-    last checkpoint whole.
+    Write ``arrays`` as one compressed ``.npz`` to a temporary file, flush it to disk, and rename it into place: a
+    stop while writing keeps the previous file whole.
 
-    :param panel_hash: :meth:`~sb3_ppodice.experiments.stepsize.batched.spec.BatchedSpec.panel_hash` of the panel
     :return: The file
     :raises OSError: If it cannot be written (the temporary file is removed)
     """
@@ -117,7 +116,7 @@ def save_state(path: str | Path, state: PanelState, panel_hash: str) -> Path:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **_arrays(state, panel_hash))  # type: ignore[arg-type]
+            np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
@@ -126,14 +125,25 @@ def save_state(path: str | Path, state: PanelState, panel_hash: str) -> Path:
     return path
 
 
+def save_state(path: str | Path, state: PanelState, panel_hash: str) -> Path:
+    """
+    Write the state atomically (:func:`write_npz`): a stop while writing keeps the last checkpoint whole.
+
+    :param panel_hash: :meth:`~sb3_ppodice.experiments.stepsize.batched.spec.BatchedSpec.panel_hash` of the panel
+    :return: The file
+    :raises OSError: If it cannot be written (the temporary file is removed)
+    """
+    return write_npz(path, _arrays(state, panel_hash))
+
+
 #: What reading a damaged or foreign file can raise (a truncated zip, a missing member, a corrupt stream)
-_UNREADABLE = (OSError, ValueError, EOFError, KeyError, TypeError, zipfile.BadZipFile, zlib.error)
+UNREADABLE = (OSError, ValueError, EOFError, KeyError, TypeError, zipfile.BadZipFile, zlib.error)
 
 
 def _meta(data: Any, path: Path) -> dict[str, Any]:
     try:
         meta = json.loads(str(data["meta"]))
-    except _UNREADABLE as error:
+    except UNREADABLE as error:
         raise CheckpointError(f"{path} is not a panel checkpoint ({error})") from error
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else None
@@ -150,7 +160,7 @@ def read_iteration(path: str | Path, panel_hash: str) -> int | None:
         with np.load(path, allow_pickle=False) as data:
             meta = _meta(data, path)
         return int(meta["iteration"]) if meta["hash"] == panel_hash else None
-    except (CheckpointError, *_UNREADABLE):
+    except (CheckpointError, *UNREADABLE):
         return None
 
 
@@ -174,7 +184,7 @@ def load_state(path: str | Path, panel_hash: str) -> PanelState:
             return _state(data, meta)
     except CheckpointError:
         raise
-    except _UNREADABLE as error:
+    except UNREADABLE as error:
         raise CheckpointError(f"cannot read the checkpoint {path}: {error!r}") from error
 
 

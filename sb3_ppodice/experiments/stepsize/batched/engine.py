@@ -29,7 +29,16 @@ from sb3_ppodice.experiments.stepsize.batched.reinforce import reinforce_gradien
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, draw_noise
 from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
 
-__all__ = ["ALGORITHMS", "PanelConfig", "PanelResult", "agent_seeds", "init_agents", "lower_bound", "train_panel"]
+__all__ = [
+    "ALGORITHMS",
+    "PanelConfig",
+    "PanelResult",
+    "agent_seeds",
+    "init_agents",
+    "lower_bound",
+    "start_state",
+    "train_panel",
+]
 
 ALGORITHMS = ("reinforce", "ppo")
 #: Optimisers that leave parameters unchanged at a zero gradient (Adam's momentum does not)
@@ -91,6 +100,8 @@ class PanelResult:
     :param agent_steps_skipped: Steps of the fast-forwarded iterations of frozen agents (not simulated)
     :param iterations_run: The last iteration any agent ran
     :param resumed_at: The iterations after which the panel was resumed from a checkpoint, in order
+    :param shards: Into how many shards its agents were split (:mod:`~.shards`; ``wall_s`` is then the longest
+        shard's)
     """
 
     agents: dict[str, np.ndarray]
@@ -101,6 +112,7 @@ class PanelResult:
     iterations_run: int = 0
     log: list[str] = field(default_factory=list)
     resumed_at: tuple[int, ...] = ()
+    shards: int = 1
 
 
 def agent_seeds(panel_seed: int, n_agents: int) -> tuple[int, ...]:
@@ -169,7 +181,8 @@ def _check_resume(config: PanelConfig, resume: PanelState) -> None:
         and np.array_equal(agents["step_size"], np.asarray(config.step_sizes, dtype=np.float64))
         and resume.optimizer.name == config.optimizer
         and all(values.shape[0] == config.max_iterations for values in resume.curves.values())
-        and 0 < resume.iteration < config.max_iterations
+        and 0 <= resume.iteration < config.max_iterations
+        and len(resume.generator_states) == len(resume.ids)
     ):
         raise ValueError(
             f"the state to resume (iteration {resume.iteration}, optimizer {resume.optimizer.name!r},"
@@ -189,8 +202,9 @@ def train_panel(
     Train every agent of the panel to success, the iteration cap or divergence.
 
     :param progress: Called with a one-line status every ``every`` iterations
-    :param resume: A state taken by ``checkpoint`` from a run of the same panel: go on from there (the state is
-        consumed: its tensors and arrays are updated in place)
+    :param resume: A state taken by ``checkpoint`` from a run of the same panel, or :func:`start_state`'s, or a
+        part of either (:func:`~sb3_ppodice.experiments.stepsize.batched.shards.split_state`): go on from there (the
+        state is consumed: its tensors and arrays are updated in place)
     :param checkpoint: Called after every iteration that leaves agents training, with the panel's state (live
         tensors: save or copy them before the next iteration, e.g. with
         :func:`~sb3_ppodice.experiments.stepsize.batched.checkpoint.save_state`)
@@ -201,8 +215,17 @@ def train_panel(
     else:
         _check_resume(config, resume)
         state, generators = resume, resume.generators()
-        state.resumed_at = (*state.resumed_at, state.iteration)
+        if state.iteration > 0:  # a state before the first iteration starts the panel: nothing is resumed
+            state.resumed_at = (*state.resumed_at, state.iteration)
     return _train(config, state, generators, progress, every, checkpoint)
+
+
+def start_state(config: PanelConfig) -> PanelState:
+    """:return: The panel's state before its first iteration, generator states included (``train_panel(config,
+    resume=start_state(config))`` equals ``train_panel(config)``)"""
+    state, generators = _start(config)
+    state.generator_states = [generator.get_state() for generator in generators]
+    return state
 
 
 def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:

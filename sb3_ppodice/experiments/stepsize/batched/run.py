@@ -2,7 +2,9 @@
 Run a ``stepsize_batched`` sweep: every panel not yet finished, ``workers`` panels at a time, each in its own
 process with one torch thread. A running panel saves a checkpoint every :data:`CHECKPOINT_EVERY_S` seconds
 (``<out>/checkpoints/<panel>.npz``); a stopped sweep resumes each panel from its checkpoint, with the same results
-as if it had not stopped, and deletes the checkpoint once the panel is written. ``sb3-ppodice sweep run SPEC``
+as if it had not stopped, and deletes the checkpoint once the panel is written. When fewer panels are left than
+workers, each panel's agents are split into shards that train side by side (:mod:`~.shards`: the same results
+again), so that the last panels of a sweep use every worker. ``sb3-ppodice sweep run SPEC``
 hands a spec of this kind to :func:`run_command`, and ``sb3-ppodice sweep report DIR`` a folder of this kind to
 :func:`report_command`.
 """
@@ -23,8 +25,22 @@ import numpy as np
 
 from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, command_line, read_json, sweep_lock
 from sb3_ppodice.experiments.spec import SpecError
-from sb3_ppodice.experiments.stepsize.batched.checkpoint import CheckpointError, PanelState, load_state, save_state
-from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
+    CheckpointError,
+    PanelState,
+    load_state,
+    read_iteration,
+    save_state,
+)
+from sb3_ppodice.experiments.stepsize.batched.engine import start_state, train_panel
+from sb3_ppodice.experiments.stepsize.batched.shards import (
+    ShardError,
+    load_result,
+    merge_results,
+    result_of,
+    save_result,
+    split_state,
+)
 from sb3_ppodice.experiments.stepsize.batched.spec import KIND, BatchedFile, BatchedSpec, Panel, load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import (
     PANEL_FILE,
@@ -32,6 +48,8 @@ from sb3_ppodice.experiments.stepsize.batched.store import (
     checkpoint_path,
     panel_done,
     panel_folder,
+    shard_counts,
+    shard_paths,
     write_panel,
 )
 
@@ -40,10 +58,13 @@ __all__ = [
     "SCHEMA",
     "STEPS_PER_SECOND",
     "plan_lines",
+    "prepare_shards",
     "report_command",
     "run_batched",
     "run_command",
     "run_panel",
+    "run_shard",
+    "shard_iterations",
 ]
 
 #: The spec file's typed model
@@ -105,8 +126,16 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
         resumed = None if panel in done else checkpoint_iteration(out_dir, spec, panel)
         if resumed is not None:
             note = f"  (resumes at iteration {resumed + 1} of {spec.max_iterations}, from its checkpoint)"
+        shards = None if panel in done else shard_iterations(out_dir, spec, panel)
+        if shards is not None:
+            at = ", ".join("finished" if i is None else str(i + 1) for i in shards)
+            note = f"  (resumes in {len(shards)} shards, at iterations {at} of {spec.max_iterations})"
         lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{note}")
-    parallel = max(1, min(workers, len(panels) - len(done) or 1))
+    left = len(panels) - len(done)
+    if 0 < left < workers:
+        lines.append(f"  fewer panels left than workers: each is split into {workers // left} shards (same results)")
+    # shards keep every worker busy while fewer panels than workers are left
+    parallel = max(1, min(workers, left) if left >= workers or left == 0 else (workers // left) * left)
     lines.append(
         f"  left: at most {_duration(total / parallel)} with {workers} worker(s)"
         " (an upper bound: agents that reach the threshold, collapse onto short episodes or freeze leave early)"
@@ -156,12 +185,124 @@ def run_panel(spec: BatchedSpec, panel: Panel, out_dir: Path, every_s: float = C
     return result.wall_s
 
 
-def _run_panel(payload: tuple[BatchedSpec, Panel, str]) -> tuple[str, float]:
+def shard_iterations(out_dir: Path, spec: BatchedSpec, panel: Panel) -> list[int | None] | None:
+    """
+    :return: For a panel whose shard files on disk make up a whole set of its current settings, each shard's
+        checkpoint iteration (None: finished); None if there is no such set
+    """
+    counts = shard_counts(out_dir, panel)
+    if len(counts) != 1:
+        return None
+    n_shards, panel_hash = counts[0], spec.panel_hash(panel)
+    out: list[int | None] = []
+    for shard in range(n_shards):
+        checkpoint, finished = shard_paths(out_dir, panel, shard, n_shards)
+        if finished.is_file():
+            try:
+                load_result(finished, panel_hash)
+            except ShardError:
+                return None
+            out.append(None)
+            continue
+        iteration = read_iteration(checkpoint, panel_hash)
+        if iteration is None:
+            return None
+        out.append(iteration)
+    return out
+
+
+def _remove_shards(out_dir: Path, panel: Panel) -> None:
+    for n_shards in shard_counts(out_dir, panel):
+        for shard in range(n_shards):
+            for path in shard_paths(out_dir, panel, shard, n_shards):
+                path.unlink(missing_ok=True)
+
+
+def prepare_shards(spec: BatchedSpec, panel: Panel, out_dir: Path, n_shards: int) -> int:
+    """
+    Make sure the panel's shard files are on disk: keep a whole set of them, or split the panel's checkpoint (or its
+    start) into ``n_shards``, write every shard's checkpoint, and only then delete the panel's own checkpoint.
+
+    :return: The number of shards on disk
+    """
+    existing = shard_iterations(out_dir, spec, panel)
+    if existing is not None:
+        return len(existing)
+    _remove_shards(out_dir, panel)  # an incomplete or foreign set: split again
+    path, panel_hash = checkpoint_path(out_dir, panel), spec.panel_hash(panel)
+    state = None
+    if path.is_file():
+        try:
+            state = load_state(path, panel_hash)
+        except CheckpointError as error:
+            print(f"  {panel.name}: starting over: {error}", flush=True)
+    if state is None:
+        state = start_state(spec.panel_config(panel))
+    for shard, part in enumerate(split_state(state, n_shards)):
+        save_state(shard_paths(out_dir, panel, shard, n_shards)[0], part, panel_hash)
+    path.unlink(missing_ok=True)
+    return n_shards
+
+
+def run_shard(
+    spec: BatchedSpec, panel: Panel, out_dir: Path, shard: int, n_shards: int, every_s: float = CHECKPOINT_EVERY_S
+) -> float:
+    """
+    Train one shard from its checkpoint (:func:`prepare_shards` wrote it), saving a checkpoint every ``every_s``
+    seconds; write its result and delete its checkpoint. A shard already finished is left as it is.
+
+    :return: The shard's wall time (over every segment of the panel)
+    :raises CheckpointError: If its checkpoint is missing or unusable
+    """
+    name = f"{panel.name} [shard {shard + 1}/{n_shards}]"
+
+    def say(line: str) -> None:
+        print(f"  {name}: {line}", flush=True)
+
+    path, finished = shard_paths(out_dir, panel, shard, n_shards)
+    panel_hash = spec.panel_hash(panel)
+    if finished.is_file():
+        return load_result(finished, panel_hash).wall_s
+    state = load_state(path, panel_hash)
+    if state.iteration > 0:
+        say(f"resuming at iteration {state.iteration + 1} with {len(state.ids)} agents training")
+    last = time.perf_counter()
+
+    def save(part: PanelState) -> None:
+        nonlocal last
+        if time.perf_counter() - last >= every_s:
+            try:
+                save_state(path, part, panel_hash)
+            except OSError as error:
+                say(f"checkpoint at iteration {part.iteration} not saved: {error}")
+            last = time.perf_counter()
+
+    if len(state.ids):
+        result = train_panel(spec.panel_config(panel), progress=say, resume=state, checkpoint=save)
+    else:
+        result = result_of(state)
+    save_result(finished, result, panel_hash)
+    path.unlink(missing_ok=True)
+    return result.wall_s
+
+
+def _merge_shards(spec: BatchedSpec, panel: Panel, out_dir: Path, n_shards: int) -> float:
+    """Write the panel from its finished shards and delete their files; :return: the panel's wall time"""
+    panel_hash = spec.panel_hash(panel)
+    result = merge_results([load_result(shard_paths(out_dir, panel, i, n_shards)[1], panel_hash) for i in range(n_shards)])
+    write_panel(out_dir, spec, panel, result)
+    _remove_shards(out_dir, panel)
+    return result.wall_s
+
+
+def _run_panel(payload: tuple[BatchedSpec, Panel, str, int, int]) -> tuple[str, int, float]:
     import torch as th
 
     th.set_num_threads(1)
-    spec, panel, out_dir = payload
-    return panel.name, run_panel(spec, panel, Path(out_dir))
+    spec, panel, out_dir, shard, n_shards = payload
+    if n_shards == 1:
+        return panel.name, shard, run_panel(spec, panel, Path(out_dir))
+    return panel.name, shard, run_shard(spec, panel, Path(out_dir), shard, n_shards)
 
 
 def _init_worker(parent: int) -> None:
@@ -203,11 +344,35 @@ def run_batched(
         done: list[str] = []
         if not todo:
             return done
+        # fewer panels than workers: split them, so every worker trains; a panel already in shards stays in them
+        wanted = max(1, workers // len(todo))
+        shards = {
+            panel.name: (
+                prepare_shards(spec, panel, out_dir, wanted)
+                if wanted > 1 or shard_iterations(out_dir, spec, panel) is not None
+                else 1
+            )
+            for panel in todo
+        }
+        for panel in todo:
+            if shards[panel.name] > 1:
+                log(f"  {panel.name}: in {shards[panel.name]} shards")
+        tasks = [
+            (spec, panel, str(out_dir), shard, shards[panel.name]) for panel in todo for shard in range(shards[panel.name])
+        ]
+        by_name = {panel.name: panel for panel in todo}
+        waiting = dict(shards)
         context = multiprocessing.get_context("spawn")
-        pool_size = min(workers, len(todo))
+        pool_size = min(workers, len(tasks))
         with context.Pool(pool_size, initializer=_init_worker, initargs=(os.getpid(),), maxtasksperchild=1) as pool:
             started = time.perf_counter()
-            for name, wall in pool.imap_unordered(_run_panel, [(spec, panel, str(out_dir)) for panel in todo]):
+            for name, shard, wall in pool.imap_unordered(_run_panel, tasks):
+                waiting[name] -= 1
+                if waiting[name]:
+                    log(f"  {name}: shard {shard + 1} of {shards[name]} finished, {_duration(wall)}")
+                    continue
+                if shards[name] > 1:
+                    wall = _merge_shards(spec, by_name[name], out_dir, shards[name])
                 done.append(name)
                 log(f"[{len(done)}/{len(todo)}] {name}: {_duration(wall)} (sweep {_duration(time.perf_counter() - started)})")
         return done

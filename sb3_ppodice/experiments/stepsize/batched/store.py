@@ -9,12 +9,15 @@ The folder of a ``stepsize_batched`` sweep: one folder per finished panel, writt
     <out>/panels/<panel>/agents.parquet one row per agent: step size, seed, success, iterations, final return / entropy
     <out>/panels/<panel>/curves.parquet return, entropy and far-goal fraction per agent at log-spaced iterations
     <out>/checkpoints/<panel>.npz       a running panel's last checkpoint (deleted once the panel is written)
+    <out>/checkpoints/<panel>.shard-<i>-of-<k>.npz       the same for one shard of a panel split across workers
+    <out>/checkpoints/<panel>.shard-<i>-of-<k>.done.npz  a finished shard's result, until every shard is done
 
 A panel is written into a hidden temporary folder and renamed into place when complete, so an interrupted sweep
 leaves no half panel behind; a panel whose ``panel.json`` hash differs from the spec's is computed again.
 """
 
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -39,6 +42,8 @@ __all__ = [
     "load_panels",
     "panel_done",
     "panel_folder",
+    "shard_counts",
+    "shard_paths",
     "write_panel",
 ]
 
@@ -58,6 +63,22 @@ def panel_folder(out_dir: Path, panel: Panel) -> Path:
 def checkpoint_path(out_dir: Path, panel: Panel) -> Path:
     """:return: Where a running panel keeps its checkpoint"""
     return out_dir / CHECKPOINTS_DIR / f"{panel.name}.npz"
+
+
+def shard_paths(out_dir: Path, panel: Panel, shard: int, n_shards: int) -> tuple[Path, Path]:
+    """:return: Where shard ``shard`` (from 0) of ``n_shards`` keeps its checkpoint, and its result once finished"""
+    stem = out_dir / CHECKPOINTS_DIR / f"{panel.name}.shard-{shard + 1}-of-{n_shards}"
+    return stem.with_name(f"{stem.name}.npz"), stem.with_name(f"{stem.name}.done.npz")
+
+
+def shard_counts(out_dir: Path, panel: Panel) -> list[int]:
+    """:return: The shard counts of the panel's shard files on disk (normally none or one), in increasing order"""
+    found = set()
+    for path in (out_dir / CHECKPOINTS_DIR).glob(f"{panel.name}.shard-*-of-*.npz"):
+        match = re.fullmatch(rf"{re.escape(panel.name)}\.shard-(\d+)-of-(\d+)(\.done)?\.npz", path.name)
+        if match:
+            found.add(int(match.group(2)))
+    return sorted(found)
 
 
 def checkpoint_iteration(out_dir: Path, spec: BatchedSpec, panel: Panel) -> int | None:
@@ -103,6 +124,7 @@ def write_panel(out_dir: Path, spec: BatchedSpec, panel: Panel, result: PanelRes
         "agent_steps_fast_forwarded": result.agent_steps_skipped,
         "iterations_run": result.iterations_run,
         **({"resumed_at": list(result.resumed_at)} if result.resumed_at else {}),
+        **({"shards": result.shards} if result.shards > 1 else {}),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "versions": package_versions(),
     }

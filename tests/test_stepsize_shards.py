@@ -1,0 +1,188 @@
+"""A step-size panel split into shards (its agents trained in separate batches) ends with the numbers of one trained whole."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from sb3_ppodice.cli import main
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state, save_state
+from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, start_state, train_panel
+from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+from sb3_ppodice.experiments.stepsize.batched.run import prepare_shards, run_shard, shard_iterations
+from sb3_ppodice.experiments.stepsize.batched.shards import (
+    ShardError,
+    load_result,
+    merge_results,
+    owned,
+    result_of,
+    save_result,
+    split_state,
+)
+from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
+from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder, shard_paths
+
+HASH = "0123456789abcdef"
+
+
+def _config(policy: Policy, optimizer: str, **kwargs) -> PanelConfig:
+    step_sizes = np.geomspace(1e-3, 30.0, 6)
+    settings = {"n_episodes": 4, "max_iterations": 8, **kwargs}
+    return PanelConfig(policy, optimizer, tuple(float(x) for x in step_sizes), agent_seeds(5, 6), **settings)
+
+
+def _assert_same(a: PanelResult, b: PanelResult) -> None:
+    for key in a.agents:
+        assert np.array_equal(a.agents[key], b.agents[key], equal_nan=True), key
+    for key in a.curves:
+        assert np.array_equal(a.curves[key], b.curves[key], equal_nan=True), key
+    assert (a.agent_steps, a.agent_steps_skipped, a.iterations_run) == (b.agent_steps, b.agent_steps_skipped, b.iterations_run)
+
+
+def _train_shards(config: PanelConfig, state, n_shards: int) -> PanelResult:
+    parts = split_state(state, n_shards)
+    return merge_results([train_panel(config, resume=part) if len(part.ids) else result_of(part) for part in parts])
+
+
+def test_owned_partitions_the_agents():
+    for n_shards in (1, 2, 3, 7):
+        mine = np.concatenate([owned(6, shard, n_shards) for shard in range(n_shards)])
+        assert sorted(mine.tolist()) == list(range(6))
+
+
+@pytest.mark.parametrize(
+    "policy, optimizer, algorithm",
+    [
+        (Policy("softmax", "linear"), "sgd", "reinforce"),  # the tile gradient, fast-forwarded agents
+        (Policy("squashed_gaussian", "mlp"), "adam", "reinforce"),  # autograd, normal noise, Adam's moments
+        (Policy("softmax", "linear", baseline=True), "adam", "ppo"),  # minibatch shuffles, per-agent step counts
+    ],
+    ids=["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"],
+)
+def test_a_panel_in_shards_equals_the_whole_panel_bit_for_bit(tmp_path, policy, optimizer, algorithm):
+    config = _config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
+    whole = train_panel(config)
+    assert whole.shards == 1
+    # split before the first iteration; 7 shards for 6 agents leaves one shard with none
+    for n_shards in (2, 3, 7):
+        merged = _train_shards(config, start_state(config), n_shards)
+        _assert_same(whole, merged)
+        assert merged.shards == n_shards and merged.resumed_at == ()
+    # split a checkpoint taken halfway: agents that left before it are in every shard's table, and must stay right
+    path = tmp_path / "panel.npz"
+
+    def checkpoint(state) -> None:
+        if state.iteration == 2:
+            save_state(path, state, HASH)
+
+    train_panel(config, checkpoint=checkpoint)
+    state = load_state(path, HASH)
+    if optimizer == "sgd":
+        assert (state.agents["frozen_at"] > 0).any() and len(state.ids) < 6
+    merged = _train_shards(config, state, 2)
+    _assert_same(whole, merged)
+    assert merged.resumed_at == (2,)
+
+
+def test_splitting_leaves_the_state_unchanged_and_wrong_merges_are_refused():
+    config = _config(Policy("softmax", "mlp"), "rmsprop")
+    state = start_state(config)
+    before = {key: value.clone() for key, value in state.params.items()}
+    parts = split_state(state, 2)
+    assert all(th_equal(before[key], state.params[key]) for key in before) and len(state.ids) == 6
+    assert [part.ids.tolist() for part in parts] == [[0, 2, 4], [1, 3, 5]]
+    assert [part.agent_steps for part in parts] == [0, 0]
+    with pytest.raises(ValueError, match="n_shards=0"):
+        split_state(state, 0)
+    other = _config(Policy("softmax", "mlp"), "rmsprop")
+    other_result = train_panel(
+        PanelConfig(other.policy, "rmsprop", other.step_sizes, agent_seeds(6, 6), n_episodes=4, max_iterations=2)
+    )
+    mine = train_panel(PanelConfig(config.policy, "rmsprop", config.step_sizes, config.seeds, n_episodes=4, max_iterations=2))
+    with pytest.raises(ShardError, match="not of one panel"):
+        merge_results([mine, other_result])
+    with pytest.raises(ShardError, match="no shard results"):
+        merge_results([])
+    with pytest.raises(ValueError, match="still training"):
+        result_of(parts[0])
+
+
+def th_equal(a, b) -> bool:
+    return bool((a == b).all())
+
+
+def test_shard_result_file_round_trip_and_refusals(tmp_path):
+    config = _config(Policy("softmax", "linear"), "sgd", max_iterations=3)
+    result = train_panel(config)
+    path = save_result(tmp_path / "r.done.npz", result, HASH)
+    _assert_same(result, load_result(path, HASH))
+    with pytest.raises(ShardError, match="other settings"):
+        load_result(path, "fedcba9876543210")
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    with pytest.raises(ShardError, match="cannot read"):
+        load_result(tmp_path / "junk.npz", HASH)
+    save_state(tmp_path / "state.npz", start_state(config), HASH)  # a checkpoint is not a shard result
+    with pytest.raises(ShardError, match="not a shard result"):
+        load_result(tmp_path / "state.npz", HASH)
+
+
+SPEC = {
+    "name": "tiny",
+    "kind": "stepsize_batched",
+    "study": {
+        "policies": ["softmax"],
+        "approximators": ["mlp"],
+        "optimizers": ["adam"],
+        "step_sizes": {"low": 1e-3, "high": 10.0, "n": 6},
+        "n_episodes": 4,
+        "max_iterations": 6,
+    },
+}
+
+
+def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp_path, capfd):
+    spec_path = tmp_path / "spec.yml"
+    spec_path.write_text(yaml.safe_dump(SPEC))
+    spec = load_batched_spec(spec_path)
+    (panel,) = spec.panels
+    one, two, stopped = tmp_path / "one", tmp_path / "two", tmp_path / "stopped"
+    assert main(["sweep", "run", str(spec_path), "--out", str(one), "--workers", "1", "--no-report"]) == 0
+    assert main(["sweep", "run", str(spec_path), "--out", str(one), "--dry-run", "--workers", "2"]) == 0  # none left
+    assert "each is split" not in capfd.readouterr().out
+    assert main(["sweep", "run", str(spec_path), "--out", str(two), "--dry-run", "--workers", "2"]) == 0
+    assert "each is split into 2 shards" in capfd.readouterr().out
+    assert main(["sweep", "run", str(spec_path), "--out", str(two), "--workers", "2", "--no-report"]) == 0
+    assert "in 2 shards" in capfd.readouterr().out
+    info = json.loads((panel_folder(two, panel) / "panel.json").read_text())
+    assert info["shards"] == 2 and "shards" not in json.loads((panel_folder(one, panel) / "panel.json").read_text())
+    assert not list((two / "checkpoints").iterdir())  # every shard file deleted once the panel is written
+    a = load_panels(one)[0].drop(columns="panel")
+    assert a.equals(load_panels(two)[0].drop(columns="panel"))
+    # a sweep stopped with shard 1 finished and shard 2 at its checkpoint after iteration 3
+    config = spec.panel_config(panel)
+    path = checkpoint_path(stopped, panel)
+
+    def checkpoint(state) -> None:
+        if state.iteration == 3:
+            save_state(path, state, spec.panel_hash(panel))
+
+    train_panel(config, checkpoint=checkpoint)
+    assert prepare_shards(spec, panel, stopped, 2) == 2 and not path.exists()
+    run_shard(spec, panel, stopped, 0, 2)
+    assert shard_iterations(stopped, spec, panel) == [None, 3]
+    assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--dry-run", "--workers", "1"]) == 0
+    assert "(resumes in 2 shards, at iterations finished, 4 of 6)" in capfd.readouterr().out
+    # with one worker now, the shards stay as they are and run one after the other
+    assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--workers", "1", "--no-report"]) == 0
+    assert "resuming at iteration 4" in capfd.readouterr().out
+    info = json.loads((panel_folder(stopped, panel) / "panel.json").read_text())
+    assert info["shards"] == 2 and info["resumed_at"] == [3]
+    assert a.equals(load_panels(stopped)[0].drop(columns="panel"))
+    assert not list((stopped / "checkpoints").iterdir())
+    # an incomplete set (a shard file lost) is not resumed: the panel is split again from its start
+    assert prepare_shards(spec, panel, tmp_path / "again", 2) == 2
+    shard_paths(tmp_path / "again", panel, 1, 2)[0].unlink()
+    assert shard_iterations(tmp_path / "again", spec, panel) is None
+    assert prepare_shards(spec, panel, tmp_path / "again", 3) == 3
+    assert shard_iterations(tmp_path / "again", spec, panel) == [0, 0, 0]
