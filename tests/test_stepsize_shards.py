@@ -10,7 +10,7 @@ from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state, save_state
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, start_state, train_panel
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.run import prepare_shards, run_shard, shard_iterations
+from sb3_ppodice.experiments.stepsize.batched.run import prepare_shards, run_shard, shard_iterations, shard_plan
 from sb3_ppodice.experiments.stepsize.batched.shards import (
     ShardError,
     load_result,
@@ -21,7 +21,13 @@ from sb3_ppodice.experiments.stepsize.batched.shards import (
     split_state,
 )
 from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
-from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder, shard_paths
+from sb3_ppodice.experiments.stepsize.batched.store import (
+    checkpoint_path,
+    load_panels,
+    panel_folder,
+    shard_counts,
+    shard_paths,
+)
 
 HASH = "0123456789abcdef"
 
@@ -141,6 +147,16 @@ SPEC = {
 }
 
 
+def _same_folders(a, b) -> None:
+    """The same agents, curves and counters in two sweep folders (the panel.json of a split panel also has shards)."""
+    for x, y in zip(load_panels(a)[:2], load_panels(b)[:2], strict=True):
+        assert x.drop(columns="panel").equals(y.drop(columns="panel"))
+    for folder_a, folder_b in zip(sorted((a / "panels").iterdir()), sorted((b / "panels").iterdir()), strict=True):
+        info_a, info_b = (json.loads((folder / "panel.json").read_text()) for folder in (folder_a, folder_b))
+        for key in ("hash", "agent_steps", "agent_steps_fast_forwarded", "iterations_run"):
+            assert info_a[key] == info_b[key], key
+
+
 def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp_path, capfd):
     spec_path = tmp_path / "spec.yml"
     spec_path.write_text(yaml.safe_dump(SPEC))
@@ -149,16 +165,15 @@ def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp
     one, two, stopped = tmp_path / "one", tmp_path / "two", tmp_path / "stopped"
     assert main(["sweep", "run", str(spec_path), "--out", str(one), "--workers", "1", "--no-report"]) == 0
     assert main(["sweep", "run", str(spec_path), "--out", str(one), "--dry-run", "--workers", "2"]) == 0  # none left
-    assert "each is split" not in capfd.readouterr().out
+    assert "split into shards" not in capfd.readouterr().out
     assert main(["sweep", "run", str(spec_path), "--out", str(two), "--dry-run", "--workers", "2"]) == 0
-    assert "each is split into 2 shards" in capfd.readouterr().out
+    assert f"split into shards that train side by side (same results): {panel.name} in 2" in capfd.readouterr().out
     assert main(["sweep", "run", str(spec_path), "--out", str(two), "--workers", "2", "--no-report"]) == 0
     assert "in 2 shards" in capfd.readouterr().out
     info = json.loads((panel_folder(two, panel) / "panel.json").read_text())
     assert info["shards"] == 2 and "shards" not in json.loads((panel_folder(one, panel) / "panel.json").read_text())
     assert not list((two / "checkpoints").iterdir())  # every shard file deleted once the panel is written
-    a = load_panels(one)[0].drop(columns="panel")
-    assert a.equals(load_panels(two)[0].drop(columns="panel"))
+    _same_folders(one, two)
     # a sweep stopped with shard 1 finished and shard 2 at its checkpoint after iteration 3
     config = spec.panel_config(panel)
     path = checkpoint_path(stopped, panel)
@@ -168,7 +183,8 @@ def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp
             save_state(path, state, spec.panel_hash(panel))
 
     train_panel(config, checkpoint=checkpoint)
-    assert prepare_shards(spec, panel, stopped, 2) == 2 and not path.exists()
+    assert prepare_shards(spec, panel, stopped, 2) == 2
+    assert path.exists()  # the split point is kept until the shards are merged
     run_shard(spec, panel, stopped, 0, 2)
     assert shard_iterations(stopped, spec, panel) == [None, 3]
     assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--dry-run", "--workers", "1"]) == 0
@@ -178,11 +194,62 @@ def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp
     assert "resuming at iteration 4" in capfd.readouterr().out
     info = json.loads((panel_folder(stopped, panel) / "panel.json").read_text())
     assert info["shards"] == 2 and info["resumed_at"] == [3]
-    assert a.equals(load_panels(stopped)[0].drop(columns="panel"))
-    assert not list((stopped / "checkpoints").iterdir())
-    # an incomplete set (a shard file lost) is not resumed: the panel is split again from its start
-    assert prepare_shards(spec, panel, tmp_path / "again", 2) == 2
-    shard_paths(tmp_path / "again", panel, 1, 2)[0].unlink()
-    assert shard_iterations(tmp_path / "again", spec, panel) is None
-    assert prepare_shards(spec, panel, tmp_path / "again", 3) == 3
-    assert shard_iterations(tmp_path / "again", spec, panel) == [0, 0, 0]
+    _same_folders(one, stopped)
+    assert not list((stopped / "checkpoints").iterdir())  # shard files and the split point are gone
+
+
+def test_lost_or_damaged_shard_files_are_rebuilt_from_the_split_point(tmp_path, capfd):
+    spec_path = tmp_path / "spec.yml"
+    spec_path.write_text(yaml.safe_dump(SPEC))
+    spec = load_batched_spec(spec_path)
+    (panel,) = spec.panels
+    one, out = tmp_path / "one", tmp_path / "out"
+    assert main(["sweep", "run", str(spec_path), "--out", str(one), "--workers", "1", "--no-report"]) == 0
+    path = checkpoint_path(out, panel)
+
+    def checkpoint(state) -> None:
+        if state.iteration == 2:
+            save_state(path, state, spec.panel_hash(panel))
+
+    train_panel(spec.panel_config(panel), checkpoint=checkpoint)
+    assert prepare_shards(spec, panel, out, 3) == 3
+    run_shard(spec, panel, out, 0, 3)  # finished
+    run_shard(spec, panel, out, 1, 3)  # finished, then its result damaged
+    shard_paths(out, panel, 1, 3)[1].write_bytes(b"damaged")
+    shard_paths(out, panel, 2, 3)[0].unlink()  # a lost checkpoint
+    save_state(shard_paths(out, panel, 0, 2)[0], load_state(path, spec.panel_hash(panel)), spec.panel_hash(panel))
+    assert shard_counts(out, panel) == [2, 3]  # a stray file of another count: the larger set is kept
+    assert main(["sweep", "run", str(spec_path), "--out", str(out), "--dry-run", "--workers", "2"]) == 0
+    assert "(resumes in 3 shards, at iterations finished, finished, from the split point of 6)" in capfd.readouterr().out
+    assert main(["sweep", "run", str(spec_path), "--out", str(out), "--workers", "2", "--no-report"]) == 0
+    output = capfd.readouterr().out
+    assert "shard 2 of 3 unusable" in output and "shard 3 of 3 unusable" in output and "shard 1 of 3 unusable" not in output
+    _same_folders(one, out)
+    assert not list((out / "checkpoints").iterdir())
+    # a shard lost together with its split point: the panel starts over, from a start saved as its split point
+    again = tmp_path / "again"
+    assert prepare_shards(spec, panel, again, 2) == 2 and checkpoint_path(again, panel).exists()
+    assert shard_iterations(again, spec, panel) == [0, 0]
+    run_shard(spec, panel, again, 0, 2)
+    shard_paths(again, panel, 1, 2)[0].unlink()
+    checkpoint_path(again, panel).unlink()
+    assert main(["sweep", "run", str(spec_path), "--out", str(again), "--workers", "1", "--no-report"]) == 0
+    assert "split point is lost: the panel starts over" in capfd.readouterr().out
+    _same_folders(one, again)
+    # files a stop left behind after its panel was written are deleted by the next run
+    stray = shard_paths(out, panel, 0, 2)[1]
+    save_result(stray, train_panel(spec.panel_config(panel)), spec.panel_hash(panel))
+    assert main(["sweep", "run", str(spec_path), "--out", str(out), "--workers", "2", "--no-report"]) == 0
+    assert not stray.exists()
+
+
+def test_the_shard_plan_deals_out_the_workers(tmp_path):
+    spec_path = tmp_path / "spec.yml"
+    spec_path.write_text(yaml.safe_dump({**SPEC, "study": {**SPEC["study"], "optimizers": ["sgd", "adam"]}}))
+    spec = load_batched_spec(spec_path)
+    first, second = spec.panels
+    assert shard_plan(spec, tmp_path, [first, second], 2) == {first.name: 1, second.name: 1}
+    assert shard_plan(spec, tmp_path, [first, second], 3) == {first.name: 2, second.name: 1}
+    assert shard_plan(spec, tmp_path, [second], 4) == {second.name: 4}
+    prepare_shards(spec, second, tmp_path, 3)  # a panel already in shards keeps their count
+    assert shard_plan(spec, tmp_path, [first, second], 2) == {first.name: 1, second.name: 3}

@@ -186,8 +186,9 @@ def _check_resume(config: PanelConfig, resume: PanelState) -> None:
     ):
         raise ValueError(
             f"the state to resume (iteration {resume.iteration}, optimizer {resume.optimizer.name!r},"
-            f" {len(agents.get('seed', ()))} agents) is not one of this panel ({config.optimizer!r},"
-            f" {len(config.seeds)} agents, {config.max_iterations} iterations): its seeds, step sizes or settings differ"
+            f" {len(agents.get('seed', ()))} agents, {len(resume.ids)} training with {len(resume.generator_states)}"
+            f" generator states) is not one of this panel ({config.optimizer!r}, {len(config.seeds)} agents,"
+            f" {config.max_iterations} iterations): its seeds, step sizes, settings or generator states differ"
         )
 
 

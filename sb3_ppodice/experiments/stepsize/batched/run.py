@@ -65,6 +65,7 @@ __all__ = [
     "run_panel",
     "run_shard",
     "shard_iterations",
+    "shard_plan",
 ]
 
 #: The spec file's typed model
@@ -94,6 +95,33 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h" if seconds >= 5400 else f"{seconds / 60:.0f} min"
 
 
+def _todo(spec: BatchedSpec, out_dir: Path) -> list[Panel]:
+    """:return: The unfinished panels, cheapest first (by the measured rates), so that a sweep stopped early holds as
+    many panels as it can"""
+    return sorted(
+        (panel for panel in spec.panels if not panel_done(out_dir, spec, panel)),
+        key=lambda panel: -STEPS_PER_SECOND[(panel.algorithm, panel.approximator, panel.policy)],
+    )
+
+
+def shard_plan(spec: BatchedSpec, out_dir: Path, todo: list[Panel], workers: int) -> dict[str, int]:
+    """
+    :return: Into how many shards each unfinished panel is trained: a panel with shard files on disk keeps their
+        count; while fewer panels are left than workers, the workers are dealt out over them (3 workers, 2 panels:
+        2 and 1 shards); else 1
+    """
+    plan = {}
+    for index, panel in enumerate(todo):
+        counts = shard_counts(out_dir, panel)
+        if counts:
+            plan[panel.name] = counts[-1]
+        elif len(todo) < workers:
+            plan[panel.name] = workers // len(todo) + (1 if index < workers % len(todo) else 0)
+        else:
+            plan[panel.name] = 1
+    return plan
+
+
 def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     """:return: The dry run's lines: panels, agents, what is finished, and the time at the cap (an upper bound)"""
     panels = spec.panels
@@ -112,7 +140,7 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     measured: dict[tuple[str, str, str], list[float]] = {}
     for panel in done:
         info = read_json(panel_folder(out_dir, panel) / PANEL_FILE) or {}
-        if "wall_s" in info:
+        if "wall_s" in info and info.get("shards", 1) == 1:  # a split panel's wall time is not one worker's
             measured.setdefault((panel.algorithm, panel.approximator, panel.policy), []).append(float(info["wall_s"]))
     expected, n_expected = 0.0, 0
     for panel in panels:
@@ -128,14 +156,16 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
             note = f"  (resumes at iteration {resumed + 1} of {spec.max_iterations}, from its checkpoint)"
         shards = None if panel in done else shard_iterations(out_dir, spec, panel)
         if shards is not None:
-            at = ", ".join("finished" if i is None else str(i + 1) for i in shards)
+            at = ", ".join("finished" if i is None else "from the split point" if i < 0 else str(i + 1) for i in shards)
             note = f"  (resumes in {len(shards)} shards, at iterations {at} of {spec.max_iterations})"
         lines.append(f"  {panel.name:<42} {_duration(seconds):>8}{note}")
-    left = len(panels) - len(done)
-    if 0 < left < workers:
-        lines.append(f"  fewer panels left than workers: each is split into {workers // left} shards (same results)")
-    # shards keep every worker busy while fewer panels than workers are left
-    parallel = max(1, min(workers, left) if left >= workers or left == 0 else (workers // left) * left)
+    left = _todo(spec, out_dir)
+    plan = shard_plan(spec, out_dir, left, workers)
+    split = {name: k for name, k in plan.items() if k > 1}
+    if split:
+        listed = ", ".join(f"{name} in {k}" for name, k in split.items())
+        lines.append(f"  split into shards that train side by side (same results): {listed}")
+    parallel = max(1, min(workers, sum(plan.values())))
     lines.append(
         f"  left: at most {_duration(total / parallel)} with {workers} worker(s)"
         " (an upper bound: agents that reach the threshold, collapse onto short episodes or freeze leave early)"
@@ -143,7 +173,7 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     if n_expected:
         lines.append(
             f"  from the finished panels of the same algorithm, policy and approximator: about {_duration(expected)} of"
-            f" one worker's time for {n_expected} of the {len(panels) - len(done)} panels left (rough: the optimiser"
+            f" one worker's time for {n_expected} of the {len(left)} panels left (rough: the optimiser"
             " and step sizes change the work, and only SGD and RMSprop agents can be fast-forwarded)"
         )
     return lines
@@ -187,60 +217,94 @@ def run_panel(spec: BatchedSpec, panel: Panel, out_dir: Path, every_s: float = C
 
 def shard_iterations(out_dir: Path, spec: BatchedSpec, panel: Panel) -> list[int | None] | None:
     """
-    :return: For a panel whose shard files on disk make up a whole set of its current settings, each shard's
-        checkpoint iteration (None: finished); None if there is no such set
+    :return: For a panel with shard files on disk, each shard's checkpoint iteration (None: finished; -1: missing
+        or unusable, rebuilt from the split point when the sweep runs); None if it has no shard files
     """
     counts = shard_counts(out_dir, panel)
-    if len(counts) != 1:
+    if not counts:
         return None
-    n_shards, panel_hash = counts[0], spec.panel_hash(panel)
+    n_shards, panel_hash = counts[-1], spec.panel_hash(panel)
     out: list[int | None] = []
     for shard in range(n_shards):
         checkpoint, finished = shard_paths(out_dir, panel, shard, n_shards)
         if finished.is_file():
-            try:
-                load_result(finished, panel_hash)
-            except ShardError:
-                return None
             out.append(None)
             continue
         iteration = read_iteration(checkpoint, panel_hash)
-        if iteration is None:
-            return None
-        out.append(iteration)
+        out.append(-1 if iteration is None else iteration)
     return out
 
 
-def _remove_shards(out_dir: Path, panel: Panel) -> None:
+def _remove_shards(out_dir: Path, panel: Panel, keep: int | None = None) -> None:
+    """Delete the panel's shard files (but those of a set of ``keep`` shards)."""
     for n_shards in shard_counts(out_dir, panel):
+        if n_shards == keep:
+            continue
         for shard in range(n_shards):
             for path in shard_paths(out_dir, panel, shard, n_shards):
                 path.unlink(missing_ok=True)
 
 
+def _split_point(spec: BatchedSpec, panel: Panel, out_dir: Path) -> PanelState | None:
+    """:return: The state the panel's shards were split from (its checkpoint, kept until they are merged), or None"""
+    path = checkpoint_path(out_dir, panel)
+    if not path.is_file():
+        return None
+    try:
+        return load_state(path, spec.panel_hash(panel))
+    except CheckpointError as error:
+        print(f"  {panel.name}: {error}", flush=True)
+        return None
+
+
+def _usable(spec: BatchedSpec, panel: Panel, out_dir: Path, shard: int, n_shards: int) -> bool:
+    checkpoint, finished = shard_paths(out_dir, panel, shard, n_shards)
+    panel_hash = spec.panel_hash(panel)
+    try:
+        if finished.is_file():
+            load_result(finished, panel_hash)
+        else:
+            load_state(checkpoint, panel_hash)
+        return True
+    except (CheckpointError, ShardError):
+        return False
+
+
 def prepare_shards(spec: BatchedSpec, panel: Panel, out_dir: Path, n_shards: int) -> int:
     """
-    Make sure the panel's shard files are on disk: keep a whole set of them, or split the panel's checkpoint (or its
-    start) into ``n_shards``, write every shard's checkpoint, and only then delete the panel's own checkpoint.
+    Make sure every shard of the panel has a usable file. A set on disk is kept (its count wins over ``n_shards``),
+    and each of its missing or unusable shards is written again from the split point, exactly as the split wrote
+    it. Without a set, the panel's checkpoint is split; without one, its start, which is saved as the panel's
+    checkpoint first. The split point stays until the shards are merged; if it is lost while a shard needs it, the
+    panel starts over.
 
-    :return: The number of shards on disk
+    :return: The number of shards
     """
-    existing = shard_iterations(out_dir, spec, panel)
-    if existing is not None:
-        return len(existing)
-    _remove_shards(out_dir, panel)  # an incomplete or foreign set: split again
-    path, panel_hash = checkpoint_path(out_dir, panel), spec.panel_hash(panel)
-    state = None
-    if path.is_file():
-        try:
-            state = load_state(path, panel_hash)
-        except CheckpointError as error:
-            print(f"  {panel.name}: starting over: {error}", flush=True)
-    if state is None:
-        state = start_state(spec.panel_config(panel))
-    for shard, part in enumerate(split_state(state, n_shards)):
-        save_state(shard_paths(out_dir, panel, shard, n_shards)[0], part, panel_hash)
-    path.unlink(missing_ok=True)
+    counts = shard_counts(out_dir, panel)
+    n_shards = counts[-1] if counts else n_shards
+    _remove_shards(out_dir, panel, keep=n_shards)
+    broken = [shard for shard in range(n_shards) if not _usable(spec, panel, out_dir, shard, n_shards)]
+    if not broken:
+        return n_shards
+    panel_hash = spec.panel_hash(panel)
+    base = _split_point(spec, panel, out_dir)
+    if base is None:
+        if len(broken) < n_shards:
+            print(f"  {panel.name}: the shards' split point is lost: the panel starts over", flush=True)
+        _remove_shards(out_dir, panel)
+        base = start_state(spec.panel_config(panel))
+        save_state(checkpoint_path(out_dir, panel), base, panel_hash)
+        broken = list(range(n_shards))
+    elif counts:
+        for shard in broken:
+            print(
+                f"  {panel.name}: shard {shard + 1} of {n_shards} unusable: it starts again from the split point", flush=True
+            )
+    parts = split_state(base, n_shards)
+    for shard in broken:
+        checkpoint, finished = shard_paths(out_dir, panel, shard, n_shards)
+        finished.unlink(missing_ok=True)
+        save_state(checkpoint, parts[shard], panel_hash)
     return n_shards
 
 
@@ -248,11 +312,10 @@ def run_shard(
     spec: BatchedSpec, panel: Panel, out_dir: Path, shard: int, n_shards: int, every_s: float = CHECKPOINT_EVERY_S
 ) -> float:
     """
-    Train one shard from its checkpoint (:func:`prepare_shards` wrote it), saving a checkpoint every ``every_s``
+    Train one shard from its checkpoint (:func:`prepare_shards` writes it), saving a checkpoint every ``every_s``
     seconds; write its result and delete its checkpoint. A shard already finished is left as it is.
 
     :return: The shard's wall time (over every segment of the panel)
-    :raises CheckpointError: If its checkpoint is missing or unusable
     """
     name = f"{panel.name} [shard {shard + 1}/{n_shards}]"
 
@@ -262,8 +325,21 @@ def run_shard(
     path, finished = shard_paths(out_dir, panel, shard, n_shards)
     panel_hash = spec.panel_hash(panel)
     if finished.is_file():
-        return load_result(finished, panel_hash).wall_s
-    state = load_state(path, panel_hash)
+        try:
+            return load_result(finished, panel_hash).wall_s
+        except ShardError as error:
+            say(f"{error}: training it again")
+            finished.unlink()
+    try:
+        state = load_state(path, panel_hash)
+    except CheckpointError as error:  # e.g. damaged since prepare_shards: the split point again
+        base = _split_point(spec, panel, out_dir)
+        if base is None:
+            raise CheckpointError(
+                f"{error}, and the split point is lost: run the sweep again to start the panel over"
+            ) from error
+        say(f"{error}: starting from the split point")
+        state = split_state(base, n_shards)[shard]
     if state.iteration > 0:
         say(f"resuming at iteration {state.iteration + 1} with {len(state.ids)} agents training")
     last = time.perf_counter()
@@ -287,12 +363,26 @@ def run_shard(
 
 
 def _merge_shards(spec: BatchedSpec, panel: Panel, out_dir: Path, n_shards: int) -> float:
-    """Write the panel from its finished shards and delete their files; :return: the panel's wall time"""
+    """
+    Write the panel from its finished shards, then delete their files and the split point's checkpoint.
+
+    :return: The panel's wall time
+    :raises ShardError: If a shard's result cannot be read (its files stay; the next run trains that shard again)
+    """
     panel_hash = spec.panel_hash(panel)
     result = merge_results([load_result(shard_paths(out_dir, panel, i, n_shards)[1], panel_hash) for i in range(n_shards)])
     write_panel(out_dir, spec, panel, result)
     _remove_shards(out_dir, panel)
+    checkpoint_path(out_dir, panel).unlink(missing_ok=True)
     return result.wall_s
+
+
+def _clean_finished(spec: BatchedSpec, out_dir: Path) -> None:
+    """Delete what a stop between writing a panel and deleting its files left behind."""
+    for panel in spec.panels:
+        if panel_done(out_dir, spec, panel):
+            _remove_shards(out_dir, panel)
+            checkpoint_path(out_dir, panel).unlink(missing_ok=True)
 
 
 def _run_panel(payload: tuple[BatchedSpec, Panel, str, int, int]) -> tuple[str, int, float]:
@@ -335,27 +425,17 @@ def run_batched(
             (out_dir / "sweep.yml").write_text(spec_text)
         spec_payload: dict[str, Any] = {"kind": KIND, **asdict(spec)}
         atomic_write_json(out_dir / "plan.json", {"sweep": spec_payload, "command": command, "created": time.time()})
-        # cheapest first (by the measured rates), so that a sweep stopped early holds as many panels as it can
-        todo = sorted(
-            (panel for panel in spec.panels if not panel_done(out_dir, spec, panel)),
-            key=lambda panel: -STEPS_PER_SECOND[(panel.algorithm, panel.approximator, panel.policy)],
-        )
+        todo = _todo(spec, out_dir)
+        _clean_finished(spec, out_dir)
         log(f"{len(spec.panels) - len(todo)} panels finished before, {len(todo)} to run with {workers} worker(s)")
         done: list[str] = []
         if not todo:
             return done
         # fewer panels than workers: split them, so every worker trains; a panel already in shards stays in them
-        wanted = max(1, workers // len(todo))
-        shards = {
-            panel.name: (
-                prepare_shards(spec, panel, out_dir, wanted)
-                if wanted > 1 or shard_iterations(out_dir, spec, panel) is not None
-                else 1
-            )
-            for panel in todo
-        }
+        shards = shard_plan(spec, out_dir, todo, workers)
         for panel in todo:
             if shards[panel.name] > 1:
+                shards[panel.name] = prepare_shards(spec, panel, out_dir, shards[panel.name])
                 log(f"  {panel.name}: in {shards[panel.name]} shards")
         tasks = [
             (spec, panel, str(out_dir), shard, shards[panel.name]) for panel in todo for shard in range(shards[panel.name])
@@ -372,7 +452,11 @@ def run_batched(
                     log(f"  {name}: shard {shard + 1} of {shards[name]} finished, {_duration(wall)}")
                     continue
                 if shards[name] > 1:
-                    wall = _merge_shards(spec, by_name[name], out_dir, shards[name])
+                    try:
+                        wall = _merge_shards(spec, by_name[name], out_dir, shards[name])
+                    except (ShardError, OSError) as error:  # the other panels go on; this one is merged next time
+                        log(f"  {name}: its shards could not be merged ({error}); run the sweep again to finish it")
+                        continue
                 done.append(name)
                 log(f"[{len(done)}/{len(todo)}] {name}: {_duration(wall)} (sweep {_duration(time.perf_counter() - started)})")
         return done
