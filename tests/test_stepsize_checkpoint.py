@@ -5,44 +5,20 @@ import json
 import numpy as np
 import pytest
 import yaml
+from stepsize_helpers import HASH, SPEC, assert_same, saving_at, tiny_config
 
 from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
     CheckpointError,
-    PanelState,
     load_state,
     read_iteration,
     save_state,
 )
-from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, train_panel
+from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.run import run_panel
 from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder
-
-HASH = "0123456789abcdef"
-
-
-def _config(policy: Policy, optimizer: str, **kwargs) -> PanelConfig:
-    step_sizes = np.geomspace(1e-3, 30.0, 6)
-    settings = {"n_episodes": 4, "max_iterations": 8, **kwargs}
-    return PanelConfig(policy, optimizer, tuple(float(x) for x in step_sizes), agent_seeds(5, 6), **settings)
-
-
-def _saving_at(path, iteration: int):
-    def checkpoint(state: PanelState) -> None:
-        if state.iteration == iteration:
-            save_state(path, state, HASH)
-
-    return checkpoint
-
-
-def _assert_same(a: PanelResult, b: PanelResult) -> None:
-    for key in a.agents:
-        assert np.array_equal(a.agents[key], b.agents[key], equal_nan=True), key
-    for key in a.curves:
-        assert np.array_equal(a.curves[key], b.curves[key], equal_nan=True), key
-    assert (a.agent_steps, a.agent_steps_skipped, a.iterations_run) == (b.agent_steps, b.agent_steps_skipped, b.iterations_run)
 
 
 @pytest.mark.parametrize(
@@ -55,11 +31,11 @@ def _assert_same(a: PanelResult, b: PanelResult) -> None:
     ids=["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"],
 )
 def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, policy, optimizer, algorithm):
-    config = _config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
+    config = tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
     through = train_panel(config)
     path = tmp_path / "panel.npz"
     stop_at = 2
-    train_panel(config, checkpoint=_saving_at(path, stop_at))
+    train_panel(config, checkpoint=saving_at(path, stop_at))
     state = load_state(path, HASH)
     # the state is really halfway: agents still training, their iterations after it not recorded yet
     training = state.ids.numpy()
@@ -68,19 +44,19 @@ def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, policy
     assert not np.isnan(state.curves["return"][:stop_at]).any()
     if optimizer == "sgd":  # the case is the one named: by the checkpoint some agents had been fast-forwarded
         assert (state.agents["frozen_at"] > 0).any()
-    resumed = train_panel(config, resume=state, checkpoint=_saving_at(tmp_path / "again.npz", stop_at + 1))
-    _assert_same(through, resumed)
+    resumed = train_panel(config, resume=state, checkpoint=saving_at(tmp_path / "again.npz", stop_at + 1))
+    assert_same(through, resumed)
     assert through.resumed_at == () and resumed.resumed_at == (stop_at,)
     # a checkpoint of a resumed run resumes too
     again = train_panel(config, resume=load_state(tmp_path / "again.npz", HASH))
-    _assert_same(through, again)
+    assert_same(through, again)
     assert again.resumed_at == (stop_at, stop_at + 1)
 
 
 def test_checkpoint_of_other_settings_is_refused(tmp_path):
-    config = _config(Policy("softmax", "linear"), "adam")
+    config = tiny_config(Policy("softmax", "linear"), "adam")
     path = tmp_path / "panel.npz"
-    train_panel(config, checkpoint=_saving_at(path, 1))
+    train_panel(config, checkpoint=saving_at(path, 1))
     with pytest.raises(CheckpointError, match="taken for other settings"):
         load_state(path, "fedcba9876543210")
     state = load_state(path, HASH)
@@ -97,20 +73,6 @@ def test_checkpoint_of_other_settings_is_refused(tmp_path):
     assert read_iteration(path, HASH) == 1 and read_iteration(path, "fedcba9876543210") is None
 
 
-SPEC = {
-    "name": "tiny",
-    "kind": "stepsize_batched",
-    "study": {
-        "policies": ["softmax"],
-        "approximators": ["mlp"],
-        "optimizers": ["adam"],
-        "step_sizes": {"low": 1e-3, "high": 10.0, "n": 6},
-        "n_episodes": 4,
-        "max_iterations": 6,
-    },
-}
-
-
 def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
     spec_path = tmp_path / "spec.yml"
     spec_path.write_text(yaml.safe_dump(SPEC))
@@ -122,7 +84,7 @@ def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
     assert not list((through / "checkpoints").iterdir())  # no temporary file left either
     # a sweep stopped after iteration 3: its checkpoint is all that is left of the panel
     path = checkpoint_path(stopped, panel)
-    train_panel(spec.panel_config(panel), checkpoint=_saving_at(path, 3))
+    train_panel(spec.panel_config(panel), checkpoint=saving_at(path, 3))
     save_state(path, load_state(path, HASH), spec.panel_hash(panel))  # the runner's hash, as run_panel writes it
     assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--dry-run"]) == 0
     assert "(resumes at iteration 4 of 6, from its checkpoint)" in capfd.readouterr().out
@@ -136,7 +98,7 @@ def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
     a, b = load_panels(through)[0], load_panels(stopped)[0]
     assert a.drop(columns="panel").equals(b.drop(columns="panel"))
     # a checkpoint of other settings is not used: the panel starts over, with the same results
-    train_panel(spec.panel_config(panel), checkpoint=_saving_at(path, 3))  # hash HASH, not the spec's
+    train_panel(spec.panel_config(panel), checkpoint=saving_at(path, 3))  # hash HASH, not the spec's
     (panel_folder(stopped, panel) / "panel.json").unlink()
     assert main(["sweep", "run", str(spec_path), "--out", str(stopped), "--no-report"]) == 0
     assert "starting over" in capfd.readouterr().out

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 import yaml
+from stepsize_helpers import HASH, SPEC, assert_same, saving_at, tiny_config
 
 from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state, save_state
@@ -29,22 +30,6 @@ from sb3_ppodice.experiments.stepsize.batched.store import (
     shard_paths,
 )
 
-HASH = "0123456789abcdef"
-
-
-def _config(policy: Policy, optimizer: str, **kwargs) -> PanelConfig:
-    step_sizes = np.geomspace(1e-3, 30.0, 6)
-    settings = {"n_episodes": 4, "max_iterations": 8, **kwargs}
-    return PanelConfig(policy, optimizer, tuple(float(x) for x in step_sizes), agent_seeds(5, 6), **settings)
-
-
-def _assert_same(a: PanelResult, b: PanelResult) -> None:
-    for key in a.agents:
-        assert np.array_equal(a.agents[key], b.agents[key], equal_nan=True), key
-    for key in a.curves:
-        assert np.array_equal(a.curves[key], b.curves[key], equal_nan=True), key
-    assert (a.agent_steps, a.agent_steps_skipped, a.iterations_run) == (b.agent_steps, b.agent_steps_skipped, b.iterations_run)
-
 
 def _train_shards(config: PanelConfig, state, n_shards: int) -> PanelResult:
     parts = split_state(state, n_shards)
@@ -67,32 +52,27 @@ def test_owned_partitions_the_agents():
     ids=["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"],
 )
 def test_a_panel_in_shards_equals_the_whole_panel_bit_for_bit(tmp_path, policy, optimizer, algorithm):
-    config = _config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
+    config = tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
     whole = train_panel(config)
     assert whole.shards == 1
     # split before the first iteration; 7 shards for 6 agents leaves one shard with none
     for n_shards in (2, 3, 7):
         merged = _train_shards(config, start_state(config), n_shards)
-        _assert_same(whole, merged)
+        assert_same(whole, merged)
         assert merged.shards == n_shards and merged.resumed_at == ()
     # split a checkpoint taken halfway: agents that left before it are in every shard's table, and must stay right
     path = tmp_path / "panel.npz"
-
-    def checkpoint(state) -> None:
-        if state.iteration == 2:
-            save_state(path, state, HASH)
-
-    train_panel(config, checkpoint=checkpoint)
+    train_panel(config, checkpoint=saving_at(path, 2))
     state = load_state(path, HASH)
     if optimizer == "sgd":
         assert (state.agents["frozen_at"] > 0).any() and len(state.ids) < 6
     merged = _train_shards(config, state, 2)
-    _assert_same(whole, merged)
+    assert_same(whole, merged)
     assert merged.resumed_at == (2,)
 
 
 def test_splitting_leaves_the_state_unchanged_and_wrong_merges_are_refused():
-    config = _config(Policy("softmax", "mlp"), "rmsprop")
+    config = tiny_config(Policy("softmax", "mlp"), "rmsprop")
     state = start_state(config)
     before = {key: value.clone() for key, value in state.params.items()}
     parts = split_state(state, 2)
@@ -101,7 +81,7 @@ def test_splitting_leaves_the_state_unchanged_and_wrong_merges_are_refused():
     assert [part.agent_steps for part in parts] == [0, 0]
     with pytest.raises(ValueError, match="n_shards=0"):
         split_state(state, 0)
-    other = _config(Policy("softmax", "mlp"), "rmsprop")
+    other = tiny_config(Policy("softmax", "mlp"), "rmsprop")
     other_result = train_panel(
         PanelConfig(other.policy, "rmsprop", other.step_sizes, agent_seeds(6, 6), n_episodes=4, max_iterations=2)
     )
@@ -119,10 +99,10 @@ def th_equal(a, b) -> bool:
 
 
 def test_shard_result_file_round_trip_and_refusals(tmp_path):
-    config = _config(Policy("softmax", "linear"), "sgd", max_iterations=3)
+    config = tiny_config(Policy("softmax", "linear"), "sgd", max_iterations=3)
     result = train_panel(config)
     path = save_result(tmp_path / "r.done.npz", result, HASH)
-    _assert_same(result, load_result(path, HASH))
+    assert_same(result, load_result(path, HASH))
     with pytest.raises(ShardError, match="other settings"):
         load_result(path, "fedcba9876543210")
     (tmp_path / "junk.npz").write_bytes(b"junk")
@@ -131,20 +111,6 @@ def test_shard_result_file_round_trip_and_refusals(tmp_path):
     save_state(tmp_path / "state.npz", start_state(config), HASH)  # a checkpoint is not a shard result
     with pytest.raises(ShardError, match="not a shard result"):
         load_result(tmp_path / "state.npz", HASH)
-
-
-SPEC = {
-    "name": "tiny",
-    "kind": "stepsize_batched",
-    "study": {
-        "policies": ["softmax"],
-        "approximators": ["mlp"],
-        "optimizers": ["adam"],
-        "step_sizes": {"low": 1e-3, "high": 10.0, "n": 6},
-        "n_episodes": 4,
-        "max_iterations": 6,
-    },
-}
 
 
 def _same_folders(a, b) -> None:
@@ -177,12 +143,7 @@ def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp
     # a sweep stopped with shard 1 finished and shard 2 at its checkpoint after iteration 3
     config = spec.panel_config(panel)
     path = checkpoint_path(stopped, panel)
-
-    def checkpoint(state) -> None:
-        if state.iteration == 3:
-            save_state(path, state, spec.panel_hash(panel))
-
-    train_panel(config, checkpoint=checkpoint)
+    train_panel(config, checkpoint=saving_at(path, 3, spec.panel_hash(panel)))
     assert prepare_shards(spec, panel, stopped, 2) == 2
     assert path.exists()  # the split point is kept until the shards are merged
     run_shard(spec, panel, stopped, 0, 2)
@@ -206,12 +167,7 @@ def test_lost_or_damaged_shard_files_are_rebuilt_from_the_split_point(tmp_path, 
     one, out = tmp_path / "one", tmp_path / "out"
     assert main(["sweep", "run", str(spec_path), "--out", str(one), "--workers", "1", "--no-report"]) == 0
     path = checkpoint_path(out, panel)
-
-    def checkpoint(state) -> None:
-        if state.iteration == 2:
-            save_state(path, state, spec.panel_hash(panel))
-
-    train_panel(spec.panel_config(panel), checkpoint=checkpoint)
+    train_panel(spec.panel_config(panel), checkpoint=saving_at(path, 2, spec.panel_hash(panel)))
     assert prepare_shards(spec, panel, out, 3) == 3
     run_shard(spec, panel, out, 0, 3)  # finished
     run_shard(spec, panel, out, 1, 3)  # finished, then its result damaged

@@ -179,6 +179,22 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
     return lines
 
 
+def _periodic_saver(path: Path, panel_hash: str, every_s: float, say: Callable[[str], None]) -> Callable[[PanelState], None]:
+    """:return: A ``train_panel`` checkpoint callback that saves the state to ``path`` once every ``every_s`` seconds"""
+    last = time.perf_counter()
+
+    def save(state: PanelState) -> None:
+        nonlocal last
+        if time.perf_counter() - last >= every_s:
+            try:
+                save_state(path, state, panel_hash)
+            except OSError as error:  # e.g. a full disk: the panel goes on, and tries again at the next interval
+                say(f"checkpoint at iteration {state.iteration} not saved: {error}")
+            last = time.perf_counter()
+
+    return save
+
+
 def run_panel(spec: BatchedSpec, panel: Panel, out_dir: Path, every_s: float = CHECKPOINT_EVERY_S) -> float:
     """
     Train one panel, from its checkpoint if it has one for these settings, saving a checkpoint every ``every_s``
@@ -198,17 +214,7 @@ def run_panel(spec: BatchedSpec, panel: Panel, out_dir: Path, every_s: float = C
             say(f"resuming at iteration {resume.iteration + 1} from {path}")
         except CheckpointError as error:
             say(f"starting over: {error}")
-    last = time.perf_counter()
-
-    def save(state: PanelState) -> None:
-        nonlocal last
-        if time.perf_counter() - last >= every_s:
-            try:
-                save_state(path, state, panel_hash)
-            except OSError as error:  # e.g. a full disk: the panel goes on, and tries again at the next interval
-                say(f"checkpoint at iteration {state.iteration} not saved: {error}")
-            last = time.perf_counter()
-
+    save = _periodic_saver(path, panel_hash, every_s, say)
     result = train_panel(spec.panel_config(panel), progress=say, resume=resume, checkpoint=save)
     write_panel(out_dir, spec, panel, result)
     path.unlink(missing_ok=True)
@@ -342,17 +348,7 @@ def run_shard(
         state = split_state(base, n_shards)[shard]
     if state.iteration > 0:
         say(f"resuming at iteration {state.iteration + 1} with {len(state.ids)} agents training")
-    last = time.perf_counter()
-
-    def save(part: PanelState) -> None:
-        nonlocal last
-        if time.perf_counter() - last >= every_s:
-            try:
-                save_state(path, part, panel_hash)
-            except OSError as error:
-                say(f"checkpoint at iteration {part.iteration} not saved: {error}")
-            last = time.perf_counter()
-
+    save = _periodic_saver(path, panel_hash, every_s, say)
     if len(state.ids):
         result = train_panel(spec.panel_config(panel), progress=say, resume=state, checkpoint=save)
     else:

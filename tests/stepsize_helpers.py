@@ -1,0 +1,50 @@
+"""Helpers for the step-size panel tests (not a test module): a tiny panel, a tiny sweep spec, result comparison."""
+
+import numpy as np
+
+from sb3_ppodice.experiments.stepsize.batched.checkpoint import PanelState, save_state
+from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds
+from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+
+#: A panel hash for files written outside a sweep
+HASH = "0123456789abcdef"
+
+#: One tiny panel (softmax on the network with Adam: 6 agents, 6 iterations of 4 episodes)
+SPEC = {
+    "name": "tiny",
+    "kind": "stepsize_batched",
+    "study": {
+        "policies": ["softmax"],
+        "approximators": ["mlp"],
+        "optimizers": ["adam"],
+        "step_sizes": {"low": 1e-3, "high": 10.0, "n": 6},
+        "n_episodes": 4,
+        "max_iterations": 6,
+    },
+}
+
+
+def tiny_config(policy: Policy, optimizer: str, **kwargs) -> PanelConfig:
+    """:return: 6 agents with step sizes from 1e-3 to 30, 4 episodes per iteration, 8 iterations unless given"""
+    step_sizes = np.geomspace(1e-3, 30.0, 6)
+    settings = {"n_episodes": 4, "max_iterations": 8, **kwargs}
+    return PanelConfig(policy, optimizer, tuple(float(x) for x in step_sizes), agent_seeds(5, 6), **settings)
+
+
+def assert_same(a: PanelResult, b: PanelResult) -> None:
+    """Every agent column, every curve and the step counters equal, bit for bit."""
+    for key in a.agents:
+        assert np.array_equal(a.agents[key], b.agents[key], equal_nan=True), key
+    for key in a.curves:
+        assert np.array_equal(a.curves[key], b.curves[key], equal_nan=True), key
+    assert (a.agent_steps, a.agent_steps_skipped, a.iterations_run) == (b.agent_steps, b.agent_steps_skipped, b.iterations_run)
+
+
+def saving_at(path, iteration: int, panel_hash: str = HASH):
+    """:return: A ``train_panel`` checkpoint callback that saves the state after ``iteration`` to ``path``"""
+
+    def checkpoint(state: PanelState) -> None:
+        if state.iteration == iteration:
+            save_state(path, state, panel_hash)
+
+    return checkpoint
