@@ -48,3 +48,18 @@ def saving_at(path, iteration: int, panel_hash: str = HASH):
             save_state(path, state, panel_hash)
 
     return checkpoint
+
+
+#: The three cases a bit-for-bit test runs: (policy, optimizer, algorithm)
+CASES = [
+    (Policy("softmax", "linear"), "sgd", "reinforce"),  # the tile gradient, fast-forwarded agents
+    (Policy("squashed_gaussian", "mlp"), "adam", "reinforce"),  # autograd, normal noise, Adam's moments
+    (Policy("softmax", "linear", baseline=True), "adam", "ppo"),  # minibatch shuffles, per-agent step counts
+]
+CASE_IDS = ["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"]
+
+
+def case_config(case: tuple[Policy, str, str]) -> PanelConfig:
+    """:return: The tiny panel of a case (PPO at 4 iterations, it is slower)"""
+    policy, optimizer, algorithm = case
+    return tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)

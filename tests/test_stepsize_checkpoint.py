@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 import yaml
-from stepsize_helpers import HASH, SPEC, assert_same, saving_at, tiny_config
+from stepsize_helpers import CASE_IDS, CASES, HASH, SPEC, assert_same, case_config, saving_at, tiny_config
 
 from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
@@ -21,17 +21,10 @@ from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder
 
 
-@pytest.mark.parametrize(
-    "policy, optimizer, algorithm",
-    [
-        (Policy("softmax", "linear"), "sgd", "reinforce"),  # the tile gradient, fast-forwarded agents
-        (Policy("squashed_gaussian", "mlp"), "adam", "reinforce"),  # autograd, normal noise, Adam's moments
-        (Policy("softmax", "linear", baseline=True), "adam", "ppo"),  # minibatch shuffles, per-agent step counts
-    ],
-    ids=["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"],
-)
-def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, policy, optimizer, algorithm):
-    config = tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, case):
+    config = case_config(case)
+    optimizer = config.optimizer
     through = train_panel(config)
     path = tmp_path / "panel.npz"
     stop_at = 2
