@@ -1,16 +1,21 @@
 """Helpers for the step-size panel tests (not a test module): a tiny panel, a tiny sweep spec, result comparison."""
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+import yaml
 
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import PanelState, save_state
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+from sb3_ppodice.experiments.stepsize.batched.spec import BatchedSpec, load_batched_spec
 
 #: A panel hash for files written outside a sweep
 HASH = "0123456789abcdef"
 
 #: One tiny panel (softmax on the network with Adam: 6 agents, 6 iterations of 4 episodes)
-SPEC = {
+SPEC: dict[str, Any] = {
     "name": "tiny",
     "kind": "stepsize_batched",
     "study": {
@@ -22,6 +27,16 @@ SPEC = {
         "max_iterations": 6,
     },
 }
+
+
+def tiny_spec(folder: Path, **study) -> tuple[Path, BatchedSpec]:
+    """Write :data:`SPEC` (its ``study`` entries overridden by ``study``) to ``folder/spec.yml``.
+
+    :return: The spec file's path (for the CLI) and the loaded spec
+    """
+    path = folder / "spec.yml"
+    path.write_text(yaml.safe_dump({**SPEC, "study": {**SPEC["study"], **study}}))
+    return path, load_batched_spec(path)
 
 
 def tiny_config(policy: Policy, optimizer: str, **kwargs) -> PanelConfig:

@@ -4,8 +4,7 @@ import json
 
 import numpy as np
 import pytest
-import yaml
-from stepsize_helpers import CASE_IDS, CASES, HASH, SPEC, assert_same, case_config, saving_at, tiny_config
+from stepsize_helpers import CASE_IDS, CASES, HASH, assert_same, case_config, saving_at, tiny_config, tiny_spec
 
 from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
@@ -17,7 +16,6 @@ from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.run import run_panel
-from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder
 
 
@@ -67,9 +65,7 @@ def test_checkpoint_of_other_settings_is_refused(tmp_path):
 
 
 def test_a_stopped_sweep_resumes_its_panel_from_the_checkpoint(tmp_path, capfd):
-    spec_path = tmp_path / "spec.yml"
-    spec_path.write_text(yaml.safe_dump(SPEC))
-    spec = load_batched_spec(spec_path)
+    spec_path, spec = tiny_spec(tmp_path)
     (panel,) = spec.panels
     through, stopped = tmp_path / "through", tmp_path / "stopped"
     run_panel(spec, panel, through, every_s=0.0)  # a checkpoint after every iteration

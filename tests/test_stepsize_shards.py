@@ -4,8 +4,7 @@ import json
 
 import numpy as np
 import pytest
-import yaml
-from stepsize_helpers import CASE_IDS, CASES, HASH, SPEC, assert_same, case_config, saving_at, tiny_config
+from stepsize_helpers import CASE_IDS, CASES, HASH, assert_same, case_config, saving_at, tiny_config, tiny_spec
 
 from sb3_ppodice.cli import main
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state, save_state
@@ -21,7 +20,6 @@ from sb3_ppodice.experiments.stepsize.batched.shards import (
     save_result,
     split_state,
 )
-from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
 from sb3_ppodice.experiments.stepsize.batched.store import (
     checkpoint_path,
     load_panels,
@@ -117,9 +115,7 @@ def _same_folders(a, b) -> None:
 
 
 def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp_path, capfd):
-    spec_path = tmp_path / "spec.yml"
-    spec_path.write_text(yaml.safe_dump(SPEC))
-    spec = load_batched_spec(spec_path)
+    spec_path, spec = tiny_spec(tmp_path)
     (panel,) = spec.panels
     one, two, stopped = tmp_path / "one", tmp_path / "two", tmp_path / "stopped"
     assert main(["sweep", "run", str(spec_path), "--out", str(one), "--workers", "1", "--no-report"]) == 0
@@ -153,9 +149,7 @@ def test_a_sweep_splits_its_last_panel_across_workers_and_resumes_the_shards(tmp
 
 
 def test_lost_or_damaged_shard_files_are_rebuilt_from_the_split_point(tmp_path, capfd):
-    spec_path = tmp_path / "spec.yml"
-    spec_path.write_text(yaml.safe_dump(SPEC))
-    spec = load_batched_spec(spec_path)
+    spec_path, spec = tiny_spec(tmp_path)
     (panel,) = spec.panels
     one, out = tmp_path / "one", tmp_path / "out"
     assert main(["sweep", "run", str(spec_path), "--out", str(one), "--workers", "1", "--no-report"]) == 0
@@ -193,9 +187,7 @@ def test_lost_or_damaged_shard_files_are_rebuilt_from_the_split_point(tmp_path, 
 
 
 def test_the_shard_plan_deals_out_the_workers(tmp_path):
-    spec_path = tmp_path / "spec.yml"
-    spec_path.write_text(yaml.safe_dump({**SPEC, "study": {**SPEC["study"], "optimizers": ["sgd", "adam"]}}))
-    spec = load_batched_spec(spec_path)
+    _, spec = tiny_spec(tmp_path, optimizers=["sgd", "adam"])
     first, second = spec.panels
     assert shard_plan(spec, tmp_path, [first, second], 2) == {first.name: 1, second.name: 1}
     assert shard_plan(spec, tmp_path, [first, second], 3) == {first.name: 2, second.name: 1}
