@@ -34,6 +34,13 @@ class _Subclass(DiceRolloutBuffer):
         ({"disc_ortho_coef": -1e-4}, "disc_ortho_coef"),
         ({"disc_max_grad_norm": 0.0}, "disc_max_grad_norm"),
         ({"initial_states_capacity": 0}, "initial_states_capacity"),
+        ({"disc_lr_factor": float("inf")}, "disc_lr_factor"),
+        ({"disc_ortho_coef": float("inf")}, "disc_ortho_coef.*finite"),
+        ({"target_divergence": 0.0}, "target_divergence.*> 0"),
+        ({"target_divergence": float("nan")}, "target_divergence"),
+        ({"disc_recycle_threshold": -0.1}, "disc_recycle_threshold"),
+        ({"disc_recycle_threshold": 1.0}, r"disc_recycle_threshold.*\[0, 1\)"),
+        ({"disc_recycle_threshold": "off"}, "disc_recycle_threshold"),
         ({"rollout_buffer_class": RolloutBuffer}, "rollout_buffer_class.*DiceRolloutBuffer"),
     ],
 )

@@ -199,6 +199,8 @@ class DiscHealth(NamedTuple):
     active_fraction: float  # fraction of the MLP's hidden units active on at least one row
     dead_layers: int  # hidden layers with no active unit: the output no longer depends on the input
     constant: bool  # g is the same on every row (to rounding), so D_hat is 0 and its gradient too
+    # per hidden layer, each unit's mean activation slope over the rows divided by the layer's mean (ReDo's score)
+    unit_scores: tuple[th.Tensor, ...] = ()
 
     @property
     def dead(self) -> bool:
@@ -482,6 +484,7 @@ class DiscriminatorTrainer:
             features = self.disc.extract(batch.obs)
             x = features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
             active, total, dead_layers = 0, 0, 0
+            scores: list[th.Tensor] = []
             for module in self.disc.net:
                 if isinstance(module, nn.Linear):
                     x = module(x)
@@ -494,13 +497,58 @@ class DiscriminatorTrainer:
                 active += int(alive.sum())
                 total += alive.numel()
                 dead_layers += int(not bool(alive.any()))
+                mean_slope = slope.abs().mean(dim=0)
+                scores.append(mean_slope / mean_slope.mean().clamp_min(1e-12))
                 x = h.detach()
             g = (x * batch.rep).sum(dim=1) if self.disc.q_head else x.squeeze(1)
             estimate = divergence_estimate(self.divergence, *self._split(g, batch.n0, batch.n), self.gamma)
         # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
         spread = float(g.max() - g.min())
         constant = spread <= 1e-6 * (1.0 + float(g.abs().max()))
-        return DiscHealth(float(estimate), active / max(total, 1), dead_layers, constant)
+        return DiscHealth(float(estimate), active / max(total, 1), dead_layers, constant, tuple(scores))
+
+    def recycle_(self, unit_scores: Sequence[th.Tensor], threshold: float, generator: th.Generator) -> int:
+        """
+        Recycle the dormant hidden units, as ReDo does (Sokar et al., ICML 2023): a unit whose score (its mean
+        activation slope on a batch over its layer's mean, from :meth:`health`) is at most ``threshold`` gets fresh
+        incoming weights (rows of a new orthogonal matrix with the initial gain), a zero bias and zero outgoing
+        weights, so that the network's output does not change; the Adam moments of those weights are reset.
+
+        ReDo scores a unit by its mean activation; scoring by the activation's derivative instead makes a
+        saturated Tanh unit dormant too, and for ReLU it is the fraction of rows on which the unit is active.
+
+        :param unit_scores: One score tensor per hidden layer, as in :attr:`DiscHealth.unit_scores`
+        :param threshold: Units with a score ``<= threshold`` are recycled
+        :param generator: The noise for the new weights
+        :return: The number of units recycled
+        """
+        recycled = 0
+        linears = self.disc.linears
+        with th.no_grad():
+            for layer, scores in enumerate(unit_scores):
+                dormant = th.nonzero(scores <= threshold).flatten()
+                if dormant.numel() == 0:
+                    continue
+                incoming, outgoing = linears[layer], linears[layer + 1]
+                fresh = th.empty_like(incoming.weight)
+                nn.init.orthogonal_(fresh, gain=float(np.sqrt(2)), generator=generator)
+                incoming.weight[dormant] = fresh[dormant]
+                incoming.bias[dormant] = 0.0
+                outgoing.weight[:, dormant] = 0.0
+                for moment in self._adam_moments(incoming.weight):
+                    moment[dormant] = 0.0
+                for moment in self._adam_moments(incoming.bias):
+                    moment[dormant] = 0.0
+                for moment in self._adam_moments(outgoing.weight):
+                    moment[:, dormant] = 0.0
+                recycled += int(dormant.numel())
+        return recycled
+
+    def _adam_moments(self, param: th.Tensor) -> list[th.Tensor]:
+        """Adam's first and second moments of ``param`` (views into the flat state on the fast path; none before a step)."""
+        state = self.optimizer.state.get(self.flat if self.fast else param, {})
+        moments = [state[key] for key in ("exp_avg", "exp_avg_sq") if key in state]
+        return [self._view_of(m, param) for m in moments] if self.fast else moments
 
     def estimate(self, batch: DiscBatch, need_rep_grad: bool) -> DiscEstimate:
         """

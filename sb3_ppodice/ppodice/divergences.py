@@ -124,6 +124,30 @@ def adaptive_lambda(advantages: th.Tensor, quantile: float = 0.9) -> th.Tensor:
     return values[low] + (position - low) * (values[high] - values[low])
 
 
+def target_lambda_update(
+    lam: float, divergence: float, target: float, bounds: tuple[float, float] = (1e-3, 1e3), tolerance: float = 1.5
+) -> float:
+    """
+    The target-divergence lambda between updates, PPO's adaptive-KL rule for beta (Schulman et al. 2017, section 4)
+    applied to the visitation divergence: double lambda when the update's estimate is above ``tolerance * target``,
+    halve it when below ``target / tolerance``, keep it otherwise; clamp to ``bounds``.
+
+    A NaN estimate (a non-finite discriminator output) leaves lambda unchanged.
+
+    :param lam: Lambda of the update that produced ``divergence``
+    :param divergence: The divergence estimate after that update
+    :param target: The divergence to hold, ``> 0``
+    :param bounds: ``(lowest, highest)`` lambda
+    :param tolerance: The band ``[target / tolerance, target * tolerance]`` in which lambda does not move
+    :return: Lambda for the next update
+    """
+    if divergence > tolerance * target:
+        lam *= 2.0
+    elif divergence < target / tolerance:
+        lam /= 2.0
+    return float(min(max(lam, bounds[0]), bounds[1]))
+
+
 def logsumexp_without_each(x: th.Tensor) -> th.Tensor:
     """
     ``log(sum_{j != i} e^{x_j})`` for every ``i``, in O(n) and without cancellation: for every row but the

@@ -22,7 +22,7 @@ from torch.nn import functional as F
 
 from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer, action_representation
-from sb3_ppodice.ppodice.divergences import DIVERGENCES, adaptive_lambda, swap_coefficients
+from sb3_ppodice.ppodice.divergences import DIVERGENCES, adaptive_lambda, swap_coefficients, target_lambda_update
 from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from sb3_ppodice.ppodice.regularizer import (
     PolicySample,
@@ -35,15 +35,23 @@ from sb3_ppodice.ppodice.regularizer import (
 SelfPPODICE = TypeVar("SelfPPODICE", bound="PPODICE")
 
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
-LAMBDA_MODES = ("adaptive",)
+LAMBDA_MODES = ("adaptive", "target")
+#: ``dice_lambda="target"``: lambda of the first update, and the range it is kept in
+TARGET_LAMBDA_INIT = 0.1
+TARGET_LAMBDA_BOUNDS = (0.01, 100.0)
 DISC_LR_SCHEDULES = ("follow", "constant")
 INITIAL_STATES = ("rollout", "episode_starts")
-DISC_LR_FACTOR_MODES = ("auto",)
-#: ``disc_lr_factor="auto"``: the discriminator's learning-rate budget per rollout sample, ``c * lr(1) * n_epochs *
-#: n_disc_steps`` (each sample is visited ``n_epochs * n_disc_steps`` times per update). 0.15 is its value on the
-#: paper's MuJoCo recipe (c = 10, lr 3e-4, 10 epochs, K = 5), where "auto" therefore gives c = 10 (up to
-#: floating-point rounding: 9.999999999999998).
-AUTO_DISC_LR_BUDGET = 0.15
+DISC_LR_FACTOR_MODES = ("auto", "per_sample")
+#: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
+#: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
+#: discriminator is about ``c * lr(1) * (its steps per update)``, the steps being ``n_epochs * n_minibatches * K``.
+#: 0.15 is that product on the zoo's CartPole at c = 1.5 (20 epochs x 1 minibatch x K = 5 at lr 1e-3), the setting
+#: where the discriminator was measured to stay alive and generalise; on the paper's MuJoCo recipe (10 x 32 x K)
+#: it gives c = 1.5625 / K (docs/defaults.md has the rule and its measurements).
+DISC_STEP_BUDGET = 0.15
+#: ``disc_lr_factor="per_sample"`` (the rule of version 0.1, then called "auto"): the budget ``c * lr(1) * n_epochs *
+#: K`` per rollout sample, which ignores the minibatch count; 0.15 gives the paper's c = 10 on its MuJoCo recipe.
+PER_SAMPLE_DISC_LR_BUDGET = 0.15
 # Saved hyperparameters that mark a PPODICE zip (a PPO zip has none of them)
 _DICE_ATTRIBUTES = ("divergence", "dice_lambda", "n_disc_steps", "disc_lr_factor")
 
@@ -58,19 +66,38 @@ class _DiceLogs:
     regularizer_losses: list[float] = field(default_factory=list)
 
 
-def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int) -> float:
+def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int, n_minibatches: int) -> float:
     """
-    ``disc_lr_factor="auto"``: the c that gives each rollout sample the discriminator learning-rate budget
-    :data:`AUTO_DISC_LR_BUDGET` per update (``c * lr(1) * n_epochs * n_disc_steps``); 10 on the paper's MuJoCo recipe.
+    ``disc_lr_factor="auto"``: the c for which the discriminator's Adam steps of one update move it by
+    :data:`DISC_STEP_BUDGET` (``c * lr(1) * n_epochs * n_minibatches * n_disc_steps``).
+
+    :param initial_learning_rate: The policy's learning rate at the start of training
+    :param n_epochs: PPO epochs per update
+    :param n_disc_steps: K
+    :param n_minibatches: Minibatches per epoch (``ceil(n_steps * n_envs / batch_size)``)
+    :return: c
+    """
+    if not initial_learning_rate > 0 or not np.isfinite(initial_learning_rate):
+        raise ValueError(f"disc_lr_factor='auto' needs a positive finite initial learning rate, got {initial_learning_rate!r}")
+    return DISC_STEP_BUDGET / (initial_learning_rate * n_epochs * n_minibatches * n_disc_steps)
+
+
+def per_sample_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int) -> float:
+    """
+    ``disc_lr_factor="per_sample"`` (version 0.1's "auto"): the c that gives each rollout sample the budget
+    :data:`PER_SAMPLE_DISC_LR_BUDGET` per update (``c * lr(1) * n_epochs * n_disc_steps``); 10 on the paper's MuJoCo
+    recipe. It ignores the number of minibatches, so it lets a 32-minibatch recipe move 32x more than a 1-minibatch one.
 
     :param initial_learning_rate: The policy's learning rate at the start of training
     :param n_epochs: PPO epochs per update
     :param n_disc_steps: K
     :return: c
     """
-    if not initial_learning_rate > 0:
-        raise ValueError(f"disc_lr_factor='auto' needs a positive initial learning rate, got {initial_learning_rate!r}")
-    return AUTO_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
+    if not initial_learning_rate > 0 or not np.isfinite(initial_learning_rate):
+        raise ValueError(
+            f"disc_lr_factor='per_sample' needs a positive finite initial learning rate, got {initial_learning_rate!r}"
+        )
+    return PER_SAMPLE_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
 
 
 def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
@@ -80,10 +107,22 @@ def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
 
 
 def _check_float(name: str, value: Any, strictly_positive: bool) -> None:
-    """Raise ``ValueError`` unless ``value`` is a number ``> 0`` (``strictly_positive``) or ``>= 0``."""
-    number = not isinstance(value, bool) and isinstance(value, (int, float))
+    """Raise ``ValueError`` unless ``value`` is a finite number ``> 0`` (``strictly_positive``) or ``>= 0``."""
+    number = not isinstance(value, bool) and isinstance(value, (int, float)) and bool(np.isfinite(value))
     if not number or not (value > 0 if strictly_positive else value >= 0):
-        raise ValueError(f"{name}={value!r} must be a float {'>' if strictly_positive else '>='} 0")
+        raise ValueError(f"{name}={value!r} must be a finite float {'>' if strictly_positive else '>='} 0")
+
+
+def _check_lambda_target_and_recycling(target_divergence: float, disc_recycle_threshold: float | None) -> None:
+    """Raise ``ValueError`` for a bad ``target_divergence`` or ``disc_recycle_threshold``."""
+    _check_float("target_divergence", target_divergence, strictly_positive=True)
+    if disc_recycle_threshold is not None:
+        _check_float("disc_recycle_threshold", disc_recycle_threshold, strictly_positive=False)
+        if not disc_recycle_threshold < 1:
+            raise ValueError(
+                f"disc_recycle_threshold={disc_recycle_threshold!r} must be in [0, 1) (a unit's score relative to its "
+                "layer's mean; 1 would recycle average units) or None (no recycling)"
+            )
 
 
 def _check_dice_params(
@@ -98,26 +137,36 @@ def _check_dice_params(
     disc_max_grad_norm: float,
     initial_states: str,
     disc_weight_decay: float = 0.0,
+    target_divergence: float = 0.1,
+    disc_recycle_threshold: float | None = None,
 ) -> None:
     """Raise ``ValueError`` naming the parameter and the allowed values (SB3's own checks are asserts)."""
     if divergence not in DIVERGENCES:
         raise ValueError(f"divergence={divergence!r} is not supported: use one of {DIVERGENCES}")
     if isinstance(dice_lambda, str):
         if dice_lambda not in LAMBDA_MODES:
-            raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use 'adaptive' or a float >= 0")
+            raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a float >= 0")
     elif isinstance(dice_lambda, bool) or not isinstance(dice_lambda, (int, float)) or not np.isfinite(dice_lambda):
-        raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use 'adaptive' or a finite float >= 0")
+        raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a finite float >= 0")
     elif dice_lambda < 0:
-        raise ValueError(f"dice_lambda={dice_lambda!r} must be >= 0 (or 'adaptive')")
+        raise ValueError(f"dice_lambda={dice_lambda!r} must be >= 0 (or one of {LAMBDA_MODES})")
+    _check_lambda_target_and_recycling(target_divergence, disc_recycle_threshold)
     if isinstance(lambda_quantile, bool) or not isinstance(lambda_quantile, (int, float)) or not 0 < lambda_quantile <= 1:
         raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
     if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
         raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
     if isinstance(disc_lr_factor, str):
         if disc_lr_factor not in DISC_LR_FACTOR_MODES:
-            raise ValueError(f"disc_lr_factor={disc_lr_factor!r} is not supported: use 'auto' or a float > 0")
-    elif isinstance(disc_lr_factor, bool) or not isinstance(disc_lr_factor, (int, float)) or not disc_lr_factor > 0:
-        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be 'auto' or a float > 0")
+            raise ValueError(
+                f"disc_lr_factor={disc_lr_factor!r} is not supported: use one of {DISC_LR_FACTOR_MODES} or a finite float > 0"
+            )
+    elif (
+        isinstance(disc_lr_factor, bool)
+        or not isinstance(disc_lr_factor, (int, float))
+        or not disc_lr_factor > 0
+        or not np.isfinite(disc_lr_factor)
+    ):
+        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be one of {DISC_LR_FACTOR_MODES} or a finite float > 0")
     if disc_lr_schedule not in DISC_LR_SCHEDULES:
         raise ValueError(f"disc_lr_schedule={disc_lr_schedule!r} is not supported: use one of {DISC_LR_SCHEDULES}")
     if disc_net_arch is not None and (
@@ -239,6 +288,8 @@ class PPODICE(PPO):
         disc_features_extractor_class: type[nn.Module] | None = None,
         disc_features_extractor_kwargs: dict[str, Any] | None = None,
         initial_states_capacity: int = 10_000,
+        target_divergence: float = 0.1,
+        disc_recycle_threshold: float | None = None,
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -254,6 +305,8 @@ class PPODICE(PPO):
             disc_max_grad_norm,
             initial_states,
             disc_weight_decay,
+            target_divergence,
+            disc_recycle_threshold,
         )
         if (
             isinstance(initial_states_capacity, bool)
@@ -309,6 +362,10 @@ class PPODICE(PPO):
         self.disc_features_extractor_class = disc_features_extractor_class
         self.disc_features_extractor_kwargs = disc_features_extractor_kwargs
         self.initial_states_capacity = initial_states_capacity
+        self.target_divergence = float(target_divergence)
+        self.disc_recycle_threshold = None if disc_recycle_threshold is None else float(disc_recycle_threshold)
+        # dice_lambda="target": the lambda of the next update (saved with the model)
+        self.target_lambda = TARGET_LAMBDA_INIT
 
         if _init_setup_model:
             self._setup_model()
@@ -332,6 +389,9 @@ class PPODICE(PPO):
         # The health check draws its a0 and a' from a stream of its own, so that measuring changes no update.
         self._health_generator = th.Generator(device=self.device)
         self._health_generator.manual_seed(seed + 1)
+        # and the recycling of dormant units its own, for the same reason
+        self._recycle_generator = th.Generator(device=self.device)
+        self._recycle_generator.manual_seed(seed + 2)
         self._dice_np_rng = np.random.default_rng(seed)
         fork_devices = [self.device.index or 0] if self.device.type == "cuda" else []
         with th.random.fork_rng(devices=fork_devices):
@@ -370,12 +430,29 @@ class PPODICE(PPO):
         return self.disc_lr_factor_value * float(self.lr_schedule(progress))
 
     @property
+    def n_minibatches(self) -> int:
+        """Minibatches per epoch: ``ceil(n_steps * n_envs / batch_size)`` (SB3's last minibatch may be smaller)."""
+        return -(-self.n_steps * self.n_envs // self.batch_size)
+
+    @property
+    def disc_steps_per_update(self) -> int:
+        """Discriminator Adam steps per update: ``n_epochs * n_minibatches * n_disc_steps`` (without early stopping)."""
+        return self.n_epochs * self.n_minibatches * self.n_disc_steps
+
+    @property
     def disc_lr_factor_value(self) -> float:
-        """c as used: ``disc_lr_factor``, or for ``"auto"`` ``AUTO_DISC_LR_BUDGET / (lr(1) * n_epochs * n_disc_steps)``."""
-        if self.disc_lr_factor == "auto":
+        """
+        c as used: ``disc_lr_factor``; for ``"auto"`` ``DISC_STEP_BUDGET / (lr(1) * n_epochs * n_minibatches * K)``,
+        for ``"per_sample"`` ``PER_SAMPLE_DISC_LR_BUDGET / (lr(1) * n_epochs * K)``.
+        """
+        if isinstance(self.disc_lr_factor, str):
             initial = float(self.lr_schedule(1.0))
-            # a zero schedule (rl-zoo3's enjoy loads with lr_schedule = 0): the discriminator does not move either
-            return auto_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps) if initial > 0 else 0.0
+            if not initial > 0:
+                # a zero schedule (rl-zoo3's enjoy loads with lr_schedule = 0): the discriminator does not move either
+                return 0.0
+            if self.disc_lr_factor == "per_sample":
+                return per_sample_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps)
+            return auto_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps, self.n_minibatches)
         return float(self.disc_lr_factor)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -390,6 +467,7 @@ class PPODICE(PPO):
             "disc_trainer",
             "_dice_generator",
             "_health_generator",
+            "_recycle_generator",
             "_dice_np_rng",
         ]
 
@@ -561,6 +639,9 @@ class PPODICE(PPO):
         health = self.disc_trainer.health(self._rollout_batch(self._health_generator))
         self.logger.record("train/divergence_heldout", health.estimate)
         self.logger.record("train/disc_active_fraction", health.active_fraction)
+        if self.disc_recycle_threshold is not None:
+            recycled = self.disc_trainer.recycle_(health.unit_scores, self.disc_recycle_threshold, self._recycle_generator)
+            self.logger.record("train/disc_recycled", recycled)
         if health.dead and not self._warned_dead_discriminator:
             self._warned_dead_discriminator = True
             why = f"{health.dead_layers} hidden layer(s) without an active unit" if health.dead_layers else "a constant output"
@@ -590,7 +671,7 @@ class PPODICE(PPO):
         score_function = uses_score_function(self.action_space)
         # PPODICE: the discriminator's health on the fresh rollout, before any step on it
         self._check_discriminator_health()
-        fixed_lambda = None if self.dice_lambda == "adaptive" else float(self.dice_lambda)
+        fixed_lambda = self._update_lambda()
         # Compute current clip range
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
         # Optional: clip range for the value function
@@ -711,12 +792,25 @@ class PPODICE(PPO):
         if self.clip_range_vf is not None:
             self.logger.record("train/clip_range_vf", clip_range_vf)
         # PPODICE: the divergence over the whole rollout after the update, and the per-minibatch values
-        self.logger.record("train/divergence", self._rollout_divergence())
+        divergence = self._rollout_divergence()
+        self.logger.record("train/divergence", divergence)
+        if self.dice_lambda == "target":
+            self.target_lambda = target_lambda_update(
+                self.target_lambda, divergence, self.target_divergence, TARGET_LAMBDA_BOUNDS
+            )
         self.logger.record("train/divergence_minibatch", float(np.mean(dice_logs.minibatch_divergences)))
         self.logger.record("train/dice_lambda", float(np.mean(dice_logs.lambdas)))
         self.logger.record("train/discriminator_loss", float(np.mean(dice_logs.disc_losses)))
         self.logger.record("train/regularizer_loss", float(np.mean(dice_logs.regularizer_losses)))
         self.logger.record("train/disc_learning_rate", disc_lr)
+
+    def _update_lambda(self) -> float | None:
+        """This update's lambda: ``None`` for the per-minibatch ``"adaptive"`` one, else a fixed or the target-mode value."""
+        if self.dice_lambda == "adaptive":
+            return None
+        if self.dice_lambda == "target":
+            return float(self.target_lambda)
+        return float(self.dice_lambda)
 
     def _regularizer_step(
         self,
