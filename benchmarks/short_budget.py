@@ -6,7 +6,8 @@ The tasks are SB3's identity envs (the observation names the rewarded action; 10
 return is the number of right actions, at most 100): ``identity`` (Discrete(4)), ``identity_multidiscrete``
 (MultiDiscrete([3, 3])) and ``identity_multibinary`` (MultiBinary(3)). Each run trains for ``--steps`` steps
 (default 1,200: 12 updates of 100 steps, minibatch 50, 10 epochs, lr 3e-3, otherwise SB3's PPO defaults) and is
-scored by 5 deterministic episodes; the table counts the seeds above ``--level``.
+scored by 5 deterministic episodes; the table counts the seeds above ``--level`` and gives the median return and
+the two-sided Mann-Whitney p-value against PPO's seeds.
 
     python benchmarks/short_budget.py --seeds 0 1 2 3 4 5
     python benchmarks/short_budget.py --variant ppodice_target=dice_lambda=target --seeds 0 1 2
@@ -78,6 +79,7 @@ def _variants(items: list[str]) -> dict[str, dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     import torch as th
+    from scipy.stats import mannwhitneyu
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
@@ -92,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"|---|{'---|' * len(variants)}")
     for task in args.tasks:
         cells = []
+        baseline: list[float] = []
         for name, overrides in variants.items():
             scores = []
             for seed in args.seeds:
@@ -99,7 +102,13 @@ def main(argv: list[str] | None = None) -> int:
                 model.learn(args.steps)
                 scores.append(score(model, task))
             above = int(np.sum(np.asarray(scores) > args.level))
-            cells.append(f"{above}/{len(scores)} (median {statistics.median(scores):.0f})")
+            cell = f"{above}/{len(scores)} (median {statistics.median(scores):.0f}"
+            if name == "ppo":
+                baseline = scores
+            else:
+                # two-sided Mann-Whitney U against PPO's seeds
+                cell += f", p = {mannwhitneyu(scores, baseline, alternative='two-sided').pvalue:.2f}"
+            cells.append(cell + ")")
         print(f"| {task} | {' | '.join(cells)} |", flush=True)
     return 0
 

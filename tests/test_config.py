@@ -38,7 +38,12 @@ DICE_KEYS = (
     "disc_activation_fn",
     "disc_ortho_coef",
     "disc_max_grad_norm",
+    "disc_recycle_threshold",
     "initial_states",
+)
+#: Every parameter PPODICE adds to PPO's (what the paper files may differ in)
+ALL_DICE_PARAMS = frozenset(inspect.signature(PPODICE.__init__).parameters) - frozenset(
+    inspect.signature(PPODICE.__mro__[1].__init__).parameters
 )
 REQUIRED_ENVS = {
     "HalfCheetah-v5",
@@ -192,7 +197,7 @@ def test_paper_files_share_one_ppo_recipe() -> None:
     dice = config.read_hyperparams_file(config.hyperparams_path("ppodice", "paper"))
     assert set(ppo) == set(dice)
     for env in ppo:
-        assert {k: v for k, v in dice[env].items() if k not in DICE_KEYS} == ppo[env], env
+        assert {k: v for k, v in dice[env].items() if k not in ALL_DICE_PARAMS} == ppo[env], env
         # the authors' value coefficient 0.5 on 0.5 * MSE is SB3's vf_coef 0.25
         assert ppo[env]["vf_coef"] == 0.25
     mujoco = ppo["Hopper-v5"]
@@ -205,7 +210,6 @@ def test_paper_files_share_one_ppo_recipe() -> None:
         assert ppo[env]["policy_kwargs"]["optimizer_kwargs"] == {"eps": 1.0e-5}, env
 
 
-DICE_ONLY_KEYS = ("divergence", "dice_lambda", "lambda_quantile", "n_disc_steps", "initial_states")
 PAPER_ENTRIES_IN_DEFAULT_PPODICE = (
     "HalfCheetah-v5",
     "Hopper-v5",
@@ -226,9 +230,9 @@ def test_default_ppodice_paper_entries_are_the_papers(env: str) -> None:
     """
     default = config.read_hyperparams_file(config.hyperparams_path("ppodice"))
     paper = config.read_hyperparams_file(config.hyperparams_path("ppodice", "paper"))
-    dice_keys = {key for key in default[env] if key.startswith("disc_") or key in DICE_ONLY_KEYS}
-    assert {k: v for k, v in default[env].items() if k not in dice_keys} == {
-        k: v for k, v in paper[env].items() if k not in dice_keys
+    dice_keys = {key for key in default[env] if key in ALL_DICE_PARAMS}
+    assert {k: v for k, v in default[env].items() if k not in ALL_DICE_PARAMS} == {
+        k: v for k, v in paper[env].items() if k not in ALL_DICE_PARAMS
     }
     signature = inspect.signature(PPODICE.__init__).parameters
     for key in dice_keys:

@@ -3,6 +3,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
 
@@ -41,6 +42,14 @@ class _Subclass(DiceRolloutBuffer):
         ({"disc_recycle_threshold": -0.1}, "disc_recycle_threshold"),
         ({"disc_recycle_threshold": 1.0}, r"disc_recycle_threshold.*\[0, 1\)"),
         ({"disc_recycle_threshold": "off"}, "disc_recycle_threshold"),
+        ({"disc_net_arch": []}, "disc_net_arch.*non-empty"),
+        ({"disc_net_arch": [64, True]}, "disc_net_arch"),
+        ({"disc_activation_fn": "relu"}, "disc_activation_fn='relu'.*torch.nn.Module subclass"),
+        ({"disc_activation_fn": th.nn.ReLU()}, "disc_activation_fn"),
+        ({"disc_features_extractor_class": "NatureCNN"}, "disc_features_extractor_class"),
+        ({"gamma": 1.5}, r"gamma=1.5.*\[0, 1\)"),
+        ({"gamma": 1.0}, "gamma"),
+        ({"gamma": float("nan")}, "gamma"),
         ({"rollout_buffer_class": RolloutBuffer}, "rollout_buffer_class.*DiceRolloutBuffer"),
     ],
 )
@@ -68,3 +77,9 @@ class _DictActionEnv(gym.Env):
 def test_unsupported_action_space():
     with pytest.raises(ValueError, match=r"action space.*Box, Discrete, MultiDiscrete, MultiBinary"):
         PPODICE("MlpPolicy", _DictActionEnv())
+
+
+def test_from_ppo_names_a_missing_file(tmp_path):
+    missing = tmp_path / "nope.zip"
+    with pytest.raises(ValueError, match=r"nope.zip'.*no such file"):
+        PPODICE.from_ppo(str(missing), env="CartPole-v1")

@@ -67,10 +67,10 @@ def test_train_ppodice_writes_the_zoo_run_folder(ppodice_run: Path) -> None:
     assert len(evaluations["timesteps"]) >= 2 and evaluations["results"].shape[1] == 1
     saved = _saved_config(folder, "Pendulum-v1")
     expected = config.load_hyperparams("ppodice", "Pendulum-v1")
-    assert saved["n_disc_steps"] == expected["n_disc_steps"] == 5 and saved["use_sde"] is True
+    assert saved["n_disc_steps"] == expected["n_disc_steps"] == 1 and saved["use_sde"] is True
     assert saved["disc_activation_fn"] is th.nn.ReLU  # resolved from the dotted name before the zoo saw it
     model = PPODICE.load(folder / "Pendulum-v1.zip", device="cpu")
-    assert model.num_timesteps >= 2048 and model.divergence == "kl" and model.dice_lambda == "adaptive"
+    assert model.num_timesteps >= 2048 and model.divergence == "kl" and model.dice_lambda == "target"
 
 
 @pytest.mark.slow

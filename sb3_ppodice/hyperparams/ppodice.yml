@@ -27,16 +27,18 @@ default: &dice-paper
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   divergence: kl  # Donsker-Varadhan KL, the paper's choice
-  dice_lambda: adaptive  # per minibatch, the lambda_quantile of |A_hat|
-  lambda_quantile: 0.9
-  n_disc_steps: 5  # K, the paper's (the authors' MuJoCo script ran K = 1)
-  disc_lr_factor: auto  # c = 0.15 / (lr * n_epochs * K): the paper's c = 10 on its MuJoCo recipe (docs/defaults.md)
+  dice_lambda: target  # one lambda per update, doubled / halved to hold the divergence near target_divergence
+  target_divergence: 0.1
+  lambda_quantile: 0.9  # the paper's per-minibatch lambda (dice_lambda: adaptive) only
+  n_disc_steps: 1  # K, the authors' as-run value (the paper's: 5)
+  disc_lr_factor: auto  # c * lr * (Adam steps per update: n_epochs * minibatches * K) = 0.15 (docs/defaults.md)
   disc_lr_schedule: follow  # c * the policy's current learning rate (the authors kept it constant)
   disc_net_arch: [64, 64]
   disc_activation_fn: torch.nn.ReLU
   disc_ortho_coef: 1.0e-4
   disc_max_grad_norm: 0.5
   disc_weight_decay: 0.0
+  disc_recycle_threshold: 0.025  # ReDo: recycle units whose activity is <= 2.5 % of their layer's mean
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
 
 # source: paper Atari table and the authors' Atari script (PPO part in SB3 terms), as paper/ppodice.yml `atari`

@@ -1,6 +1,7 @@
 """PPO-DICE: PPO with an off-policy divergence regulariser on state-action visitation distributions."""
 
 import warnings
+from pathlib import Path
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, TypeVar
 
@@ -170,14 +171,38 @@ def _check_dice_params(
     if disc_lr_schedule not in DISC_LR_SCHEDULES:
         raise ValueError(f"disc_lr_schedule={disc_lr_schedule!r} is not supported: use one of {DISC_LR_SCHEDULES}")
     if disc_net_arch is not None and (
-        not isinstance(disc_net_arch, (list, tuple)) or not all(isinstance(w, int) and w > 0 for w in disc_net_arch)
+        not isinstance(disc_net_arch, (list, tuple))
+        or not disc_net_arch
+        or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in disc_net_arch)
     ):
-        raise ValueError(f"disc_net_arch={disc_net_arch!r} must be a list of positive integers")
+        raise ValueError(
+            f"disc_net_arch={disc_net_arch!r} must be a non-empty list of positive integers (hidden layer widths; "
+            "the health keys and the recycling need hidden units)"
+        )
     _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
     _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
     _check_float("disc_weight_decay", disc_weight_decay, strictly_positive=False)
     if initial_states not in INITIAL_STATES:
         raise ValueError(f"initial_states={initial_states!r} is not supported: use one of {INITIAL_STATES}")
+
+
+def _check_module_class(name: str, value: Any) -> None:
+    """Raise ``ValueError`` unless ``value`` is a ``torch.nn.Module`` subclass (not an instance, not a name)."""
+    if not (isinstance(value, type) and issubclass(value, nn.Module)):
+        hint = (
+            " (a dotted name such as 'torch.nn.ReLU' is resolved by the YAML configs, not here)"
+            if isinstance(value, str)
+            else ""
+        )
+        raise ValueError(f"{name}={value!r} must be a torch.nn.Module subclass such as torch.nn.ReLU{hint}")
+
+
+def _check_gamma(gamma: Any) -> None:
+    """The visitation distributions weight by ``1 - gamma``: refuse what SB3 lets through but the estimator cannot use."""
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 <= gamma < 1:
+        raise ValueError(
+            f"gamma={gamma!r} must be a float in [0, 1): PPO-DICE's divergence weights the initial states by 1 - gamma"
+        )
 
 
 def _check_spaces(env: GymEnv | None, rollout_buffer_class: type[RolloutBuffer] | None) -> None:
@@ -206,22 +231,32 @@ class PPODICE(PPO):
 
     Per epoch and minibatch (paper Algorithm 1): draw ``a0 ~ pi_theta(.|s0)`` and ``a' ~ pi_theta(.|s')``, take
     ``n_disc_steps`` discriminator steps on ``-D_hat``, then one policy step on
-    ``PPO loss + lambda * D_hat(theta)``. Defaults follow the paper but for c: ``disc_lr_factor="auto"`` is the
-    paper's 10 on its MuJoCo recipe and scales with the recipe elsewhere (``docs/defaults.md``). The paper's stated
-    values are ``disc_lr_factor=10.0``; the authors' code as it ran used ``n_disc_steps=1``, ``disc_lr_factor=1``
-    and ``disc_lr_schedule="constant"`` (see the README).
+    ``PPO loss + lambda * D_hat(theta)``. The defaults differ from the paper in three places, each measured
+    (``docs/defaults.md``): the discriminator's learning rate holds its Adam movement per update fixed across
+    recipes (``disc_lr_factor="auto"``), dormant discriminator units are recycled (``disc_recycle_threshold``),
+    and lambda is one value per update that holds the divergence near ``target_divergence``
+    (``dice_lambda="target"``); K is 1, as the authors ran. The paper's stated values are
+    ``dice_lambda="adaptive", n_disc_steps=5, disc_lr_factor=10.0, disc_recycle_threshold=None``; the authors' code
+    as it ran used ``dice_lambda="adaptive", n_disc_steps=1, disc_lr_factor=1.0, disc_lr_schedule="constant",
+    disc_recycle_threshold=None`` (see the README).
 
     All PPO parameters are accepted unchanged (see :class:`stable_baselines3.PPO`); the new ones:
 
     :param divergence: ``"kl"`` (Donsker-Varadhan form, the paper's choice) or ``"chi2"`` (Pearson chi-square)
-    :param dice_lambda: ``"adaptive"`` (per minibatch, the ``lambda_quantile`` of ``|A_hat|`` as it enters the
-        clipped loss) or a fixed float >= 0. ``0.0`` leaves the policy update bit-identical to PPO while the
-        discriminator still trains and logs the divergence ("PPO + divergence monitor")
+    :param dice_lambda: ``"target"`` (one lambda per update, doubled when the update's divergence estimate is
+        above ``1.5 * target_divergence`` and halved when below ``target_divergence / 1.5``, as PPO's adaptive-KL
+        variant does with beta; it starts at 0.1 and stays in ``[0.01, 100]``), ``"adaptive"`` (the paper's: per
+        minibatch, the ``lambda_quantile`` of ``|A_hat|`` as it enters the clipped loss) or a fixed float >= 0.
+        ``0.0`` leaves the policy update bit-identical to PPO while the discriminator still trains and logs the
+        divergence ("PPO + divergence monitor")
     :param lambda_quantile: Quantile in ``(0, 1]`` for the adaptive lambda (paper: 0.9)
-    :param n_disc_steps: K, discriminator steps per policy step (paper: 5)
+    :param n_disc_steps: K, discriminator steps per policy step (paper: 5, the authors ran 1)
     :param disc_lr_factor: c, discriminator learning rate = c * the policy's learning rate (paper: 10), or
-        ``"auto"``: the c that gives each rollout sample the same learning-rate budget per update as the paper's
-        MuJoCo setting, ``c = 0.15 / (lr(1) * n_epochs * n_disc_steps)`` (10 there; 1.5 on the zoo's CartPole)
+        ``"auto"``: the c for which the discriminator's Adam steps of one update move it by the same amount on every
+        recipe, ``c = 0.15 / (lr(1) * n_epochs * n_minibatches * n_disc_steps)`` (Adam moves each weight by about
+        its learning rate per step, whatever the batch: 1.5625 / K on the paper's MuJoCo recipe, 1.5 on the zoo's
+        CartPole at K = 5), or ``"per_sample"``: version 0.1's "auto", ``c = 0.15 / (lr(1) * n_epochs * K)``
+        (the paper's 10 on its MuJoCo recipe)
     :param disc_lr_schedule: ``"follow"`` the policy's schedule or keep c * the initial rate ``"constant"``
         (what the authors ran)
     :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``)
@@ -235,6 +270,11 @@ class PPODICE(PPO):
         ``NatureCNN`` for images, ``CombinedExtractor`` for Dict observations)
     :param disc_features_extractor_kwargs: Its keyword arguments
     :param initial_states_capacity: Size of the episode-start FIFO (``initial_states="episode_starts"``)
+    :param target_divergence: The divergence per update that ``dice_lambda="target"`` holds (> 0)
+    :param disc_recycle_threshold: Before each update, recycle the discriminator's hidden units whose activity on
+        the fresh rollout is at most this fraction of their layer's mean (ReDo, Sokar et al. 2023: fresh incoming
+        weights, zero outgoing weights, reset Adam moments; logged as ``train/disc_recycled``), in ``[0, 1)``;
+        ``None`` recycles nothing (the paper and the authors)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -274,9 +314,9 @@ class PPODICE(PPO):
         seed: int | None = None,
         device: th.device | str = "auto",
         divergence: str = "kl",
-        dice_lambda: float | str = "adaptive",
+        dice_lambda: float | str = "target",
         lambda_quantile: float = 0.9,
-        n_disc_steps: int = 5,
+        n_disc_steps: int = 1,
         disc_lr_factor: float | str = "auto",
         disc_lr_schedule: str = "follow",
         disc_net_arch: list[int] | None = None,
@@ -289,7 +329,7 @@ class PPODICE(PPO):
         disc_features_extractor_kwargs: dict[str, Any] | None = None,
         initial_states_capacity: int = 10_000,
         target_divergence: float = 0.1,
-        disc_recycle_threshold: float | None = None,
+        disc_recycle_threshold: float | None = 0.025,
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -314,6 +354,10 @@ class PPODICE(PPO):
             or initial_states_capacity < 1
         ):
             raise ValueError(f"initial_states_capacity={initial_states_capacity!r} must be an integer >= 1")
+        _check_module_class("disc_activation_fn", disc_activation_fn)
+        if disc_features_extractor_class is not None:
+            _check_module_class("disc_features_extractor_class", disc_features_extractor_class)
+        _check_gamma(gamma)
         if isinstance(env, str):
             # Build the env here (as SB3 would) so that its spaces are checked before any other work.
             env = maybe_make_env(env, verbose)
@@ -510,6 +554,9 @@ class PPODICE(PPO):
         :return: The new model
         """
         if not isinstance(ppo, PPO):
+            path = Path(ppo)
+            if not path.is_file() and not path.with_suffix(".zip").is_file():
+                raise ValueError(f"ppo={str(ppo)!r} is neither a PPO model nor the path of a saved one (no such file)")
             ppo = PPO.load(ppo, env=env)
         env = env if env is not None else ppo.get_env()
         params: dict[str, Any] = {

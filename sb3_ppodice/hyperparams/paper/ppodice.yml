@@ -50,6 +50,7 @@ default: &paper-mujoco
   disc_activation_fn: torch.nn.ReLU
   disc_ortho_coef: 1.0e-4
   disc_max_grad_norm: 0.5
+  disc_recycle_threshold: null  # no recycling of dormant units (neither the paper nor the authors)
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
 
 # source: paper Atari table and the authors' Atari script (Kostrikov's PPO Atari settings), SB3 terms
@@ -83,6 +84,7 @@ atari:
   disc_activation_fn: torch.nn.ReLU
   disc_ortho_coef: 1.0e-4
   disc_max_grad_norm: 0.5
+  disc_recycle_threshold: null  # no recycling of dormant units (neither the paper nor the authors)
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
 
 # source: the authors' MuJoCo script (the paper ran the v2 version of this task), on v5
