@@ -1,6 +1,5 @@
 """YAML hyperparameters: every shipped entry loads, validates and builds its model; selection; errors; schedules."""
 
-import importlib.util
 import inspect
 import re
 import shutil
@@ -15,6 +14,7 @@ import gymnasium as gym
 import pytest
 import torch as th
 import yaml
+from extras import skip_unless
 from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize, is_vecenv_wrapped
 
 from sb3_ppodice import PPODICE
@@ -22,7 +22,6 @@ from sb3_ppodice.common import config
 from sb3_ppodice.common.config import ConfigError, LinearSchedule
 
 REPO = Path(__file__).resolve().parents[1]
-HAS_ALE = importlib.util.find_spec("ale_py") is not None
 # Env used to build the `default` and `atari` entries (continuous, so that TD3 applies too)
 STAND_IN = {"default": "Reacher-v5", "atari": "PongNoFrameskip-v4"}  # envs without an entry of their own
 SLOW_ENVS = {"Humanoid-v5", "BipedalWalker-v3"}  # the largest models / 32 envs
@@ -160,8 +159,8 @@ def test_entry_loads_validates_and_constructs(conf_set: str, algo: str, path: Pa
     resolved = config.resolve_hyperparams(algo, entry, path=path, env=env)
     for key, value in resolved.items():
         assert not (isinstance(value, str) and value.startswith("lin_")), key
-    if env == "atari" and not HAS_ALE:
-        pytest.skip("validated and resolved; construction needs ale_py (pip install sb3-ppodice[atari])")
+    if env == "atari":
+        skip_unless("atari", "ale_py", "cv2")  # validated and resolved above; construction needs the extra
     env_id = STAND_IN.get(env, env)
     assert config.select_entry(config.read_hyperparams_file(path), env_id) == env
     # Off-policy: a small replay buffer keeps this a construction test (buffer_size's type is validated above)

@@ -1,7 +1,7 @@
 """
 With pi_theta = pi_old on an env that terminates, the divergence estimate is ~0 and the discriminator stays
 bounded. Cutting the bootstrap at terminations ("gamma * (1 - done)") makes the DV objective unbounded instead
-(``ALGORITHM.md``); continuing from the reset state, as PPODICE does, keeps it at zero.
+(``docs/algorithm.md``); continuing from the reset state, as PPODICE does, keeps it at zero.
 """
 
 import pytest

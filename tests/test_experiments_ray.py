@@ -5,11 +5,12 @@ import json
 
 import pytest
 from experiments_helpers import write_spec
+from extras import import_extra
 
 from sb3_ppodice.experiments.report import build_report
 from sb3_ppodice.experiments.plan import expand, load_spec
 
-ray = pytest.importorskip("ray", reason="the Ray executor needs the ray extra: pip install 'sb3-ppodice[ray]'")
+ray = import_extra("ray", "ray")
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from experiments_helpers import load_script
 REPO = Path(__file__).resolve().parents[1]
 #: script -> the sweep folders it reads
 SCRIPTS = {
-    "defaults_report": ["defaults_cartpole", "defaults_hopper"],
+    "defaults_report": ["screen_cartpole", "screen_hopper", "defaults_cartpole", "defaults_hopper"],
     "results_report": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
     "stepsize_report": ["stepsize_seed"],
     "spec_keys_doc": [],
@@ -29,7 +29,9 @@ def test_committed_tables_match_a_regeneration(name: str) -> None:
 def test_the_check_can_fail(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     module = load_script(name)
     doc = tmp_path / "doc.md"
-    doc.write_text(f"x\n{module.BEGIN}\n| a stale table |\n{module.END}\n")
+    # every block the script writes, each stale
+    begins = getattr(module, "BEGINS", (module.BEGIN,))
+    doc.write_text("x\n" + "".join(f"{begin}\n| a stale table |\n{module.END}\n" for begin in begins))
     monkeypatch.setattr(module, "DOC", doc)
     assert module.main(["--check"]) == 1
 

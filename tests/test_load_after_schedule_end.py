@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from experiments_helpers import write_spec
+from extras import import_extra
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.evaluate import main as evaluate_main
@@ -106,7 +107,7 @@ def test_harness_model_loads_and_evaluates(tmp_path: Path, capsys: pytest.Captur
 def test_zoo_model_loads_and_enjoys(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    pytest.importorskip("rl_zoo3.train", reason="rl_zoo3 not installed (pip install sb3-ppodice[zoo])")
+    import_extra("rl_zoo3.train", "zoo")
     from sb3_ppodice import zoo
 
     log_folder = tmp_path / "logs"

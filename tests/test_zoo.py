@@ -11,14 +11,15 @@ import numpy as np
 import pytest
 import torch as th
 import yaml
+from extras import import_extra
 
-pytest.importorskip("rl_zoo3.train", reason="rl_zoo3 not installed (pip install sb3-ppodice[zoo])")
+import_extra("rl_zoo3.train", "zoo")
 
-from stable_baselines3 import PPO, TD3
+from stable_baselines3 import PPO, TD3  # noqa: E402
 
-from sb3_ppodice import PPODICE
-from sb3_ppodice import zoo
-from sb3_ppodice.common import config
+from sb3_ppodice import PPODICE  # noqa: E402
+from sb3_ppodice import zoo  # noqa: E402
+from sb3_ppodice.common import config  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 QUIET = ["--verbose", "0", "--num-threads", "1"]

@@ -32,6 +32,7 @@ _DIAGNOSTIC_KEYS = (
     "train/divergence_heldout",
     "train/disc_active_fraction",
     "train/dice_lambda",
+    "train/disc_recycled",
 )
 _NOT_DIAGNOSTICS = ("iteration", "n_updates")
 _TIMESTEP_COLUMNS = ("time/total_timesteps", "timesteps", "timestep", "num_timesteps", "total_timesteps")

@@ -37,7 +37,7 @@ ALGORITHMS: dict[str, str] = config.ALGORITHMS
 #: Algorithm class -> the action space it needs
 _ACTION_SPACES = {"TD3": "Box", "SAC": "Box", "DDPG": "Box", "DQN": "Discrete"}
 
-# Steps per second of one run on one core of a 2-core laptop (ECOSYSTEM.md and our measurements), for estimates.
+# Steps per second of one run on one core of a 2-core laptop (our measurements, BENCHMARKS.md), for estimates.
 _RATES: dict[str, dict[str, float]] = {
     "PPO": {"classic": 2500.0, "box2d": 1000.0, "mujoco": 1300.0},
     "PPODICE": {"classic": 1100.0, "box2d": 550.0, "mujoco": 650.0},

@@ -27,7 +27,7 @@ __all__ = [
 
 #: Per-env (random, reference) returns for normalised scores ``(x - random) / (reference - random)``. random: mean return
 #: of uniformly random actions (gymnasium 1.4, episodes seeded 0..99 (30 for HalfCheetah, Walker2d, Ant), measured for
-#: this table); reference: the stated source. No MuJoCo reference is a v5 number (see ECOSYSTEM.md): they only set a scale.
+#: this table); reference: the stated source. No MuJoCo reference is a v5 number (v4 and v5 differ): they only set a scale.
 REFERENCE_SCORES: dict[str, tuple[float, float]] = {
     "CartPole-v1": (23.7, 500.0),  # reference: maximum return (episode cap)
     "Acrobot-v1": (-497.1, -100.0),  # reference: gymnasium's reward_threshold

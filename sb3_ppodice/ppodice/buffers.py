@@ -5,7 +5,7 @@ SB3's :class:`~stable_baselines3.common.buffers.RolloutBuffer` stores ``(s_t, a_
 For row ``t`` of env ``i`` we take ``s'_t = s_{t+1}`` (the next stored observation of the same env) and, for
 the last row, the observation after the rollout. That is already right at a true termination, where
 ``s_{t+1}`` is the reset observation: PPO-DICE treats the MDP as continuing from a fresh start (no
-``(1 - done)`` cut, which makes the KL objective unbounded, see ``ALGORITHM.md``). At a time-limit
+``(1 - done)`` cut, which makes the KL objective unbounded, see ``docs/algorithm.md``). At a time-limit
 truncation the episode would have continued, so ``s'_t`` is the true terminal observation from
 ``infos[i]["terminal_observation"]`` (already normalised by ``VecNormalize``); those rows are stored
 sparsely and patched in when the buffer is flattened.

@@ -1,7 +1,7 @@
 """
 Pure functions for the PPO-DICE divergence estimators and the adaptive lambda.
 
-Notation (paper, section 3 and ``ALGORITHM.md``): ``g0 = g(s0, a0)`` with ``a0 ~ pi_theta(.|s0)``,
+Notation (paper, section 3 and ``docs/algorithm.md``): ``g0 = g(s0, a0)`` with ``a0 ~ pi_theta(.|s0)``,
 ``g = g(s, a)`` for the stored state-action pairs of the old policy and ``g_next = g(s', a')``
 with ``a' ~ pi_theta(.|s')``. The residual is ``r = g - gamma * g_next``.
 
@@ -187,7 +187,7 @@ def swap_coefficients(
     row's sampled action is replaced by an independent redraw ``a~_i`` from the same distribution. The
     baseline does not depend on ``a_i``, so ``sum_i coef_i * grad log pi(a_i|s_i)`` is an unbiased gradient
     even though the Donsker-Varadhan log-mean-exp couples the rows (treating its softmax weights as constants
-    is not: ``ALGORITHM.md``).
+    is not: ``docs/algorithm.md``).
 
     * ``a0`` block (both divergences): ``(1 - gamma) * (g0_i - g0~_i) / n0``.
     * ``a'`` block, KL: ``log(S - e^{r_i} + e^{r~_i}) - log S`` with ``S = sum_j e^{r_j}``, in O(n) and float64

@@ -5,7 +5,7 @@ surrogate whose gradient is ``dD/dtheta``.
 
 * Box: reparameterisation ``a = mu + sigma * eps`` (tanh-squashed when the distribution squashes). Under gSDE
   SB3's ``sample()`` shares one noise matrix across rows; we sample the per-state marginal
-  ``distribution.distribution`` instead (``ALGORITHM.md``).
+  ``distribution.distribution`` instead (``docs/algorithm.md``).
 * Discrete: the representation is the probability vector, so ``E_{a ~ pi}[g(s, a)]`` is exact.
 * MultiDiscrete / MultiBinary: score-function estimator; each row's baseline is the estimate with that row's action
   replaced by an independent redraw (:func:`~sb3_ppodice.ppodice.divergences.swap_coefficients`), which keeps it

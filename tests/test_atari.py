@@ -1,0 +1,58 @@
+"""
+PPODICE on a real ALE game (issue 26): CnnPolicy with the discriminator's own Nature CNN trains, saves, loads and
+predicts the same actions. Needs the ``atari`` extra (ale-py, which ships the ROMs, and OpenCV for SB3's
+``AtariWrapper``); ``.ci/run`` installs it and sets ``SB3_PPODICE_REQUIRE_EXTRAS=1``, under which a missing package
+fails these tests instead of skipping them.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from extras import skip_unless
+
+skip_unless("atari", "ale_py", "cv2")
+
+import gymnasium as gym  # noqa: E402
+from stable_baselines3.common.env_util import make_atari_env  # noqa: E402
+from stable_baselines3.common.torch_layers import NatureCNN  # noqa: E402
+from stable_baselines3.common.vec_env import VecFrameStack  # noqa: E402
+
+from sb3_ppodice import PPODICE  # noqa: E402
+
+ENV_ID = "PongNoFrameskip-v4"
+
+
+def _env(seed: int = 0) -> VecFrameStack:
+    import ale_py
+
+    gym.register_envs(ale_py)
+    return VecFrameStack(make_atari_env(ENV_ID, n_envs=2, seed=seed), n_stack=4)
+
+
+@pytest.fixture(scope="module")
+def trained() -> PPODICE:
+    model = PPODICE("CnnPolicy", _env(), n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    return model.learn(256)
+
+
+def test_cnn_policy_trains_on_a_real_game(trained: PPODICE) -> None:
+    assert trained.num_timesteps == 256
+    assert isinstance(trained.discriminator.features_extractor, NatureCNN)  # the authors' separate trunk
+    values = trained.logger.name_to_value
+    for key in ("train/divergence", "train/divergence_heldout", "train/disc_active_fraction", "train/dice_lambda"):
+        assert np.isfinite(values[key]), key
+
+
+def test_save_load_predict(trained: PPODICE, tmp_path: Path) -> None:
+    env = _env(seed=1)
+    obs = env.reset()
+    before, _ = trained.predict(obs, deterministic=True)
+    trained.save(tmp_path / "pong.zip")
+    loaded = PPODICE.load(tmp_path / "pong.zip", env=env, device="cpu")
+    after, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+    for key, value in trained.discriminator.state_dict().items():
+        np.testing.assert_array_equal(value.cpu().numpy(), loaded.discriminator.state_dict()[key].cpu().numpy(), key)
+    loaded.learn(64)  # and it trains on
+    env.close()
