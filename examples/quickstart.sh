@@ -14,10 +14,10 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 # shellcheck disable=SC1091
 . "$VENV/bin/activate"
-if ! python -c "import sb3_ppodice.experiments" 2>/dev/null; then
+if ! python -c "import sb3_ppodice.experiments.plan, scipy, pyarrow, mujoco" 2>/dev/null; then
   python -m pip install -q --upgrade pip
   python -m pip install -q torch==2.13.0          # before anything that depends on torch
-  python -m pip install -q -e .                    # pandas, pyarrow, matplotlib come with it
+  python -m pip install -q -e ".[experiments]"     # the sweep harness, its reports and figures
 fi
 WORKERS=${WORKERS:-$(nproc 2>/dev/null || echo 2)}
 sb3-ppodice sweep run sweeps/quick.yml --workers "$WORKERS"

@@ -20,7 +20,13 @@ from typing import Any
 import yaml
 
 from sb3_ppodice.evaluate import add_evaluate_command
-from sb3_ppodice.experiments import kinds, layout
+
+try:
+    from sb3_ppodice.experiments import kinds, layout
+except ImportError as _error:  # the harness's packages are the `experiments` extra
+    _HARNESS_MISSING: ImportError | None = _error
+else:
+    _HARNESS_MISSING = None
 
 __all__ = ["COMMANDS", "add_sweep_commands", "build_parser", "main"]
 
@@ -268,6 +274,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: Arguments (default: ``sys.argv[1:]``)
     :return: Exit code: 0 ok, 1 a run failed, 2 bad input, 130 interrupted
     """
+    if _HARNESS_MISSING is not None:
+        missing = _HARNESS_MISSING.name or str(_HARNESS_MISSING)
+        print(
+            f"sb3-ppodice: the command line needs the experiments extra ({missing} is not installed): "
+            "pip install 'sb3-ppodice[experiments]'",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     args = build_parser().parse_args(argv)
     return int(args.handler(args))
 

@@ -1,0 +1,50 @@
+"""The algorithm alone installs and imports light (issue 27): no harness package is needed for PPODICE."""
+
+import configparser
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+#: What the harness needs and the algorithm does not (SB3 itself brings pandas and matplotlib)
+HARNESS_ONLY = ("scipy", "pydantic", "pyarrow", "tabulate", "mujoco", "Box2D")
+
+
+def _requirements(section: str, key: str) -> list[str]:
+    parser = configparser.ConfigParser()
+    parser.read(REPO / "setup.cfg")
+    lines = [line.split("#")[0].strip() for line in parser[section][key].splitlines()]
+    return [line for line in lines if line]
+
+
+def test_install_requires_is_the_algorithm_only() -> None:
+    requirements = " ".join(_requirements("options", "install_requires")).lower()
+    for name in (*HARNESS_ONLY, "[mujoco", "box2d]"):
+        assert name.lower() not in requirements, name
+    experiments = " ".join(_requirements("options.extras_require", "experiments")).lower()
+    for name in ("scipy", "pydantic", "pyarrow", "tabulate", "gymnasium[mujoco,box2d]"):
+        assert name in experiments, name
+
+
+def test_training_ppodice_imports_no_harness_package() -> None:
+    code = (
+        "import sys\n"
+        "from sb3_ppodice import PPODICE\n"
+        "PPODICE('MlpPolicy', 'CartPole-v1', n_steps=64, batch_size=64, n_epochs=1, seed=0).learn(64)\n"
+        f"print(sorted(name for name in {HARNESS_ONLY!r} if name in sys.modules))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout + result.stderr
+
+
+def test_the_command_line_names_the_missing_extra() -> None:
+    # the harness's first import fails as it would without the extra
+    code = (
+        "import sys\n"
+        "sys.modules['pydantic'] = None\n"
+        "from sb3_ppodice import cli\n"
+        "sys.exit(cli.main(['sweep', 'run', 'quick', '--dry-run']))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert "pip install 'sb3-ppodice[experiments]'" in result.stderr and "pydantic" in result.stderr
