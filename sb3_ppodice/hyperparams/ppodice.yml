@@ -6,8 +6,8 @@
 # The PPO-DICE keys are explicit, at our defaults (the `default` block's anchor), in every entry; they were chosen
 # by a measured comparison on CartPole-v1 and Hopper-v5 (docs/defaults.md), no entry was tuned per env.
 # The MuJoCo v5 and `atari` entries have the paper's PPO recipe (the same PPO keys as paper/ppodice.yml, a test
-# checks it); paper/ppodice.yml keeps the paper's stated PPO-DICE values (K = 5, c = 10): on the paper's MuJoCo
-# recipe our defaults (disc_lr_factor auto = 10) are the same values.
+# checks it); paper/ppodice.yml keeps the paper's stated PPO-DICE values (K = 5, c = 10, adaptive lambda, no
+# recycling). Version 0.2's defaults differ from them on purpose (docs/defaults.md, docs/algorithm.md).
 #
 # PPO vs PPO-DICE on MuJoCo: the default files start from DIFFERENT PPO bases. `--algo ppo` uses ppo.yml (the
 # zoo's v4 recipes: e.g. Hopper 512 steps, 256-256 ReLU, tuned learning rates), `--algo ppodice` uses

@@ -1,3 +1,7 @@
+# Version note: these runs were made by version 0.1, whose defaults and disc_lr_factor="auto" (now "per_sample")
+# differ from today's; hyperparams/ppodice.yml and paper/ppodice.yml have changed since, so rerunning this spec plans
+# new ids for its two PPODICE entries (its PPO runs keep theirs).
+# Version 0.2's defaults on the same envs and seeds: sweeps/mujoco_v5_02.yml.
 # Issue 11, the published comparison: PPO vs PPODICE on MuJoCo v5, 5 seeds at 1M steps, the paper's shared recipe.
 # 3 algorithms x 2 envs x 5 seeds = 30 runs, about 8 h on 2 cores: run it in the background over several sittings,
 # seed first so that a stopped sweep holds comparable sets of seeds (finished runs are kept, unfinished ones rerun):
