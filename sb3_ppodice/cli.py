@@ -177,10 +177,13 @@ def _sweep_report(args: argparse.Namespace) -> int:
         return int(engine.report_command(folder))
     try:
         files = build_report(folder, n_resamples=args.n_resamples)
-    except FileNotFoundError as error:
+    except (FileNotFoundError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
     print(f"{files.n_runs} runs ({', '.join(f'{k} {v}' for k, v in files.status.items())}): {files.markdown}, {files.html}")
+    if files.status.get("damaged"):
+        print(f"warning: {files.status['damaged']} damaged run(s), listed in the report and left out of it", file=sys.stderr)
+        return 1 if args.strict else 0
     return 0
 
 
@@ -222,6 +225,9 @@ def add_sweep_commands(subparsers: Any) -> None:
     report = commands.add_parser("report", help="collect a sweep folder and write report.md / report.html")
     report.add_argument("dir", help="sweep folder")
     report.add_argument("--n-resamples", type=_positive_int, default=None, help="bootstrap resamples (default: the spec's)")
+    report.add_argument(
+        "--strict", action="store_true", help="exit 1 when a run's files are damaged (default: report, exit 0)"
+    )
     report.set_defaults(handler=_sweep_report)
 
     schema = commands.add_parser("schema", help="print the keys of a sweep spec, from the spec's typed models")

@@ -13,6 +13,7 @@ with ``algo`` and ``env``), else from ``--algo`` / ``--env``. The run's ``vecnor
 """
 
 import argparse
+import math
 import json
 import sys
 from dataclasses import asdict, dataclass
@@ -123,6 +124,17 @@ def resolve_algorithm(name: str) -> type[BaseAlgorithm]:
     return algo_class
 
 
+def _finite_float(text: str) -> float:
+    """argparse type: a finite float (``nan`` and ``inf`` would make every verdict meaningless)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number")
+    return value
+
+
 def solved_threshold(env_id: str) -> float | None:
     """:return: The shipped threshold, else gymnasium's ``reward_threshold``, else None"""
     if env_id in SOLVED_THRESHOLDS:
@@ -216,7 +228,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--algo", help=f"algorithm ({', '.join(sorted(ALGORITHMS))} or a dotted class path)")
     parser.add_argument("--env", help="env id (default: from the run folder)")
     parser.add_argument("--episodes", type=int, default=100, help="number of episodes (default 100)")
-    parser.add_argument("--threshold", type=float, help="solved when the mean return exceeds this")
+    parser.add_argument("--threshold", type=_finite_float, help="solved when the mean return exceeds this (finite)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of deterministic ones")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")

@@ -99,3 +99,13 @@ def test_help_keeps_the_example_commands_on_their_own_lines(capsys):
     lines = capsys.readouterr().out.splitlines()
     assert "    python -m sb3_ppodice.evaluate MODEL --algo ppodice --env BipedalWalker-v3 --episodes 100" in lines
     assert not any("``" in line for line in lines)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "high"])
+def test_a_non_finite_threshold_is_refused_by_name(tmp_path, capsys, value):
+    PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32).save(tmp_path / "ppo.zip")
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path / "ppo.zip"), "--algo", "ppo", "--env", "CartPole-v1", "--threshold", value])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --threshold: '{value}'" in err and ("finite" in err or "not a number" in err)

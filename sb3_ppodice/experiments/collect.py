@@ -35,6 +35,8 @@ _DIAGNOSTIC_KEYS = (
     "train/disc_recycled",
 )
 _NOT_DIAGNOSTICS = ("iteration", "n_updates")
+#: The statuses a run's result.json may hold (anything else marks the run damaged)
+RESULT_STATUSES = ("ok", "failed")
 _TIMESTEP_COLUMNS = ("time/total_timesteps", "timesteps", "timestep", "num_timesteps", "total_timesteps")
 _IDENT = ("run_id", "algo", "env_id", "seed", "config_hash")
 
@@ -193,8 +195,11 @@ def collect(out_dir: str | Path) -> Tables:
         folder = out_dir / run.run_id
         result = read_json(folder / RESULT_NAME) if folder.is_dir() else None
         status = "missing" if not folder.is_dir() else "unfinished" if result is None else str(result.get("status"))
+        damage = _result_damage(folder, result)
+        if damage:
+            status, result = "damaged", None
         ident = {key: getattr(run, key) for key in _IDENT}
-        row: dict[str, Any] = {**ident, "config": run.config_label, "status": status}
+        row: dict[str, Any] = {**ident, "config": run.config_label, "status": status, "damage": damage}
         row.update({f"hp.{key}": value for key, value in run.point.items()})
         row.update(
             error=(result or {}).get("error") or "",
@@ -203,18 +208,57 @@ def collect(out_dir: str | Path) -> Tables:
             hyperparams=json.dumps(run.hyperparams, sort_keys=True),
         )
         if status == "ok":
-            train = read_monitor_curve(folder / "monitor")
-            evaluation = read_eval_curve(folder / "evaluations.npz")
+            try:
+                train, evaluation, diagnostics = _read_run_files(folder)
+            except DamagedRunError as error:
+                row.update(status="damaged", damage=str(error))
+                rows.append(row)
+                continue
             row.update(run_metrics(train, evaluation, run.n_timesteps, thresholds.get(run.env_id), run.env_id))
             for source, (x, y) in (("train", train), ("eval", evaluation)):
                 if x.size:
                     curve_frames.append(pd.DataFrame({**ident, "source": source, "timestep": x, "value": y}))
-            diagnostics = _read_diagnostics(folder)
             if len(diagnostics):
                 diag_frames.append(diagnostics.assign(**ident))
         rows.append(row)
     curves = _concat(curve_frames, [*_IDENT, "source", "timestep", "value"])
     return Tables(pd.DataFrame(rows), curves, _concat(diag_frames, [*_IDENT, "timestep", "key", "value"]), settings)
+
+
+class DamagedRunError(ValueError):
+    """A finished run's file cannot be read: the message names the file and what is wrong."""
+
+
+def _result_damage(folder: Path, result: dict[str, Any] | None) -> str:
+    """:return: Why the run's result.json is damaged (unreadable, or an unknown status), or ``""``"""
+    path = folder / RESULT_NAME
+    if result is None:
+        return f"{path}: unreadable (not a JSON object)" if path.is_file() else ""
+    if result.get("status") not in RESULT_STATUSES:
+        return f"{path}: unknown status {result.get('status')!r} (allowed: {', '.join(RESULT_STATUSES)})"
+    return ""
+
+
+def _read_run_files(folder: Path) -> tuple[Any, Any, pd.DataFrame]:
+    """
+    The curves and diagnostics of a finished run.
+
+    :raises DamagedRunError: Naming the file, when one is missing, cut short or unparsable
+    """
+    monitor = folder / "monitor"
+    if not monitor.is_dir() or not any(monitor.rglob("*.monitor.csv")):
+        raise DamagedRunError(f"{monitor}: missing (no *.monitor.csv): the training curve is lost")
+    reads: list[tuple[Path, Any]] = [
+        (monitor, lambda: read_monitor_curve(monitor)),
+        (folder / "evaluations.npz", lambda: read_eval_curve(folder / "evaluations.npz")),
+    ]
+    values = []
+    for path, read in reads:
+        try:
+            values.append(read())
+        except Exception as error:  # noqa: BLE001 - any failure to parse a file is reported against that file
+            raise DamagedRunError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
+    return values[0], values[1], _read_diagnostics(folder)
 
 
 def _concat(frames: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:

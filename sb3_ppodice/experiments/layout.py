@@ -248,11 +248,17 @@ def load_plan(out_dir: Path) -> tuple[list[RunSpec], dict[str, Any]]:
     :param out_dir: A sweep folder
     :return: ``(runs, sweep settings)`` from its ``plan.json``
     :raises FileNotFoundError: If the folder holds no plan
+    :raises ValueError: If its plan.json is damaged (no list of runs, or an entry that does not parse)
     """
     plan = read_json(Path(out_dir) / PLAN_NAME)
     if plan is None:
         raise FileNotFoundError(f"{out_dir} holds no readable {PLAN_NAME}: is it a sweep folder (sweep run --out DIR)?")
-    return [RunSpec.from_dict(run) for run in plan["runs"]], dict(plan.get("sweep", {}))
+    if not isinstance(plan.get("runs"), list):
+        raise ValueError(f"{Path(out_dir) / PLAN_NAME} is damaged: it has no list of runs (rerun `sweep run` to rewrite it)")
+    try:
+        return [RunSpec.from_dict(run) for run in plan["runs"]], dict(plan.get("sweep", {}))
+    except (TypeError, KeyError, AttributeError) as error:
+        raise ValueError(f"{Path(out_dir) / PLAN_NAME} is damaged: a run entry does not parse ({error})") from None
 
 
 def command_line(argv: Sequence[str] | None = None) -> str:

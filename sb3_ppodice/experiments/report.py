@@ -58,14 +58,14 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
     comparisons = analysis.comparison_table(runs, best, baseline, metric, n_resamples, seed)
     ranking = analysis.reliability_ranking(groups, best)
     aggregate = analysis.normalized_aggregate(runs, best, n_resamples, seed)
-    status = {name: int((runs["status"] == name).sum()) for name in ("ok", "failed", "unfinished", "missing")}
+    status = {name: int((runs["status"] == name).sum()) for name in ("ok", "failed", "unfinished", "missing", "damaged")}
 
     name = settings.get("name", out_dir.name)
     doc = Document()
     doc.heading(f"Sweep report: {name}", 1)
     doc.text(
         f"{len(runs)} planned runs (each counted once): {status['ok']} ok, {status['failed']} failed, "
-        f"{status['unfinished']} unfinished, {status['missing']} not started. Metrics are defined in docs/experiments.md; "
+        f"{status['unfinished']} unfinished, {status['missing']} not started, {status['damaged']} damaged. Metrics are defined in docs/experiments.md; "
         f"intervals are percentile bootstrap 95 % CIs ({n_resamples} resamples, seed {seed}); tables are in tables/ "
         f"({', '.join(sorted({path.suffix for path in table_files.values()}))})."
     )
@@ -81,9 +81,12 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
         "Caveat: each algorithm's best configuration is selected on the same seeds it is then compared on, which favours "
         "larger grids; confirm a claim on fresh seeds before relying on it."
     )
+    if status["damaged"]:
+        doc.heading("Damaged runs (left out of every table and figure)")
+        doc.table(runs[runs["status"] == "damaged"], ["run_id", "damage"])
     if status["failed"] or status["unfinished"] or status["missing"]:
         doc.heading("Runs not finished")
-        doc.table(runs[runs["status"] != "ok"], ["run_id", "status", "error"])
+        doc.table(runs[~runs["status"].isin(["ok", "damaged"])], ["run_id", "status", "error"])
     doc.heading("Best configuration per algorithm and env")
     doc.table(best, analysis.BEST_COLUMNS)
     doc.heading("Reliability ranking")
