@@ -105,7 +105,7 @@ def test_help_keeps_the_example_commands_on_their_own_lines(capsys):
 def test_a_non_finite_threshold_is_refused_by_name(tmp_path, capsys, value):
     PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32).save(tmp_path / "ppo.zip")
     with pytest.raises(SystemExit) as exit_info:
-        main([str(tmp_path / "ppo.zip"), "--algo", "ppo", "--env", "CartPole-v1", "--threshold", value])
+        main([str(tmp_path / "ppo.zip"), "--algo", "ppo", "--env", "CartPole-v1", f"--threshold={value}"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert f"argument --threshold: '{value}'" in err and ("finite" in err or "not a number" in err)

@@ -256,7 +256,7 @@ def _read_run_files(folder: Path) -> tuple[Any, Any, pd.DataFrame]:
     for path, read in reads:
         try:
             values.append(read())
-        except Exception as error:  # noqa: BLE001 - any failure to parse a file is reported against that file
+        except Exception as error:  # any failure to parse a file is reported against that file
             raise DamagedRunError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
     return values[0], values[1], _read_diagnostics(folder)
 

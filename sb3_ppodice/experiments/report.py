@@ -65,7 +65,8 @@ def build_report(out_dir: str | Path, n_resamples: int | None = None) -> ReportF
     doc.heading(f"Sweep report: {name}", 1)
     doc.text(
         f"{len(runs)} planned runs (each counted once): {status['ok']} ok, {status['failed']} failed, "
-        f"{status['unfinished']} unfinished, {status['missing']} not started, {status['damaged']} damaged. Metrics are defined in docs/experiments.md; "
+        f"{status['unfinished']} unfinished, {status['missing']} not started, {status['damaged']} damaged. "
+        "Metrics are defined in docs/experiments.md; "
         f"intervals are percentile bootstrap 95 % CIs ({n_resamples} resamples, seed {seed}); tables are in tables/ "
         f"({', '.join(sorted({path.suffix for path in table_files.values()}))})."
     )
