@@ -1,0 +1,21 @@
+# Where PPO breaks: Hopper-v5 with the paper's shared recipe at learning rates 1e-3 and 3e-3 (3.3x and 10x the
+# recipe's 3e-4, still linearly decayed to 0), seeds 0-4, 1M steps. The 3e-4 runs are in benchmarks/results/mujoco_v5.
+# The PPO runs do not depend on PPODICE's defaults, so they run first; PPODICE at its defaults joins this spec when
+# they are settled (finished runs are kept by their config hash, so adding an algorithm reruns nothing).
+#   sb3-ppodice sweep run sweeps/hopper_lr.yml --out benchmarks/results/hopper_lr --workers 1 --order seed
+name: hopper_lr
+description: PPO (and PPODICE) on Hopper-v5 at learning rates where PPO breaks, paper recipe, 5 seeds, 1M steps
+n_timesteps: !!float 1e6
+envs: [Hopper-v5]
+seeds: [0, 1, 2, 3, 4]
+evaluation: {freq: 10000, n_episodes: 10, deterministic: true}
+diagnostics: true
+algorithms:
+  ppo:
+    hyperparams_file: ../hyperparams/paper/ppo.yml
+    grid:
+      learning_rate: [lin_1.0e-3, lin_3.0e-3]
+comparisons:
+  baseline: ppo
+  metric: final_eval_return
+bootstrap: {n_resamples: 2000, seed: 0}
