@@ -1,0 +1,67 @@
+"""
+Fuzz the constructor (issue 28): for every parameter PPODICE adds to PPO's, random bad values of every class
+(non-finite floats, bools where numbers are expected, wrong types, empty containers, out-of-range values) are
+refused by a ValueError that names the parameter, before any model is built. Seeded; a few seconds.
+"""
+
+import random
+
+import pytest
+import torch as th
+
+from sb3_ppodice import PPODICE
+
+NAN, INF = float("nan"), float("inf")
+#: Per parameter, the bad values of each class (all must be refused)
+BAD: dict[str, list[object]] = {
+    "divergence": ["js", "", None, 1, ["kl"], "KL"],
+    "dice_lambda": [-1.0, NAN, INF, -INF, True, "max", None, [0.1], "0.1"],
+    "lambda_quantile": [0.0, -0.5, 1.5, NAN, INF, True, "0.9", None],
+    "n_disc_steps": [0, -3, 2.5, True, NAN, "5", None],
+    "disc_lr_factor": [0.0, -1.0, NAN, INF, True, "fast", None, [1.0]],
+    "disc_lr_schedule": ["linear", "", None, 1, ["follow"]],
+    "disc_net_arch": [[], [64, -1], [64, 0], [64, True], [64, 2.5], "64", 64, {"pi": [64]}],
+    "disc_activation_fn": ["relu", "torch.nn.ReLU", th.nn.ReLU(), 1, None, th.optim.Adam],
+    "disc_ortho_coef": [-1e-4, NAN, INF, True, "1e-4", None],
+    "disc_max_grad_norm": [0.0, -0.5, NAN, INF, True, None, "0.5"],
+    "disc_weight_decay": [-0.1, NAN, INF, True, None, "0"],
+    "initial_states": ["reset", "", None, 0],
+    "disc_features_extractor_class": ["NatureCNN", th.nn.ReLU(), 3],
+    "disc_features_extractor_kwargs": ["features_dim=512", [("features_dim", 512)], 3],
+    "initial_states_capacity": [0, -1, 2.5, True, NAN, "10", None],
+    "target_divergence": [0.0, -0.1, NAN, INF, True, "0.1", None],
+    "disc_recycle_threshold": [-0.1, 1.0, 2.0, NAN, INF, True, "off"],
+    "gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
+}
+
+
+def _draws(seed: int = 0, per_parameter: int = 3) -> list[tuple[str, object]]:
+    rng = random.Random(seed)
+    cases = []
+    for name, values in BAD.items():
+        cases += [(name, value) for value in rng.sample(values, min(per_parameter, len(values)))]
+    return cases
+
+
+def test_every_added_parameter_is_fuzzed() -> None:
+    import inspect
+
+    from stable_baselines3 import PPO
+
+    added = set(inspect.signature(PPODICE.__init__).parameters) - set(inspect.signature(PPO.__init__).parameters)
+    assert added - {"_init_setup_model"} <= set(BAD), sorted(added - set(BAD))
+
+
+@pytest.mark.parametrize("name, value", [(name, value) for name, values in BAD.items() for value in values])
+def test_each_bad_value_is_refused_by_name(name: str, value: object) -> None:
+    with pytest.raises(ValueError, match=name):
+        PPODICE("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32, **{name: value})
+
+
+def test_random_combinations_name_a_bad_parameter() -> None:
+    rng = random.Random(1)
+    for _ in range(30):
+        chosen = dict(rng.sample(_draws(rng.randrange(1000)), 3))
+        with pytest.raises(ValueError) as error:
+            PPODICE("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32, **chosen)
+        assert any(f"{name}=" in str(error.value) for name in chosen), (chosen, str(error.value))
