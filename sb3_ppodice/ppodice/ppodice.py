@@ -359,7 +359,8 @@ class PPODICE(PPO):
             _check_module_class("disc_features_extractor_class", disc_features_extractor_class)
         if disc_features_extractor_kwargs is not None and not isinstance(disc_features_extractor_kwargs, dict):
             raise ValueError(
-                f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments or None"
+                f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments "
+                "or None"
             )
         _check_gamma(gamma)
         if isinstance(env, str):
