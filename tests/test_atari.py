@@ -56,3 +56,18 @@ def test_save_load_predict(trained: PPODICE, tmp_path: Path) -> None:
         np.testing.assert_array_equal(value.cpu().numpy(), loaded.discriminator.state_dict()[key].cpu().numpy(), key)
     loaded.learn(64)  # and it trains on
     env.close()
+
+
+def test_table1_plan_covers_the_papers_games() -> None:
+    import csv
+
+    from sb3_ppodice.experiments.plan import expand, load_spec
+
+    repo = Path(__file__).resolve().parents[1]
+    with open(repo / "benchmarks" / "data" / "paper_atari_table1.csv") as handle:
+        games = [row["game"] for row in csv.DictReader(line for line in handle if not line.startswith("#"))]
+    assert len(games) == 19
+    runs = expand(load_spec(str(repo / "sb3_ppodice" / "sweeps" / "atari_table1.yml")))
+    assert len(runs) == 2 * 19 * 10
+    assert {run.env_id for run in runs} == {f"{game}NoFrameskip-v4" for game in games}
+    assert {run.n_timesteps for run in runs} == {10_000_000}

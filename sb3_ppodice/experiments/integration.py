@@ -38,9 +38,11 @@ ALGORITHMS: dict[str, str] = config.ALGORITHMS
 _ACTION_SPACES = {"TD3": "Box", "SAC": "Box", "DDPG": "Box", "DQN": "Discrete"}
 
 # Steps per second of one run on one core of a 2-core laptop (our measurements, BENCHMARKS.md), for estimates.
+# Atari: Breakout with the paper's settings (8 envs, CnnPolicy, one torch thread), PPO 145 and PPODICE at K = 5 with
+# its own Nature CNN 7 steps/s, as measured for issue 26 (PPODICE's rate at K = 1 is not measured yet).
 _RATES: dict[str, dict[str, float]] = {
-    "PPO": {"classic": 2500.0, "box2d": 1000.0, "mujoco": 1300.0},
-    "PPODICE": {"classic": 1100.0, "box2d": 550.0, "mujoco": 650.0},
+    "PPO": {"classic": 2500.0, "box2d": 1000.0, "mujoco": 1300.0, "atari": 145.0},
+    "PPODICE": {"classic": 1100.0, "box2d": 550.0, "mujoco": 650.0, "atari": 7.0},
     "A2C": {"classic": 1500.0},
     "TD3": {"classic": 150.0, "box2d": 110.0, "mujoco": 90.0},
     "SAC": {"classic": 100.0, "mujoco": 60.0},
@@ -72,12 +74,14 @@ def registered_envs(env_id: str) -> set[str]:
     :param env_id: An env id, possibly ``module:Env-v0`` (the module is imported first, as gymnasium does)
     :return: The registered ids
     """
-    module_name, sep, _ = env_id.partition(":")
+    module_name, sep, name = env_id.partition(":")
     if sep:
         try:
             importlib.import_module(module_name)
         except ImportError:
             return set()
+    else:
+        config.is_atari(name)  # registers ale-py's Atari ids (when installed) if the id is not known yet
     return set(gym.registry)
 
 
@@ -226,6 +230,9 @@ def estimate_seconds(class_name: str, env_id: str, n_timesteps: int, evaluation:
         entry_point, episode = "", 1000
     rates = _RATES.get(class_name.replace(":", ".").rsplit(".", 1)[-1], {})
     family = next((family for family in ("mujoco", "box2d") if family in entry_point), "classic")
+    if "AtariEnv" in entry_point:
+        # the registry's cap is in frames (400k); an agent step is 4 frames, and 27k steps (108k frames) is the usual cap
+        family, episode = "atari", min(episode, 27_000)
     rate = rates.get(family, rates.get("classic", 500.0))
     eval_steps = (n_timesteps // max(1, evaluation.freq)) * evaluation.n_episodes * episode
     return _STARTUP_SECONDS + n_timesteps / rate + eval_steps / 4000.0
