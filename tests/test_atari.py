@@ -61,13 +61,15 @@ def test_save_load_predict(trained: PPODICE, tmp_path: Path) -> None:
 def test_table1_plan_covers_the_papers_games() -> None:
     import csv
 
-    from sb3_ppodice.experiments.plan import expand, load_spec
+    from sb3_ppodice.experiments.plan import load_spec
 
     repo = Path(__file__).resolve().parents[1]
     with open(repo / "benchmarks" / "data" / "paper_atari_table1.csv") as handle:
         games = [row["game"] for row in csv.DictReader(line for line in handle if not line.startswith("#"))]
     assert len(games) == 19
-    runs = expand(load_spec(str(repo / "sb3_ppodice" / "sweeps" / "atari_table1.yml")))
-    assert len(runs) == 2 * 19 * 10
-    assert {run.env_id for run in runs} == {f"{game}NoFrameskip-v4" for game in games}
-    assert {run.n_timesteps for run in runs} == {10_000_000}
+    # validated as `sweep run --dry-run` does (every env id known to gymnasium once ale-py registered them); the
+    # plan's per-run checks build each game once and are left to the dry run
+    spec = load_spec(str(repo / "sb3_ppodice" / "sweeps" / "atari_table1.yml"))
+    assert list(spec.envs) == [f"{game}NoFrameskip-v4" for game in games]
+    assert list(spec.seeds) == list(range(10)) and set(spec.n_timesteps.values()) == {10_000_000}
+    assert set(spec.algorithms) == {"ppo", "ppodice"}
