@@ -19,6 +19,7 @@ rl_zoo3 is imported lazily: it is an optional extra (``pip install sb3-ppodice[z
 """
 
 import argparse
+import shutil
 import sys
 import types
 from collections.abc import Iterator, Mapping, Sequence
@@ -259,6 +260,21 @@ def _train_argv(rest: list[str]) -> list[str]:
     return [*argv, "--conf-file", _install_conf(conf)]
 
 
+def _experiment_parents(rest: Sequence[str]) -> list[Path]:
+    """``[<log folder>/<algo>, <log folder>]``, as rl-zoo3's ``train`` reads them from its arguments."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-f", "--log-folder", default="logs")
+    parser.add_argument("--algo", default=ZOO_DEFAULT_ALGO)
+    args, _ = parser.parse_known_args(list(rest))
+    return [Path(args.log_folder) / args.algo, Path(args.log_folder)]
+
+
+def _experiment_folders(rest: Sequence[str]) -> set[Path]:
+    """The run folders rl-zoo3's ``train`` writes into (``<log folder>/<algo>/<env>_<n>``) that exist now."""
+    root = _experiment_parents(rest)[0]
+    return set(root.iterdir()) if root.is_dir() else set()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """
     ``sb3-ppodice-zoo train|enjoy [rl-zoo3 arguments]``.
@@ -297,9 +313,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 2
     saved_argv = sys.argv
     sys.argv = [f"sb3-ppodice-zoo {command}", *rest]
+    existing = _experiment_folders(rest) if command == "train" else set()
+    missing_parents = [p for p in _experiment_parents(rest) if not p.exists()] if command == "train" else []
     try:
         train() if command == "train" else enjoy()
     except ConfigError as e:
+        print(f"sb3-ppodice-zoo: error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        # a value the model refuses (e.g. -params n_disc_steps:0): the zoo has made the run's folder by then
+        if command != "train":
+            raise
+        for folder in _experiment_folders(rest) - existing:
+            shutil.rmtree(folder, ignore_errors=True)
+        for parent in missing_parents:  # innermost first: the folders the zoo created for this run only
+            if parent.is_dir() and not any(parent.iterdir()):
+                parent.rmdir()
         print(f"sb3-ppodice-zoo: error: {e}", file=sys.stderr)
         return 2
     except SystemExit as e:  # argparse errors and --help

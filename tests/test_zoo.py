@@ -390,3 +390,20 @@ def test_without_rl_zoo3_says_how_to_install(monkeypatch: pytest.MonkeyPatch, ca
 
 def test_usage() -> None:
     assert zoo.main([]) == 2 and zoo.main(["--help"]) == 0
+
+
+@pytest.mark.parametrize("how", ["params", "yaml"])
+def test_a_refused_value_leaves_no_run_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str) -> None:
+    logs = tmp_path / "logs"
+    args = ["train", "--algo", "ppodice", "--env", "CartPole-v1", "-f", str(logs), "--n-timesteps", "64"]
+    if how == "params":
+        args += ["-params", "n_disc_steps:0"]
+    else:
+        entries = yaml.safe_load(config.hyperparams_path("ppodice").read_text())
+        conf = tmp_path / "bad.yml"
+        conf.write_text(yaml.safe_dump({"CartPole-v1": {**entries["CartPole-v1"], "n_disc_steps": 0}}))
+        args += ["--conf-file", str(conf)]
+    assert zoo.main(args) == 2
+    err = capsys.readouterr().err
+    assert "n_disc_steps=0" in err and "Traceback" not in err
+    assert not logs.exists()
