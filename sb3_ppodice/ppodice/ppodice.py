@@ -535,7 +535,9 @@ class PPODICE(PPO):
         Load a PPODICE model (see :meth:`stable_baselines3.common.base_class.BaseAlgorithm.load`).
 
         A zip saved by plain PPO has no discriminator: it is refused with a pointer to :meth:`from_ppo`
-        instead of being half-loaded with a fresh discriminator.
+        instead of being half-loaded with a fresh discriminator. A zip saved by version 0.1 (it has no
+        ``disc_recycle_threshold``) trains on as it did: no recycling, and its ``disc_lr_factor="auto"`` is today's
+        ``"per_sample"``.
         """
         data, _, _ = load_from_zip_file(path, device=device, custom_objects=custom_objects)
         missing = [name for name in _DICE_ATTRIBUTES if data is None or name not in data]
@@ -545,7 +547,12 @@ class PPODICE(PPO):
                 "Use PPODICE.from_ppo(path, env, **ppodice_kwargs) to start PPODICE from its policy, "
                 "with a fresh discriminator."
             )
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if "disc_recycle_threshold" not in data:  # type: ignore[operator]
+            model.disc_recycle_threshold = None
+            if model.disc_lr_factor == "auto":
+                model.disc_lr_factor = "per_sample"
+        return model
 
     @classmethod
     def from_ppo(cls, ppo: PPO | Any, env: GymEnv | None = None, **ppodice_kwargs: Any) -> "PPODICE":
