@@ -65,13 +65,24 @@ def test_a_fresh_discriminator_is_alive_and_health_takes_no_step() -> None:
 
 
 def test_dead_discriminator_warns_once(tmp_path) -> None:
-    model = PPODICE("MlpPolicy", "CartPole-v1", **SMALL)
+    model = PPODICE("MlpPolicy", "CartPole-v1", disc_recycle_threshold=None, **SMALL)
     with th.no_grad():
         model.discriminator.linears[0].bias.fill_(-1e3)  # the fast path reads these very tensors
     with pytest.warns(RuntimeWarning, match="discriminator is dead") as record:
         model.learn(3 * 64)
     assert sum("discriminator is dead" in str(w.message) for w in record) == 1
     assert model.logger.name_to_value["train/disc_active_fraction"] <= 0.5
+
+
+def test_recycling_revives_a_dead_layer(tmp_path) -> None:
+    model = PPODICE("MlpPolicy", "CartPole-v1", disc_recycle_threshold=0.025, **SMALL)
+    with th.no_grad():
+        model.discriminator.linears[0].bias.fill_(-1e3)
+    with pytest.warns(RuntimeWarning, match="discriminator is dead"):  # seen once, before the first recycling
+        model.learn(3 * 64)
+    # the whole first layer was recycled before the first update; the health pass of the last one sees it alive
+    assert model.logger.name_to_value["train/disc_active_fraction"] > 0.5
+    assert not bool((model.discriminator.linears[0].bias <= -1e2).any())
 
 
 def test_healthy_discriminator_does_not_warn(tmp_path) -> None:
