@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -105,7 +106,7 @@ def final_table(tables: Tables, env_id: str, threshold: float | None, labels: di
     header += f" seeds >= {threshold:g} |" if threshold is not None else ""
     header += " P(> PPO) | MW p (Holm) | held-out D: median / 5th pct | held-out constant | active units, last |"
     header += " lambda: median | wall time per run |"
-    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    lines = [header, "|" + "---|" * (header.replace("\\|", "").count("|") - 1)]  # escaped pipes are not columns
     for algo in algos:
         group = runs[runs["algo"] == algo]
         values = group["final_eval_return"].to_numpy()
@@ -189,40 +190,53 @@ def generated_block(begin: str, sweeps: dict[str, tuple[str, dict[str, str]]], f
     return "\n".join(parts)
 
 
+def _budget_row(label: str, recipe: str, group: pd.DataFrame) -> str:
+    path, predicted = group["path"], group["predicted"]
+    ratio = path / predicted
+    return (
+        f"| {label} | {recipe} | {group['c'].iloc[0]:.4g} | {int(group['disc_steps'].iloc[0]):,} | "
+        f"{predicted.median():.3g} | {path.median():.3g} ({path.min():.3g}-{path.max():.3g}) | "
+        f"{ratio.median():.2f} ({ratio.min():.2f}-{ratio.max():.2f}) | {group['active'].iloc[-1]:.2f} |"
+    )
+
+
+def _lambda_row(label: str, recipe: str, group: pd.DataFrame) -> str:
+    share = group["reg_grad"] / group["ppo_grad"]
+    return (
+        f"| {label} | {recipe} | {group['lambda'].median():.3g} | {share.median():.2f} ({share.max():.2f}) | "
+        f"{group['cosine'].median():+.2f} | {group['divergence'].median():.3g} | {group['approx_kl'].median():.3g} |"
+    )
+
+
+def _probe_table(frame: pd.DataFrame, runs: dict[str, str], header: str, row: Any) -> list[str]:
+    """One row per configuration of ``runs`` and recipe, in the CSV's order."""
+    lines = [header, "|" + "---|" * (header.replace("\\|", "").count("|") - 1)]  # escaped pipes are not columns
+    for key, label in runs.items():
+        for recipe, group in frame[frame["overrides"] == key].groupby("recipe", sort=False):
+            lines.append(row(label, recipe, group))
+    return lines
+
+
 def probe_block() -> str:
     """The step-budget and lambda tables from the committed probe rows (first 10 updates, seed 0)."""
     frame = pd.read_csv(PROBE_CSV)
     frame["overrides"] = frame["overrides"].astype(str)
     parts = [BEGIN_PROBE, "", "Step budget (lambda 0, so the policy follows PPO):", ""]
-    lines = [
+    parts += _probe_table(
+        frame,
+        BUDGET_RUNS,
         "| rule | recipe | c | Adam steps per update | predicted c * lr * steps | measured mean \\|dpsi\\| per update:"
         " median (min-max) | measured / predicted | units active after 10 updates |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for key, label in BUDGET_RUNS.items():
-        for recipe, group in frame[frame["overrides"] == key].groupby("recipe", sort=False):
-            path, predicted = group["path"], group["predicted"]
-            ratio = path / predicted
-            lines.append(
-                f"| {label} | {recipe} | {group['c'].iloc[0]:.4g} | {int(group['disc_steps'].iloc[0]):,} | "
-                f"{predicted.median():.3g} | {path.median():.3g} ({path.min():.3g}-{path.max():.3g}) | "
-                f"{ratio.median():.2f} ({ratio.min():.2f}-{ratio.max():.2f}) | {group['active'].iloc[-1]:.2f} |"
-            )
-    parts += lines
+        _budget_row,
+    )
     parts += ["", "lambda, with the 0.2 discriminator (K 1, c auto, recycling):", ""]
-    lines = [
+    parts += _probe_table(
+        frame,
+        LAMBDA_RUNS,
         "| lambda | recipe | lambda: median | actor gradient \\|lambda dD\\| / \\|dPPO\\|: median (max) |"
         " cosine: median | divergence after the update: median | approx_kl: median |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for key, label in LAMBDA_RUNS.items():
-        for recipe, group in frame[frame["overrides"] == key].groupby("recipe", sort=False):
-            share = group["reg_grad"] / group["ppo_grad"]
-            lines.append(
-                f"| {label} | {recipe} | {group['lambda'].median():.3g} | {share.median():.2f} ({share.max():.2f}) | "
-                f"{group['cosine'].median():+.2f} | {group['divergence'].median():.3g} | {group['approx_kl'].median():.3g} |"
-            )
-    parts += lines
+        _lambda_row,
+    )
     parts.append(END)
     return "\n".join(parts)
 
