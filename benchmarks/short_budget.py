@@ -6,8 +6,8 @@ The tasks are SB3's identity envs (the observation names the rewarded action; 10
 return is the number of right actions, at most 100): ``identity`` (Discrete(4)), ``identity_multidiscrete``
 (MultiDiscrete([3, 3])) and ``identity_multibinary`` (MultiBinary(3)). Each run trains for ``--steps`` steps
 (default 1,200: 12 updates of 100 steps, minibatch 50, 10 epochs, lr 3e-3, otherwise SB3's PPO defaults) and is
-scored by 5 deterministic episodes; the table counts the seeds above ``--level`` and gives the median return and
-the two-sided Mann-Whitney p-value against PPO's seeds.
+scored by 5 deterministic episodes; the table counts the seeds above ``--level`` and gives the median return, the
+two-sided Mann-Whitney p-value against PPO's seeds and the difference of medians with its 95 % bootstrap CI.
 
     python benchmarks/short_budget.py --seeds 0 1 2 3 4 5
     python benchmarks/short_budget.py --variant ppodice_target=dice_lambda=target --seeds 0 1 2
@@ -65,6 +65,20 @@ def score(model: Any, task: str, n_episodes: int = 5) -> float:
     return float(mean)
 
 
+def _median_difference_ci(scores: list[float], baseline: list[float], seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap CI of ``median(scores) - median(baseline)``, each sample resampled on its own."""
+    from scipy.stats import bootstrap
+
+    result = bootstrap(
+        (np.asarray(scores), np.asarray(baseline)),
+        lambda a, b, axis: np.median(a, axis=axis) - np.median(b, axis=axis),
+        method="percentile",
+        n_resamples=2000,
+        random_state=seed,
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
 def _variants(items: list[str]) -> dict[str, dict[str, Any]]:
     variants: dict[str, dict[str, Any]] = {"ppo": {}, "ppodice": {}}
     for item in items:
@@ -106,8 +120,10 @@ def main(argv: list[str] | None = None) -> int:
             if name == "ppo":
                 baseline = scores
             else:
-                # two-sided Mann-Whitney U against PPO's seeds
+                # two-sided Mann-Whitney U against PPO's seeds, and the difference of medians with its bootstrap CI
+                low, high = _median_difference_ci(scores, baseline)
                 cell += f", p = {mannwhitneyu(scores, baseline, alternative='two-sided').pvalue:.2f}"
+                cell += f", median - PPO's {statistics.median(scores) - statistics.median(baseline):+.0f} [{low:+.0f}, {high:+.0f}]"
             cells.append(cell + ")")
         print(f"| {task} | {' | '.join(cells)} |", flush=True)
     return 0
