@@ -123,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                 # two-sided Mann-Whitney U against PPO's seeds, and the difference of medians with its bootstrap CI
                 low, high = _median_difference_ci(scores, baseline)
                 cell += f", p = {mannwhitneyu(scores, baseline, alternative='two-sided').pvalue:.2f}"
-                cell += f", median - PPO's {statistics.median(scores) - statistics.median(baseline):+.0f} [{low:+.0f}, {high:+.0f}]"
+                shift = statistics.median(scores) - statistics.median(baseline)
+                cell += f", median - PPO's {shift:+.0f} [{low:+.0f}, {high:+.0f}]"
             cells.append(cell + ")")
         print(f"| {task} | {' | '.join(cells)} |", flush=True)
     return 0
