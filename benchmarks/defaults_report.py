@@ -1,5 +1,5 @@
 """
-Rebuild the tables and figures of ``docs/defaults.md`` from the committed sweep folders (issues 10 and 30).
+Rebuild the tables and figures of ``docs/defaults.md`` from the committed sweep folders.
 
     python benchmarks/defaults_report.py            # rewrite the generated blocks of docs/defaults.md and their figures
     python benchmarks/defaults_report.py --check    # exit 1 if a committed block differs from a regeneration

@@ -1,5 +1,5 @@
 """
-PPODICE on a real ALE game (issue 26): CnnPolicy with the discriminator's own Nature CNN trains, saves, loads and
+PPODICE on a real ALE game: CnnPolicy with the discriminator's own Nature CNN trains, saves, loads and
 predicts the same actions. Needs the ``atari`` extra (ale-py, which ships the ROMs, and OpenCV for SB3's
 ``AtariWrapper``); ``.ci/run`` installs it and sets ``SB3_PPODICE_REQUIRE_EXTRAS=1``, under which a missing package
 fails these tests instead of skipping them.

@@ -1,4 +1,4 @@
-"""The algorithm alone installs and imports light (issue 27): no harness package is needed for PPODICE."""
+"""The algorithm alone installs and imports light: no harness package is needed for PPODICE."""
 
 import configparser
 import subprocess
@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-#: What the harness needs and the algorithm does not (SB3 itself brings pandas and matplotlib)
-HARNESS_ONLY = ("scipy", "pydantic", "pyarrow", "tabulate", "mujoco", "Box2D")
+#: What the harness needs and the algorithm does not (stable-baselines3 2.9 requires none of them either)
+HARNESS_ONLY = ("scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "tabulate", "mujoco", "Box2D")
 
 
 def _requirements(section: str, key: str) -> list[str]:
@@ -22,7 +22,7 @@ def test_install_requires_is_the_algorithm_only() -> None:
     for name in (*HARNESS_ONLY, "[mujoco", "box2d]"):
         assert name.lower() not in requirements, name
     experiments = " ".join(_requirements("options.extras_require", "experiments")).lower()
-    for name in ("scipy", "pydantic", "pyarrow", "tabulate", "gymnasium[mujoco,box2d]"):
+    for name in ("scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "tabulate", "gymnasium[mujoco,box2d]"):
         assert name in experiments, name
 
 

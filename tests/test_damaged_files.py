@@ -1,4 +1,4 @@
-"""One damaged file never takes a report down (issue 28): the run is reported as damaged, naming the file."""
+"""One damaged file never takes a report down: the run is reported as damaged, naming the file."""
 
 import json
 import shutil

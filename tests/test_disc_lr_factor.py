@@ -1,6 +1,6 @@
 """
-disc_lr_factor: "auto" holds the discriminator's Adam movement per update at DISC_STEP_BUDGET across recipes
-(issue 30); "per_sample" is version 0.1's rule (the paper's c = 10 on its MuJoCo recipe).
+disc_lr_factor: "auto" holds the discriminator's Adam movement per update at DISC_STEP_BUDGET across recipes;
+"per_sample" is version 0.1's rule (the paper's c = 10 on its MuJoCo recipe).
 """
 
 import pytest

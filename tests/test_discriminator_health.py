@@ -1,4 +1,4 @@
-"""Discriminator health: the held-out estimate, the active units, and one warning when it is dead (issue 10)."""
+"""Discriminator health: the held-out estimate, the active units, and one warning when it is dead."""
 
 import csv
 import warnings

@@ -1,5 +1,5 @@
 """
-Fuzz the constructor (issue 28): for every parameter PPODICE adds to PPO's, random bad values of every class
+Fuzz the constructor: for every parameter PPODICE adds to PPO's, random bad values of every class
 (non-finite floats, bools where numbers are expected, wrong types, empty containers, out-of-range values) are
 refused by a ValueError that names the parameter, before any model is built. Seeded; a few seconds.
 """

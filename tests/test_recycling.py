@@ -1,4 +1,4 @@
-"""Recycling of dormant discriminator units (ReDo, issue 30): what changes, what does not, on both paths."""
+"""Recycling of dormant discriminator units (ReDo): what changes, what does not, on both paths."""
 
 import numpy as np
 import pytest

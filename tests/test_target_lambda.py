@@ -1,4 +1,4 @@
-"""dice_lambda="target" (issue 30): PPO's adaptive-KL rule for lambda, against the logged divergence."""
+"""dice_lambda="target": PPO's adaptive-KL rule for lambda, against the logged divergence."""
 
 import itertools
 

@@ -39,7 +39,7 @@ _ACTION_SPACES = {"TD3": "Box", "SAC": "Box", "DDPG": "Box", "DQN": "Discrete"}
 
 # Steps per second of one run on one core of a 2-core laptop (our measurements, BENCHMARKS.md), for estimates.
 # Atari: Breakout with the paper's settings (8 envs, CnnPolicy, one torch thread), PPO 145 and PPODICE at K = 5 with
-# its own Nature CNN 7 steps/s, as measured for issue 26 (PPODICE's rate at K = 1 is not measured yet).
+# its own Nature CNN 7 steps/s, as measured on this machine type in December 2026 (PPODICE at K = 1 not measured yet).
 _RATES: dict[str, dict[str, float]] = {
     "PPO": {"classic": 2500.0, "box2d": 1000.0, "mujoco": 1300.0, "atari": 145.0},
     "PPODICE": {"classic": 1100.0, "box2d": 550.0, "mujoco": 650.0, "atari": 7.0},

@@ -1,4 +1,4 @@
-# Issue 26: the paper's Table 1 as a runnable plan. PPO and PPO-DICE on the paper's 19 Atari games, the paper's
+# The paper's Table 1 as a runnable plan. PPO and PPO-DICE on the paper's 19 Atari games, the paper's
 # Atari settings (hyperparams/paper/ppo.yml and paper/ppodice.yml, `atari` entry: 8 envs x 128 steps, 4 epochs,
 # minibatch 256, lr 2.5e-4 decayed, clip 0.1, ent 0.01, AtariWrapper, frame stack 4; PPO-DICE at the paper's stated
 # K = 5, c = 10 with the authors' separate Nature-CNN discriminator), 10 seeds, 10M steps: 380 runs.

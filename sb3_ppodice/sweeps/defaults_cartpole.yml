@@ -1,5 +1,5 @@
 # Version note: version 0.1's screening; its "auto" is today's disc_lr_factor="per_sample" (see docs/defaults.md).
-# Issue 10, defaults by evidence (1 of 2): PPODICE candidates vs PPO on CartPole-v1 with the zoo's settings.
+# Version 0.1's defaults by evidence (1 of 2): PPODICE candidates vs PPO on CartPole-v1 with the zoo's settings.
 # 6 algorithms x 5 seeds x 100k steps. Results: benchmarks/results/defaults_cartpole, read in docs/defaults.md.
 #   sb3-ppodice sweep run sweeps/defaults_cartpole.yml --out benchmarks/results/defaults_cartpole --workers 2
 # PPO part: the selected CartPole-v1 entry of hyperparams/ppo.yml / ppodice.yml (the zoo's tuned PPO values).

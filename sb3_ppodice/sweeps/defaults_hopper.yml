@@ -1,5 +1,5 @@
 # Version note: version 0.1's screening; its "auto" is today's disc_lr_factor="per_sample" (see docs/defaults.md).
-# Issue 10, defaults by evidence (2 of 2): PPODICE candidates vs PPO on Hopper-v5 with the paper's shared recipe.
+# Version 0.1's defaults by evidence (2 of 2): PPODICE candidates vs PPO on Hopper-v5 with the paper's shared recipe.
 # 4 algorithms x 3 seeds x 300k steps. Results: benchmarks/results/defaults_hopper, read in docs/defaults.md.
 #   sb3-ppodice sweep run sweeps/defaults_hopper.yml --out benchmarks/results/defaults_hopper --workers 2
 # PPO part: hyperparams/paper/{ppo,ppodice}.yml (the same PPO recipe for both). On this recipe our defaults

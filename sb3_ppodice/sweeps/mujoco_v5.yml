@@ -2,7 +2,7 @@
 # differ from today's; hyperparams/ppodice.yml and paper/ppodice.yml have changed since, so rerunning this spec plans
 # new ids for its two PPODICE entries (its PPO runs keep theirs).
 # Version 0.2's defaults on the same envs and seeds: sweeps/mujoco_v5_02.yml.
-# Issue 11, the published comparison: PPO vs PPODICE on MuJoCo v5, 5 seeds at 1M steps, the paper's shared recipe.
+# The published comparison: PPO vs PPODICE on MuJoCo v5, 5 seeds at 1M steps, the paper's shared recipe.
 # 3 algorithms x 2 envs x 5 seeds = 30 runs, about 8 h on 2 cores: run it in the background over several sittings,
 # seed first so that a stopped sweep holds comparable sets of seeds (finished runs are kept, unfinished ones rerun):
 #   sb3-ppodice sweep run sweeps/mujoco_v5.yml --out benchmarks/results/mujoco_v5 --workers 2 --order seed

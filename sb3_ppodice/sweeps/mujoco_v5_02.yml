@@ -1,4 +1,4 @@
-# Issue 30, the published comparison again: PPODICE at version 0.2's defaults on sweeps/mujoco_v5.yml's envs, seeds
+# The published comparison again: PPODICE at version 0.2's defaults on sweeps/mujoco_v5.yml's envs, seeds
 # and protocol (paper recipe, 5 seeds, 1M steps), 10 runs. They stand beside that sweep's committed PPO, version 0.1
 # defaults and authors' runs of the same seeds (benchmarks/results/mujoco_v5; benchmarks/results_report.py reads both
 # folders). The defaults: dice_lambda target (0.1), K 1, disc_lr_factor auto (0.15 Adam movement per update),

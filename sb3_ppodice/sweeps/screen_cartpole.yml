@@ -1,4 +1,4 @@
-# Issue 30, screening the new defaults (1 of 2): CartPole-v1 with the zoo's settings, 5 seeds, 100k steps.
+# Screening version 0.2's defaults (1 of 2): CartPole-v1 with the zoo's settings, 5 seeds, 100k steps.
 #   sb3-ppodice sweep run sweeps/screen_cartpole.yml --out benchmarks/results/screen_cartpole --workers 1 --order seed
 # Every candidate pins its PPO-DICE values, so the runs mean the same whatever the defaults become. Both use the
 # step budget of version 0.2 (disc_lr_factor auto: c * lr * n_epochs * n_minibatches * K = 0.15, docs/defaults.md),

@@ -1,4 +1,4 @@
-# Issue 30, screening the new defaults (2 of 2): Hopper-v5 with the paper's shared recipe, 3 seeds, 300k steps.
+# Screening version 0.2's defaults (2 of 2): Hopper-v5 with the paper's shared recipe, 3 seeds, 300k steps.
 #   sb3-ppodice sweep run sweeps/screen_hopper.yml --out benchmarks/results/screen_hopper --workers 1 --order seed
 # Every candidate pins its PPO-DICE values, so the runs mean the same whatever the defaults become. Both use the
 # step budget of version 0.2 (disc_lr_factor auto: c * lr * n_epochs * n_minibatches * K = 0.15, docs/defaults.md),
