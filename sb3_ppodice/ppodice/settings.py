@@ -1,0 +1,240 @@
+"""
+PPODICE's settings: the allowed values of its parameters, the discriminator's step-budget rules and the checks that
+refuse a bad value by name before any work starts (SB3's own checks are asserts). The design behind the defaults is
+in ``docs/algorithm.md``, their measurements in ``docs/defaults.md``.
+"""
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.type_aliases import GymEnv
+from torch import nn
+
+from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
+from sb3_ppodice.ppodice.divergences import DIVERGENCES
+
+SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+LAMBDA_MODES = ("adaptive", "target")
+#: ``dice_lambda="target"``: lambda of the first update, and the range it is kept in
+TARGET_LAMBDA_INIT = 0.1
+TARGET_LAMBDA_BOUNDS = (0.01, 100.0)
+DISC_LR_SCHEDULES = ("follow", "constant")
+INITIAL_STATES = ("rollout", "episode_starts")
+DISC_LR_FACTOR_MODES = ("auto", "per_sample")
+#: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
+#: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
+#: discriminator is about ``c * lr(1) * (its steps per update)``, the steps being ``n_epochs * n_minibatches * K``.
+#: 0.15 is that product on the zoo's CartPole at c = 1.5 (20 epochs x 1 minibatch x K = 5 at lr 1e-3), the setting
+#: where the discriminator was measured to stay alive and generalise; on the paper's MuJoCo recipe (10 x 32 x K)
+#: it gives c = 1.5625 / K (docs/defaults.md has the rule and its measurements).
+DISC_STEP_BUDGET = 0.15
+#: ``disc_lr_factor="per_sample"`` (the rule of version 0.1, then called "auto"): the budget ``c * lr(1) * n_epochs *
+#: K`` per rollout sample, which ignores the minibatch count; 0.15 gives the paper's c = 10 on its MuJoCo recipe.
+PER_SAMPLE_DISC_LR_BUDGET = 0.15
+
+
+def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int, n_minibatches: int) -> float:
+    """
+    ``disc_lr_factor="auto"``: the c for which the discriminator's Adam steps of one update move it by
+    :data:`DISC_STEP_BUDGET` (``c * lr(1) * n_epochs * n_minibatches * n_disc_steps``).
+
+    :param initial_learning_rate: The policy's learning rate at the start of training
+    :param n_epochs: PPO epochs per update
+    :param n_disc_steps: K
+    :param n_minibatches: Minibatches per epoch (``ceil(n_steps * n_envs / batch_size)``)
+    :return: c
+    """
+    if not initial_learning_rate > 0 or not np.isfinite(initial_learning_rate):
+        raise ValueError(f"disc_lr_factor='auto' needs a positive finite initial learning rate, got {initial_learning_rate!r}")
+    return DISC_STEP_BUDGET / (initial_learning_rate * n_epochs * n_minibatches * n_disc_steps)
+
+
+def per_sample_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int) -> float:
+    """
+    ``disc_lr_factor="per_sample"`` (version 0.1's "auto"): the c that gives each rollout sample the budget
+    :data:`PER_SAMPLE_DISC_LR_BUDGET` per update (``c * lr(1) * n_epochs * n_disc_steps``); 10 on the paper's MuJoCo
+    recipe. It ignores the number of minibatches, so it lets a 32-minibatch recipe move 32x more than a 1-minibatch one.
+
+    :param initial_learning_rate: The policy's learning rate at the start of training
+    :param n_epochs: PPO epochs per update
+    :param n_disc_steps: K
+    :return: c
+    """
+    if not initial_learning_rate > 0 or not np.isfinite(initial_learning_rate):
+        raise ValueError(
+            f"disc_lr_factor='per_sample' needs a positive finite initial learning rate, got {initial_learning_rate!r}"
+        )
+    return PER_SAMPLE_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
+
+
+def _check_float(name: str, value: Any, strictly_positive: bool) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite number ``> 0`` (``strictly_positive``) or ``>= 0``."""
+    number = not isinstance(value, bool) and isinstance(value, (int, float)) and bool(np.isfinite(value))
+    if not number or not (value > 0 if strictly_positive else value >= 0):
+        raise ValueError(f"{name}={value!r} must be a finite float {'>' if strictly_positive else '>='} 0")
+
+
+def _check_lambda_target_and_recycling(target_divergence: float, disc_recycle_threshold: float | None) -> None:
+    """Raise ``ValueError`` for a bad ``target_divergence`` or ``disc_recycle_threshold``."""
+    _check_float("target_divergence", target_divergence, strictly_positive=True)
+    if disc_recycle_threshold is not None:
+        _check_float("disc_recycle_threshold", disc_recycle_threshold, strictly_positive=False)
+        if not disc_recycle_threshold < 1:
+            raise ValueError(
+                f"disc_recycle_threshold={disc_recycle_threshold!r} must be in [0, 1) (a unit's score relative to its "
+                "layer's mean; 1 would recycle average units) or None (no recycling)"
+            )
+
+
+def _check_dice_params(
+    divergence: str,
+    dice_lambda: float | str,
+    lambda_quantile: float,
+    n_disc_steps: int,
+    disc_lr_factor: float | str,
+    disc_lr_schedule: str,
+    disc_net_arch: list[int] | None,
+    disc_ortho_coef: float,
+    disc_max_grad_norm: float,
+    initial_states: str,
+    disc_weight_decay: float = 0.0,
+    target_divergence: float = 0.1,
+    disc_recycle_threshold: float | None = None,
+) -> None:
+    """Raise ``ValueError`` naming the parameter and the allowed values (SB3's own checks are asserts)."""
+    if divergence not in DIVERGENCES:
+        raise ValueError(f"divergence={divergence!r} is not supported: use one of {DIVERGENCES}")
+    if isinstance(dice_lambda, str):
+        if dice_lambda not in LAMBDA_MODES:
+            raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a float >= 0")
+    elif isinstance(dice_lambda, bool) or not isinstance(dice_lambda, (int, float)) or not np.isfinite(dice_lambda):
+        raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a finite float >= 0")
+    elif dice_lambda < 0:
+        raise ValueError(f"dice_lambda={dice_lambda!r} must be >= 0 (or one of {LAMBDA_MODES})")
+    _check_lambda_target_and_recycling(target_divergence, disc_recycle_threshold)
+    if isinstance(lambda_quantile, bool) or not isinstance(lambda_quantile, (int, float)) or not 0 < lambda_quantile <= 1:
+        raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
+    if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
+        raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
+    if isinstance(disc_lr_factor, str):
+        if disc_lr_factor not in DISC_LR_FACTOR_MODES:
+            raise ValueError(
+                f"disc_lr_factor={disc_lr_factor!r} is not supported: use one of {DISC_LR_FACTOR_MODES} or a finite float > 0"
+            )
+    elif (
+        isinstance(disc_lr_factor, bool)
+        or not isinstance(disc_lr_factor, (int, float))
+        or not disc_lr_factor > 0
+        or not np.isfinite(disc_lr_factor)
+    ):
+        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be one of {DISC_LR_FACTOR_MODES} or a finite float > 0")
+    if disc_lr_schedule not in DISC_LR_SCHEDULES:
+        raise ValueError(f"disc_lr_schedule={disc_lr_schedule!r} is not supported: use one of {DISC_LR_SCHEDULES}")
+    if disc_net_arch is not None and (
+        not isinstance(disc_net_arch, (list, tuple))
+        or not disc_net_arch
+        or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in disc_net_arch)
+    ):
+        raise ValueError(
+            f"disc_net_arch={disc_net_arch!r} must be a non-empty list of positive integers (hidden layer widths; "
+            "the health keys and the recycling need hidden units)"
+        )
+    _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
+    _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
+    _check_float("disc_weight_decay", disc_weight_decay, strictly_positive=False)
+    if initial_states not in INITIAL_STATES:
+        raise ValueError(f"initial_states={initial_states!r} is not supported: use one of {INITIAL_STATES}")
+
+
+def _check_module_class(name: str, value: Any) -> None:
+    """Raise ``ValueError`` unless ``value`` is a ``torch.nn.Module`` subclass (not an instance, not a name)."""
+    if not (isinstance(value, type) and issubclass(value, nn.Module)):
+        hint = (
+            " (a dotted name such as 'torch.nn.ReLU' is resolved by the YAML configs, not here)"
+            if isinstance(value, str)
+            else ""
+        )
+        raise ValueError(f"{name}={value!r} must be a torch.nn.Module subclass such as torch.nn.ReLU{hint}")
+
+
+def _check_gamma(gamma: Any) -> None:
+    """The visitation distributions weight by ``1 - gamma``: refuse what SB3 lets through but the estimator cannot use."""
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 <= gamma < 1:
+        raise ValueError(
+            f"gamma={gamma!r} must be a float in [0, 1): PPO-DICE's divergence weights the initial states by 1 - gamma"
+        )
+
+
+def check_spaces(env: GymEnv | None, rollout_buffer_class: type[RolloutBuffer] | None) -> None:
+    """Raise ``ValueError`` for an action space PPODICE cannot regularise, or a buffer without next observations."""
+    if env is None:
+        return
+    action_space, observation_space = env.action_space, env.observation_space
+    if not isinstance(action_space, SUPPORTED_ACTION_SPACES):
+        allowed = ", ".join(s.__name__ for s in SUPPORTED_ACTION_SPACES)
+        raise ValueError(f"PPODICE does not support the action space {action_space}: use one of {allowed}")
+    if rollout_buffer_class is not None:
+        expected = DiceDictRolloutBuffer if isinstance(observation_space, spaces.Dict) else DiceRolloutBuffer
+        if not (isinstance(rollout_buffer_class, type) and issubclass(rollout_buffer_class, expected)):
+            raise ValueError(
+                f"rollout_buffer_class={rollout_buffer_class!r} is not supported: PPODICE needs next observations, "
+                f"use {expected.__module__}.{expected.__name__} or a subclass of it (or None)"
+            )
+
+
+def check_dice_params(
+    *,
+    divergence: str,
+    dice_lambda: float | str,
+    lambda_quantile: float,
+    n_disc_steps: int,
+    disc_lr_factor: float | str,
+    disc_lr_schedule: str,
+    disc_net_arch: list[int] | None,
+    disc_activation_fn: Any,
+    disc_ortho_coef: float,
+    disc_max_grad_norm: float,
+    disc_weight_decay: float,
+    initial_states: str,
+    disc_features_extractor_class: Any,
+    disc_features_extractor_kwargs: Any,
+    initial_states_capacity: int,
+    target_divergence: float,
+    disc_recycle_threshold: float | None,
+    gamma: Any,
+) -> None:
+    """
+    Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
+    its value and what is allowed, before any work starts.
+    """
+    _check_dice_params(
+        divergence,
+        dice_lambda,
+        lambda_quantile,
+        n_disc_steps,
+        disc_lr_factor,
+        disc_lr_schedule,
+        disc_net_arch,
+        disc_ortho_coef,
+        disc_max_grad_norm,
+        initial_states,
+        disc_weight_decay,
+        target_divergence,
+        disc_recycle_threshold,
+    )
+    if (
+        isinstance(initial_states_capacity, bool)
+        or not isinstance(initial_states_capacity, int)
+        or initial_states_capacity < 1
+    ):
+        raise ValueError(f"initial_states_capacity={initial_states_capacity!r} must be an integer >= 1")
+    _check_module_class("disc_activation_fn", disc_activation_fn)
+    if disc_features_extractor_class is not None:
+        _check_module_class("disc_features_extractor_class", disc_features_extractor_class)
+    if disc_features_extractor_kwargs is not None and not isinstance(disc_features_extractor_kwargs, dict):
+        raise ValueError(
+            f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments or None"
+        )
+    _check_gamma(gamma)
