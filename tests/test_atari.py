@@ -58,6 +58,16 @@ def test_save_load_predict(trained: PPODICE, tmp_path: Path) -> None:
     env.close()
 
 
+def test_policy_features_discriminator_on_a_real_game() -> None:
+    model = PPODICE(
+        "CnnPolicy", _env(), n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu", disc_input="policy_features"
+    )
+    assert model.disc_trainer.fast and model.discriminator.features_extractor.features_dim == 512
+    model.learn(128)
+    for key in ("train/divergence", "train/divergence_heldout", "train/disc_active_fraction"):
+        assert np.isfinite(model.logger.name_to_value[key]), key
+
+
 def test_table1_plan_covers_the_papers_games() -> None:
     import csv
 

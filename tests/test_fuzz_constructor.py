@@ -32,6 +32,7 @@ BAD: dict[str, list[object]] = {
     "target_divergence": [0.0, -0.1, NAN, INF, True, "0.1", None],
     "disc_recycle_threshold": [-0.1, 1.0, 2.0, NAN, INF, True, "off"],
     "gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
+    "disc_input": ["features", "", None, 1, ["observation"]],
 }
 
 

@@ -13,7 +13,7 @@ from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import Distribution
-from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel, BasePolicy
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import explained_variance, obs_as_tensor
@@ -136,6 +136,9 @@ class PPODICE(PPO):
     :param disc_features_extractor_kwargs: Its keyword arguments
     :param initial_states_capacity: Size of the episode-start FIFO (``initial_states="episode_starts"``)
     :param target_divergence: The divergence per update that ``dice_lambda="target"`` holds (> 0)
+    :param disc_input: What the discriminator reads: ``"observation"`` (its own features extractor on the
+        observations, the authors' design; a separate Nature CNN for images) or ``"policy_features"`` (the policy's
+        actor features, detached: an MLP on them, far cheaper on images)
     :param disc_recycle_threshold: Before each update, recycle the discriminator's hidden units whose activity on
         the fresh rollout is at most this fraction of their layer's mean (ReDo, Sokar et al. 2023: fresh incoming
         weights, zero outgoing weights, reset Adam moments; logged as ``train/disc_recycled``), in ``[0, 1)``;
@@ -195,6 +198,7 @@ class PPODICE(PPO):
         initial_states_capacity: int = 10_000,
         target_divergence: float = 0.1,
         disc_recycle_threshold: float | None = 0.025,
+        disc_input: str = "observation",
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -216,6 +220,7 @@ class PPODICE(PPO):
             initial_states_capacity=initial_states_capacity,
             target_divergence=target_divergence,
             disc_recycle_threshold=disc_recycle_threshold,
+            disc_input=disc_input,
             gamma=gamma,
         )
         if isinstance(env, str):
@@ -268,6 +273,7 @@ class PPODICE(PPO):
         self.initial_states_capacity = initial_states_capacity
         self.target_divergence = float(target_divergence)
         self.disc_recycle_threshold = None if disc_recycle_threshold is None else float(disc_recycle_threshold)
+        self.disc_input = disc_input
         # dice_lambda="target": the lambda of the next update (saved with the model)
         self.target_lambda = TARGET_LAMBDA_INIT
 
@@ -301,7 +307,7 @@ class PPODICE(PPO):
         with th.random.fork_rng(devices=fork_devices):
             th.manual_seed(seed)
             self.discriminator = Discriminator(
-                self.observation_space,
+                self._disc_observation_space(),
                 self.action_space,
                 net_arch=self.disc_net_arch,
                 activation_fn=self.disc_activation_fn,
@@ -320,6 +326,24 @@ class PPODICE(PPO):
         )
         self.disc_optimizer = self.disc_trainer.optimizer
         self._warned_dead_discriminator = False
+
+    def _disc_observation_space(self) -> spaces.Space:
+        """What the discriminator reads: the observations, or the policy's (actor) features as a flat Box."""
+        if self.disc_input == "observation":
+            return self.observation_space
+        features_dim = int(self.policy.pi_features_extractor.features_dim)
+        return spaces.Box(-np.inf, np.inf, (features_dim,), np.float32)
+
+    def _disc_obs(self, obs: PyTorchObs) -> PyTorchObs:
+        """
+        The discriminator's input for ``obs``: the observations themselves, or the policy's actor features of them,
+        detached (``disc_input="policy_features"``: the discriminator is then an MLP on those features and its steps
+        no longer pass through a trunk of its own).
+        """
+        if self.disc_input == "observation":
+            return obs
+        with th.no_grad():
+            return BaseModel.extract_features(self.policy, obs, self.policy.pi_features_extractor)
 
     def _disc_learning_rate(self) -> float:
         """
@@ -538,7 +562,8 @@ class PPODICE(PPO):
             rep0 = self._sample(obs0, generator).rep
             rep_next = self._sample(next_obs, generator).rep
             n0 = rep0.shape[0]
-            return DiscBatch(_cat_obs([obs0, obs, next_obs]), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
+            blocks = [self._disc_obs(o) for o in (obs0, obs, next_obs)]
+            return DiscBatch(_cat_obs(blocks), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
 
     def _rollout_divergence(self) -> float:
         """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
@@ -751,7 +776,7 @@ class PPODICE(PPO):
         rep = action_representation(self.action_space, rollout_data.actions)
         n0 = sample_0.rep.shape[0]
         batch = DiscBatch(
-            _cat_obs([obs_0, obs, rollout_data.next_observations]),
+            _cat_obs([self._disc_obs(o) for o in (obs_0, obs, rollout_data.next_observations)]),
             th.cat([sample_0.rep.detach(), rep, sample_next.rep.detach()]),
             n0,
             n,
@@ -775,8 +800,8 @@ class PPODICE(PPO):
                 est.g[:n0],
                 est.g[n0 : n0 + n],
                 est.g[n0 + n :],
-                self.disc_trainer.outputs(obs_0, sample_0.redraw),
-                self.disc_trainer.outputs(rollout_data.next_observations, sample_next.redraw),
+                self.disc_trainer.outputs(self._disc_obs(obs_0), sample_0.redraw),
+                self.disc_trainer.outputs(self._disc_obs(rollout_data.next_observations), sample_next.redraw),
                 self.gamma,
             )
             surrogate = score_function_surrogate(sample_0, coefs.coef0) + score_function_surrogate(

@@ -23,6 +23,7 @@ TARGET_LAMBDA_BOUNDS = (0.01, 100.0)
 DISC_LR_SCHEDULES = ("follow", "constant")
 INITIAL_STATES = ("rollout", "episode_starts")
 DISC_LR_FACTOR_MODES = ("auto", "per_sample")
+DISC_INPUTS = ("observation", "policy_features")
 #: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
 #: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
 #: discriminator is about ``c * lr(1) * (its steps per update)``, the steps being ``n_epochs * n_minibatches * K``.
@@ -204,6 +205,7 @@ def check_dice_params(
     target_divergence: float,
     disc_recycle_threshold: float | None,
     gamma: Any,
+    disc_input: str = "observation",
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
@@ -238,3 +240,10 @@ def check_dice_params(
             f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments or None"
         )
     _check_gamma(gamma)
+    if not isinstance(disc_input, str) or disc_input not in DISC_INPUTS:
+        raise ValueError(f"disc_input={disc_input!r} is not supported: use one of {DISC_INPUTS}")
+    if disc_input == "policy_features" and disc_features_extractor_class is not None:
+        raise ValueError(
+            f"disc_features_extractor_class={disc_features_extractor_class!r} is for disc_input='observation': with "
+            "'policy_features' the discriminator reads the policy's features"
+        )
