@@ -345,6 +345,13 @@ class PPODICE(PPO):
         with th.no_grad():
             return BaseModel.extract_features(self.policy, obs, self.policy.pi_features_extractor)
 
+    def _disc_blocks(self, obs_0: PyTorchObs, obs: PyTorchObs, next_obs: PyTorchObs) -> PyTorchObs:
+        """The discriminator's inputs for the three blocks, stacked (the policy's features of ``s`` serve ``s0`` too
+        when the initial states are the rollout states)."""
+        inputs = self._disc_obs(obs)
+        inputs_0 = inputs if obs_0 is obs else self._disc_obs(obs_0)
+        return _cat_obs([inputs_0, inputs, self._disc_obs(next_obs)])
+
     def _disc_learning_rate(self) -> float:
         """
         c times the policy's learning rate at the current progress (``"follow"``) or at the start (``"constant"``).
@@ -562,8 +569,7 @@ class PPODICE(PPO):
             rep0 = self._sample(obs0, generator).rep
             rep_next = self._sample(next_obs, generator).rep
             n0 = rep0.shape[0]
-            blocks = [self._disc_obs(o) for o in (obs0, obs, next_obs)]
-            return DiscBatch(_cat_obs(blocks), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
+            return DiscBatch(self._disc_blocks(obs0, obs, next_obs), th.cat([rep0, rep, rep_next]), n0, rep.shape[0])
 
     def _rollout_divergence(self) -> float:
         """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
@@ -776,7 +782,7 @@ class PPODICE(PPO):
         rep = action_representation(self.action_space, rollout_data.actions)
         n0 = sample_0.rep.shape[0]
         batch = DiscBatch(
-            _cat_obs([self._disc_obs(o) for o in (obs_0, obs, rollout_data.next_observations)]),
+            self._disc_blocks(obs_0, obs, rollout_data.next_observations),
             th.cat([sample_0.rep.detach(), rep, sample_next.rep.detach()]),
             n0,
             n,
