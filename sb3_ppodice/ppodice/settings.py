@@ -89,66 +89,6 @@ def _check_lambda_target_and_recycling(target_divergence: float, disc_recycle_th
             )
 
 
-def _check_dice_params(
-    divergence: str,
-    dice_lambda: float | str,
-    lambda_quantile: float,
-    n_disc_steps: int,
-    disc_lr_factor: float | str,
-    disc_lr_schedule: str,
-    disc_net_arch: list[int] | None,
-    disc_ortho_coef: float,
-    disc_max_grad_norm: float,
-    initial_states: str,
-    disc_weight_decay: float = 0.0,
-    target_divergence: float = 0.1,
-    disc_recycle_threshold: float | None = None,
-) -> None:
-    """Raise ``ValueError`` naming the parameter and the allowed values (SB3's own checks are asserts)."""
-    if divergence not in DIVERGENCES:
-        raise ValueError(f"divergence={divergence!r} is not supported: use one of {DIVERGENCES}")
-    if isinstance(dice_lambda, str):
-        if dice_lambda not in LAMBDA_MODES:
-            raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a float >= 0")
-    elif isinstance(dice_lambda, bool) or not isinstance(dice_lambda, (int, float)) or not np.isfinite(dice_lambda):
-        raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a finite float >= 0")
-    elif dice_lambda < 0:
-        raise ValueError(f"dice_lambda={dice_lambda!r} must be >= 0 (or one of {LAMBDA_MODES})")
-    _check_lambda_target_and_recycling(target_divergence, disc_recycle_threshold)
-    if isinstance(lambda_quantile, bool) or not isinstance(lambda_quantile, (int, float)) or not 0 < lambda_quantile <= 1:
-        raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
-    if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
-        raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
-    if isinstance(disc_lr_factor, str):
-        if disc_lr_factor not in DISC_LR_FACTOR_MODES:
-            raise ValueError(
-                f"disc_lr_factor={disc_lr_factor!r} is not supported: use one of {DISC_LR_FACTOR_MODES} or a finite float > 0"
-            )
-    elif (
-        isinstance(disc_lr_factor, bool)
-        or not isinstance(disc_lr_factor, (int, float))
-        or not disc_lr_factor > 0
-        or not np.isfinite(disc_lr_factor)
-    ):
-        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be one of {DISC_LR_FACTOR_MODES} or a finite float > 0")
-    if disc_lr_schedule not in DISC_LR_SCHEDULES:
-        raise ValueError(f"disc_lr_schedule={disc_lr_schedule!r} is not supported: use one of {DISC_LR_SCHEDULES}")
-    if disc_net_arch is not None and (
-        not isinstance(disc_net_arch, (list, tuple))
-        or not disc_net_arch
-        or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in disc_net_arch)
-    ):
-        raise ValueError(
-            f"disc_net_arch={disc_net_arch!r} must be a non-empty list of positive integers (hidden layer widths; "
-            "the health keys and the recycling need hidden units)"
-        )
-    _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
-    _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
-    _check_float("disc_weight_decay", disc_weight_decay, strictly_positive=False)
-    if initial_states not in INITIAL_STATES:
-        raise ValueError(f"initial_states={initial_states!r} is not supported: use one of {INITIAL_STATES}")
-
-
 def _check_module_class(name: str, value: Any) -> None:
     """Raise ``ValueError`` unless ``value`` is a ``torch.nn.Module`` subclass (not an instance, not a name)."""
     if not (isinstance(value, type) and issubclass(value, nn.Module)):
@@ -185,6 +125,37 @@ def check_spaces(env: GymEnv | None, rollout_buffer_class: type[RolloutBuffer] |
             )
 
 
+def _check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
+    """Raise ``ValueError`` unless ``value`` is one of the strings ``allowed``."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name}={value!r} is not supported: use one of {allowed}")
+
+
+def _check_dice_lambda(dice_lambda: Any) -> None:
+    if isinstance(dice_lambda, str):
+        if dice_lambda not in LAMBDA_MODES:
+            raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a float >= 0")
+    elif isinstance(dice_lambda, bool) or not isinstance(dice_lambda, (int, float)) or not np.isfinite(dice_lambda):
+        raise ValueError(f"dice_lambda={dice_lambda!r} is not supported: use one of {LAMBDA_MODES} or a finite float >= 0")
+    elif dice_lambda < 0:
+        raise ValueError(f"dice_lambda={dice_lambda!r} must be >= 0 (or one of {LAMBDA_MODES})")
+
+
+def _check_disc_lr_factor(disc_lr_factor: Any) -> None:
+    if isinstance(disc_lr_factor, str):
+        if disc_lr_factor not in DISC_LR_FACTOR_MODES:
+            raise ValueError(
+                f"disc_lr_factor={disc_lr_factor!r} is not supported: use one of {DISC_LR_FACTOR_MODES} or a finite float > 0"
+            )
+    elif (
+        isinstance(disc_lr_factor, bool)
+        or not isinstance(disc_lr_factor, (int, float))
+        or not disc_lr_factor > 0
+        or not np.isfinite(disc_lr_factor)
+    ):
+        raise ValueError(f"disc_lr_factor={disc_lr_factor!r} must be one of {DISC_LR_FACTOR_MODES} or a finite float > 0")
+
+
 def check_dice_params(
     *,
     divergence: str,
@@ -211,21 +182,28 @@ def check_dice_params(
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
     its value and what is allowed, before any work starts.
     """
-    _check_dice_params(
-        divergence,
-        dice_lambda,
-        lambda_quantile,
-        n_disc_steps,
-        disc_lr_factor,
-        disc_lr_schedule,
-        disc_net_arch,
-        disc_ortho_coef,
-        disc_max_grad_norm,
-        initial_states,
-        disc_weight_decay,
-        target_divergence,
-        disc_recycle_threshold,
-    )
+    _check_choice("divergence", divergence, DIVERGENCES)
+    _check_dice_lambda(dice_lambda)
+    _check_lambda_target_and_recycling(target_divergence, disc_recycle_threshold)
+    if isinstance(lambda_quantile, bool) or not isinstance(lambda_quantile, (int, float)) or not 0 < lambda_quantile <= 1:
+        raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
+    if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
+        raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
+    _check_disc_lr_factor(disc_lr_factor)
+    _check_choice("disc_lr_schedule", disc_lr_schedule, DISC_LR_SCHEDULES)
+    if disc_net_arch is not None and (
+        not isinstance(disc_net_arch, (list, tuple))
+        or not disc_net_arch
+        or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in disc_net_arch)
+    ):
+        raise ValueError(
+            f"disc_net_arch={disc_net_arch!r} must be a non-empty list of positive integers (hidden layer widths; "
+            "the health keys and the recycling need hidden units)"
+        )
+    _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
+    _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
+    _check_float("disc_weight_decay", disc_weight_decay, strictly_positive=False)
+    _check_choice("initial_states", initial_states, INITIAL_STATES)
     if (
         isinstance(initial_states_capacity, bool)
         or not isinstance(initial_states_capacity, int)
@@ -240,8 +218,7 @@ def check_dice_params(
             f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments or None"
         )
     _check_gamma(gamma)
-    if not isinstance(disc_input, str) or disc_input not in DISC_INPUTS:
-        raise ValueError(f"disc_input={disc_input!r} is not supported: use one of {DISC_INPUTS}")
+    _check_choice("disc_input", disc_input, DISC_INPUTS)
     if disc_input == "policy_features" and disc_features_extractor_class is not None:
         raise ValueError(
             f"disc_features_extractor_class={disc_features_extractor_class!r} is for disc_input='observation': with "
