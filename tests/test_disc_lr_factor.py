@@ -7,7 +7,7 @@ import pytest
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.common import config
-from sb3_ppodice.ppodice.ppodice import (
+from sb3_ppodice.ppodice.settings import (
     DISC_STEP_BUDGET,
     PER_SAMPLE_DISC_LR_BUDGET,
     auto_disc_lr_factor,

@@ -6,7 +6,7 @@ import pytest
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice.divergences import target_lambda_update
-from sb3_ppodice.ppodice.ppodice import TARGET_LAMBDA_BOUNDS, TARGET_LAMBDA_INIT
+from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS, TARGET_LAMBDA_INIT
 
 
 @pytest.mark.parametrize(

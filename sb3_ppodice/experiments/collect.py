@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -225,6 +225,9 @@ def collect(out_dir: str | Path) -> Tables:
     return Tables(pd.DataFrame(rows), curves, _concat(diag_frames, [*_IDENT, "timestep", "key", "value"]), settings)
 
 
+Curve = tuple[np.ndarray, np.ndarray]
+
+
 class DamagedRunError(ValueError):
     """A finished run's file cannot be read: the message names the file and what is wrong."""
 
@@ -239,26 +242,26 @@ def _result_damage(folder: Path, result: dict[str, Any] | None) -> str:
     return ""
 
 
-def _read_run_files(folder: Path) -> tuple[Any, Any, pd.DataFrame]:
+def _read_curve(path: Path, read: Callable[[Path], Curve]) -> Curve:
+    """:raises DamagedRunError: Naming ``path`` when ``read`` cannot parse it (cut short, not the expected format)"""
+    try:
+        return read(path)
+    except Exception as error:  # any failure to parse a file is reported against that file
+        raise DamagedRunError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
+
+
+def _read_run_files(folder: Path) -> tuple[Curve, Curve, pd.DataFrame]:
     """
-    The curves and diagnostics of a finished run.
+    The training and evaluation curves and the diagnostics of a finished run.
 
     :raises DamagedRunError: Naming the file, when one is missing, cut short or unparsable
     """
     monitor = folder / "monitor"
     if not monitor.is_dir() or not any(monitor.rglob("*.monitor.csv")):
         raise DamagedRunError(f"{monitor}: missing (no *.monitor.csv): the training curve is lost")
-    reads: list[tuple[Path, Any]] = [
-        (monitor, lambda: read_monitor_curve(monitor)),
-        (folder / "evaluations.npz", lambda: read_eval_curve(folder / "evaluations.npz")),
-    ]
-    values = []
-    for path, read in reads:
-        try:
-            values.append(read())
-        except Exception as error:  # any failure to parse a file is reported against that file
-            raise DamagedRunError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
-    return values[0], values[1], _read_diagnostics(folder)
+    train = _read_curve(monitor, read_monitor_curve)
+    evaluation = _read_curve(folder / "evaluations.npz", read_eval_curve)
+    return train, evaluation, _read_diagnostics(folder)
 
 
 def _concat(frames: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:

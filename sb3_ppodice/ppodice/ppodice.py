@@ -34,13 +34,6 @@ from sb3_ppodice.ppodice.regularizer import (
 )
 
 from sb3_ppodice.ppodice.settings import (
-    DISC_LR_FACTOR_MODES,
-    DISC_LR_SCHEDULES,
-    DISC_STEP_BUDGET,
-    INITIAL_STATES,
-    LAMBDA_MODES,
-    PER_SAMPLE_DISC_LR_BUDGET,
-    SUPPORTED_ACTION_SPACES,
     TARGET_LAMBDA_BOUNDS,
     TARGET_LAMBDA_INIT,
     auto_disc_lr_factor,
@@ -48,21 +41,6 @@ from sb3_ppodice.ppodice.settings import (
     check_spaces,
     per_sample_disc_lr_factor,
 )
-
-__all__ = [
-    "DISC_LR_FACTOR_MODES",
-    "DISC_LR_SCHEDULES",
-    "DISC_STEP_BUDGET",
-    "INITIAL_STATES",
-    "LAMBDA_MODES",
-    "PER_SAMPLE_DISC_LR_BUDGET",
-    "PPODICE",
-    "SUPPORTED_ACTION_SPACES",
-    "TARGET_LAMBDA_BOUNDS",
-    "TARGET_LAMBDA_INIT",
-    "auto_disc_lr_factor",
-    "per_sample_disc_lr_factor",
-]
 
 SelfPPODICE = TypeVar("SelfPPODICE", bound="PPODICE")
 
