@@ -73,6 +73,23 @@ def _resolve_spec(text: str) -> str | None:
     return None
 
 
+def _only_algorithms(runs: list[Any], only: list[str] | None, names: list[str]) -> list[Any]:
+    """
+    The runs of the algorithms named by ``--only`` (all runs when it is not given).
+
+    :raises SpecError: When a name is not one of the spec's algorithms (named, with those allowed)
+    """
+    from sb3_ppodice.experiments.spec import SpecError
+
+    if not only:
+        return runs
+    wanted = {name.strip() for item in only for name in item.split(",") if name.strip()}
+    unknown = sorted(wanted - set(names))
+    if unknown or not wanted:
+        raise SpecError("--only", f"{', '.join(unknown) or repr('')} is not an algorithm of this spec; allowed: {names}")
+    return [run for run in runs if run.algo in wanted]
+
+
 def _sweep_run(args: argparse.Namespace) -> int:
     spec_path = _resolve_spec(args.spec)
     if spec_path is None:
@@ -80,6 +97,10 @@ def _sweep_run(args: argparse.Namespace) -> int:
     args.spec = spec_path
     engine = kinds.engine(_spec_kind(args.spec))
     if engine is not None:
+        if args.only:
+            kind = _spec_kind(args.spec)
+            print(f"error: --only {args.only}: a spec of kind {kind!r} has no algorithms to choose from", file=sys.stderr)
+            return EXIT_USAGE
         return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner
     from sb3_ppodice.experiments.spec import SpecError
@@ -87,7 +108,8 @@ def _sweep_run(args: argparse.Namespace) -> int:
 
     try:
         spec = load_spec(args.spec)
-        runs = expand(spec, parse_overrides(args.set or [], spec))
+        planned = expand(spec, parse_overrides(args.set or [], spec))
+        runs = _only_algorithms(planned, args.only, list(spec.algorithms))
     except SpecError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
@@ -110,13 +132,18 @@ def _sweep_run(args: argparse.Namespace) -> int:
                 print(f"  {run.run_id}: resumes from its checkpoint at {at} timesteps")
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
+    try:
+        layout.check_out_dir(out_dir)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
     command = layout.command_line()
     settings = {
         key: value
         for key, value in spec.to_dict().items()
         if key in ("name", "thresholds", "comparisons", "bootstrap", "envs", "seeds", "kind", "study")
     }
-    plan = {"spec_text": Path(args.spec).read_text(), "command": command, "settings": settings}
+    plan = {"spec_text": Path(args.spec).read_text(), "command": command, "settings": settings, "planned": planned}
     print(plan_summary(spec, runs, workers), file=sys.stderr)
     try:
         if args.executor == "ray":
@@ -217,6 +244,12 @@ def add_sweep_commands(subparsers: Any) -> None:
         choices=("cost", "seed"),
         default="cost",
         help="run order: longest first, or seed first (every algorithm and env gets a seed before the next one)",
+    )
+    run.add_argument(
+        "--only",
+        action="append",
+        metavar="ALGO[,ALGO]",
+        help="run only these algorithms of the spec (repeatable; the others are left for a later call)",
     )
     run.add_argument("--no-report", action="store_true", help="do not build the report at the end")
     run.add_argument("--quiet", action="store_true", help="no live progress display")

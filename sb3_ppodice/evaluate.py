@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip
 from sb3_ppodice.common.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
@@ -77,6 +78,26 @@ def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict[str, Any]:
 _ZooArgsLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered_dict)
 
 
+def _read_mapping(path: Path) -> dict[str, Any]:
+    """
+    A run folder's ``args.yml`` / ``config.yml`` / ``config.json`` as a mapping.
+
+    :raises ValueError: When the file does not parse, naming it (pass --algo and --env, or repair the file)
+    """
+    try:
+        with open(path) as f:
+            # _ZooArgsLoader is a SafeLoader subclass: no arbitrary objects
+            content = json.load(f) if path.suffix == ".json" else yaml.load(f, Loader=_ZooArgsLoader)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError) as exc:
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"the run file {str(path)!r} is damaged ({first_line}); repair or remove it") from None
+    if content is None:
+        return {}
+    if not isinstance(content, dict):
+        raise ValueError(f"the run file {str(path)!r} is damaged: a mapping was expected, got {type(content).__name__}")
+    return content
+
+
 def find_run_info(model_path: Path) -> dict[str, Any]:
     """
     What the run folder around ``model_path`` says: ``algo``, ``env`` and the ``vecnormalize`` path, where known.
@@ -89,15 +110,13 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     for candidate in [folder, *[p for p in folder.iterdir() if p.is_dir()]]:
         args_file = candidate / "args.yml"
         if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml
-            with open(args_file) as f:
-                args = yaml.load(f, Loader=_ZooArgsLoader)  # a SafeLoader subclass: no arbitrary objects
+            args = _read_mapping(args_file)
             info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
         for name in ("config.json", "config.yml"):
             cfg_file = candidate / name
             if "algo" not in info and cfg_file.is_file():
-                with open(cfg_file) as f:
-                    cfg = json.load(f) if name.endswith(".json") else yaml.safe_load(f)
-                if isinstance(cfg, dict) and "algo" in cfg:
+                cfg = _read_mapping(cfg_file)
+                if "algo" in cfg:
                     info.update(algo=cfg["algo"], env=cfg.get("env", cfg.get("env_id")), source=str(cfg_file))
         vec_file = candidate / "vecnormalize.pkl"
         if vec_file.is_file():
@@ -193,6 +212,12 @@ def evaluate(
         gym.spec(env_id)
     except gym.error.Error as exc:
         raise ValueError(f"Unknown env {env_id!r}: {exc}") from exc
+    saved = check_model_zip(path)  # a damaged member is named before anything else is built
+    if saved.saved_by_ppodice and not issubclass(algo_class, get_algorithm_class("ppodice")):
+        raise ValueError(
+            f"--algo {algo!r}: {str(path)!r} was saved by PPODICE (it holds {' and '.join(PPODICE_MEMBERS)}); "
+            "evaluate it with --algo ppodice"
+        )
 
     env = make_vec_env(env_id, n_envs=1, seed=seed)
     if "vecnormalize" in run:

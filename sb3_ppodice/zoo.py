@@ -214,6 +214,28 @@ def _pre_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_env(env_id: str, others: Sequence[str]) -> None:
+    """
+    Refuse an env id that is not registered, before any hyperparameters are chosen or folders made (rl-zoo3 would
+    refuse it too, but after we had printed the entry chosen for it). Skipped with ``--gym-packages``: the envs of
+    those packages are registered only when the zoo imports them.
+
+    :raises UsageError: Naming ``--env``, the id and the closest registered id
+    """
+    import difflib
+
+    import gymnasium as gym
+
+    if any(arg.startswith("--gym-packages") for arg in others):
+        return
+    try:
+        gym.spec(env_id)
+    except gym.error.Error:
+        closest = difflib.get_close_matches(env_id, list(gym.registry), n=1)
+        hint = f"; did you mean {closest[0]!r}?" if closest else " (see gymnasium.pprint_registry())"
+        raise UsageError(f"--env {env_id!r} is not a registered env{hint}") from None
+
+
 def _train_argv(rest: list[str]) -> list[str]:
     """
     Build the zoo's ``train`` command line: the user's arguments (``--algo`` and ``--env`` only where given,
@@ -223,6 +245,7 @@ def _train_argv(rest: list[str]) -> list[str]:
     args, others = _pre_parser().parse_known_args(rest)
     algo: str = ZOO_DEFAULT_ALGO if args.algo is None else args.algo
     env_id: str = ZOO_DEFAULT_ENV if args.env is None else args.env
+    _check_env(env_id, others)
     argv = [
         *others,
         *(["--algo", algo] if args.algo is not None else []),

@@ -68,3 +68,13 @@ def test_a_damaged_plan_is_named(sweep: Path, plan: dict, capsys: pytest.Capture
         collect(sweep)
     assert cli.main(["sweep", "report", str(sweep)]) == 2
     assert "plan.json is damaged" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["progress.csv", "diagnostics.csv"])
+def test_a_garbled_log_is_named(sweep: Path, name: str) -> None:
+    run_id, folder = next(iter(_runs(sweep).items()))
+    assert (folder / name).is_file(), f"the committed run has no {name}"
+    lines = (folder / name).read_text().splitlines()
+    (folder / name).write_text("\n".join([*lines[:3], '"an unclosed quote,1,2', *lines[3:6]]) + "\n")
+    runs = collect(sweep).runs.set_index("run_id")
+    assert runs.loc[run_id, "status"] == "damaged" and name in runs.loc[run_id, "damage"]

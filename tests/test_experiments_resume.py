@@ -71,6 +71,11 @@ def test_sigkill_runner_then_resume(tmp_path):
     while time.monotonic() < deadline and any(_alive(pid) for pid in children.values()):
         time.sleep(0.05)
     assert not [pid for pid in children.values() if _alive(pid)], "a training process survived the runner"
+    # the leader of a killed process reads as a zombie while its other threads (torch's, the watchdog) still exit
+    # and hold its files: the lock is free once the last one has gone, a moment later
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline and not all(_lock_is_free(out / run_id) for run_id in children):
+        time.sleep(0.05)
     for run_id in children:
         assert _lock_is_free(out / run_id)
         # A run seen training may still have finished in the instant before it died (the fork-server child's
@@ -112,3 +117,41 @@ def test_the_recorded_command_is_what_a_user_types():
     assert command_line(["/x/bin/sb3-ppodice", "sweep", "run", "quick"]) == "sb3-ppodice sweep run quick"
     assert command_line(["/x/sb3_ppodice/cli.py", "sweep", "run", "a b.yml"]) == "sb3-ppodice sweep run 'a b.yml'"
     assert command_line([]) == "sb3-ppodice"
+
+
+def _snapshot(folder: Path) -> dict[str, tuple[int, int]]:
+    return {str(path): (path.stat().st_size, path.stat().st_mtime_ns) for path in folder.rglob("*") if path.is_file()}
+
+
+def test_no_file_changes_after_the_runner_is_killed(tmp_path):
+    """The run dies with its runner at once (the fork server's own parent-death signal), not at the watchdog's poll."""
+    spec_path = write_spec(
+        tmp_path, seeds=[0], n_timesteps=200_000, evaluation={"freq": 256, "n_episodes": 1}, algorithms={"ppo": {}}
+    )
+    (run,) = expand(load_spec(spec_path))
+    out = tmp_path / "out"
+    folder = out / run.run_id
+    command = [sys.executable, "-m", "sb3_ppodice.cli", "sweep", "run", str(spec_path), "--out", str(out), "--workers", "1"]
+    runner = subprocess.Popen([*command, "--quiet", "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not ((folder / "evaluations.npz").is_file() and (folder / "status.json").is_file()):
+        time.sleep(0.05)
+    assert (folder / "evaluations.npz").is_file(), "the run never started writing its evaluations"
+    pid = json.loads((folder / "status.json").read_text())["pid"]
+    time.sleep(1.0)  # mid-training: it evaluates and writes after every 256 steps
+    assert _alive(pid)
+    parent = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])  # the fork server
+    runner.send_signal(signal.SIGKILL)
+    runner.wait()
+    # The kernel kills the fork server as the runner exits, and the run as the fork server exits: once both are
+    # gone the run has its SIGKILL pending and runs no more code. From here on nothing may change.
+    while _alive(parent):
+        time.sleep(0.001)
+    before = _snapshot(folder)
+    deadline = time.monotonic() + 3  # a loaded machine may need a moment to finish killing it
+    while time.monotonic() < deadline and _alive(pid):
+        time.sleep(0.05)
+    assert not _alive(pid), "the training process outlived its runner"
+    time.sleep(1.0)
+    assert _snapshot(folder) == before, "a file of the run changed after its runner was killed"
+    assert not (folder / "result.json").exists()

@@ -66,3 +66,25 @@ def test_random_combinations_name_a_bad_parameter() -> None:
         with pytest.raises(ValueError) as error:
             PPODICE("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32, **chosen)
         assert any(f"{name}=" in str(error.value) for name in chosen), (chosen, str(error.value))
+
+
+#: PPO's numbers that SB3 lets through (or only asserts) and PPODICE refuses, from the shared range table
+PPO_BAD: dict[str, list[object]] = {
+    "learning_rate": [0.0, -1e-3, True],
+    "n_steps": [0, -64, True],
+    "batch_size": [0, 1, True],
+    "n_epochs": [0, -1, True],
+    "gae_lambda": [-0.1, 1.5, True],
+    "clip_range": [0.0, -0.2, True],
+    "clip_range_vf": [0.0, -0.1],
+    "vf_coef": [-0.5, True],
+    "max_grad_norm": [0.0, -1.0],
+    "target_kl": [0.0, -0.01],
+}
+
+
+@pytest.mark.parametrize("name, value", [(name, value) for name, values in PPO_BAD.items() for value in values])
+def test_ppo_numbers_out_of_range_are_refused_by_name(name: str, value: object) -> None:
+    kwargs = {"n_steps": 64, "batch_size": 32, name: value}
+    with pytest.raises(ValueError, match=f"{name}={value!r} must be"):
+        PPODICE("MlpPolicy", "Pendulum-v1", **kwargs)

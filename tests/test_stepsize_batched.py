@@ -15,12 +15,13 @@ from stable_baselines3.common.logger import configure
 from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, init_agents, lower_bound, train_panel
 from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
-from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, BatchedOptimizer, torch_kwargs
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.reinforce import reinforce_gradients
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, draw_noise
 from sb3_ppodice.experiments.stepsize.batched.world import TileCoder, TwoGoalWorld
 from sb3_ppodice.reinforce import REINFORCE
+from sb3_ppodice.reinforce.reinforce import STUDY_RMSPROP_BETA
 
 POLICIES = [Policy(kind, approximator) for kind in ("softmax", "squashed_gaussian") for approximator in ("linear", "mlp")]
 
@@ -59,14 +60,14 @@ def test_world_and_tiles_match_the_gym_envs_step_by_step(discrete):
     assert {"far", "near", "time"} <= goals
 
 
-@pytest.mark.parametrize("name", list(OPTIMIZERS))
-def test_batched_optimizers_match_torch_optim_per_agent(name):
+@pytest.mark.parametrize("name, beta", [("sgd", None), ("rmsprop", STUDY_RMSPROP_BETA), ("rmsprop", 0.01), ("adam", None)])
+def test_batched_optimizers_match_torch_optim_per_agent(name, beta):
     generator = th.Generator().manual_seed(0)
     step_sizes = th.tensor([1e-4, 3e-2, 2.0], dtype=th.float64)
     start = th.randn(3, 4, 5, generator=generator)
     params = {"w": start.clone()}
-    batched = BatchedOptimizer(name, step_sizes, params)
-    cls, kwargs = OPTIMIZERS[name]
+    batched = BatchedOptimizer(name, step_sizes, params, **({} if beta is None else {"rmsprop_beta": beta}))
+    cls, kwargs = OPTIMIZERS[name][0], torch_kwargs(name, **({} if beta is None else {"rmsprop_beta": beta}))
     references = [th.nn.Parameter(start[i].clone()) for i in range(3)]
     optimizers = [cls([references[i]], lr=float(step_sizes[i]), **kwargs) for i in range(3)]
     for _ in range(25):
@@ -79,6 +80,28 @@ def test_batched_optimizers_match_torch_optim_per_agent(name):
         th.testing.assert_close(params["w"][i], references[i].detach(), rtol=1e-5, atol=1e-7)
     batched.keep([2])
     assert batched.step_sizes.tolist() == [2.0]
+
+
+def test_rmsprop_is_the_studys_formula_step_by_step():
+    """v <- v + beta (g^2 - v) from v = 0, theta <- theta - alpha g / (sqrt(v) + eps): beta 0.05, no bias correction."""
+    generator = th.Generator().manual_seed(3)
+    alphas = th.tensor([1e-3, 0.5], dtype=th.float64)
+    theta = th.randn(2, 6, generator=generator, dtype=th.float64)
+    params = {"w": theta.to(th.float32).clone()}
+    batched = BatchedOptimizer("rmsprop", alphas, params)
+    assert batched.rmsprop_beta == 0.05 and batched.rmsprop_eps == 1e-8
+    v = th.zeros_like(theta)
+    for _ in range(6):
+        g = th.randn(2, 6, generator=generator, dtype=th.float64)
+        v = v + 0.05 * (g**2 - v)
+        theta = theta - alphas[:, None] * g / (v.sqrt() + 1e-8)
+        batched.step(params, {"w": g.to(th.float32)})
+        th.testing.assert_close(params["w"].double(), theta, rtol=2e-5, atol=1e-6)
+    # the first step is 1 / sqrt(0.05), about 4.47 step sizes, whatever the gradient's size (torch's 0.99: 10)
+    one = BatchedOptimizer("rmsprop", th.tensor([1.0], dtype=th.float64), {"w": th.zeros(1, 1)})
+    moved = {"w": th.zeros(1, 1)}
+    one.step(moved, {"w": th.full((1, 1), 0.3)})
+    assert float(-moved["w"]) == pytest.approx(1 / math.sqrt(0.05), rel=1e-5)
 
 
 def test_lower_bound_by_hand():
@@ -311,7 +334,7 @@ def test_tile_cells_match_the_wrapper_at_and_around_every_step():
     assert coder.n_cells == 49 * 49
 
 
-def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int):
+def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int, ent_coef: float = 0.0):
     from stable_baselines3 import PPO
 
     env = gym.make(TWO_GOAL_DISCRETE_ID if policy.discrete else TWO_GOAL_ID)
@@ -321,6 +344,7 @@ def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int)
     else:
         policy_kwargs = {"net_arch": [32, 32], "activation_fn": th.nn.ReLU}
     policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer][0]
+    policy_kwargs["optimizer_kwargs"] = torch_kwargs(optimizer)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # a buffer size that is no multiple of the minibatch: on purpose
         model = PPO(
@@ -332,7 +356,7 @@ def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int)
             n_epochs=10,
             gamma=1.0,
             gae_lambda=1.0,
-            ent_coef=0.0,
+            ent_coef=ent_coef,
             vf_coef=0.5,
             max_grad_norm=0.5,
             policy_kwargs=policy_kwargs,
@@ -344,25 +368,30 @@ def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int)
 
 
 @pytest.mark.parametrize(
-    "policy, optimizer, learning_rate",
-    [(Policy("softmax", "linear", baseline=True), "adam", 0.003), (Policy("softmax", "mlp", baseline=True), "sgd", 0.05)],
+    "policy, optimizer, learning_rate, ent_coef",
+    [
+        (Policy("softmax", "linear", baseline=True), "adam", 0.003, 0.0),
+        (Policy("softmax", "mlp", baseline=True), "sgd", 0.05, 0.0),
+        (Policy("softmax", "linear", baseline=True), "rmsprop", 0.003, 0.1),
+        (Policy("softmax", "mlp", baseline=True), "adam", 0.003, 0.01),
+    ],
     ids=str,
 )
-def test_one_ppo_iteration_equals_sb3_ppo(policy, optimizer, learning_rate):
+def test_one_ppo_iteration_equals_sb3_ppo(policy, optimizer, learning_rate, ent_coef):
     """Our episodes, fed to SB3's rollout buffer with SB3's own values, log-probs and truncation bootstrap; SB3's
     minibatch shuffles replayed; then SB3's PPO.train and our update must land on the same parameters."""
-    from sb3_ppodice.experiments.stepsize.batched.ppo import ppo_update
+    from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings, ppo_update
     from sb3_ppodice.experiments.stepsize.batched.rollout import collect
 
     world = TwoGoalWorld(policy.discrete)
     n_episodes = 4
-    probe = _sb3_ppo(policy, optimizer, learning_rate, 64)
+    probe = _sb3_ppo(policy, optimizer, learning_rate, 64, ent_coef)
     params = _sb3_to_batched(probe, policy)
     generator = th.Generator().manual_seed(5)
     noise = th.rand((1, n_episodes, world.max_steps, 1), generator=generator)
     episodes = collect(policy, world, params, noise)
     length = int(episodes.valid.sum())
-    model = _sb3_ppo(policy, optimizer, learning_rate, length)
+    model = _sb3_ppo(policy, optimizer, learning_rate, length, ent_coef)
     model.policy.load_state_dict(probe.policy.state_dict())
     buffer = model.rollout_buffer
     coder = TileCoder()
@@ -394,8 +423,13 @@ def test_one_ppo_iteration_equals_sb3_ppo(policy, optimizer, learning_rate):
     model.train()
     optim = BatchedOptimizer(optimizer, th.tensor([learning_rate], dtype=th.float64), params)
     before = {key: value.clone() for key, value in params.items()}
-    ppo_update(policy, params, optim, episodes, [generator], orders=orders)
+    without_bonus = {key: value.clone() for key, value in params.items()}
+    ppo_update(policy, params, optim, episodes, [generator], PPOSettings(ent_coef=ent_coef), orders=orders)
     after = _sb3_to_batched(model, policy)
     for key in params:
         th.testing.assert_close(params[key], after[key], rtol=1e-3, atol=1e-5, msg=key)
     assert max(float((params[key] - before[key]).abs().max()) for key in params) > 1e-3
+    if ent_coef:  # the bonus moved the update (so the match above is not the bonus-free one by accident)
+        plain = BatchedOptimizer(optimizer, th.tensor([learning_rate], dtype=th.float64), without_bonus)
+        ppo_update(policy, without_bonus, plain, episodes, [generator], PPOSettings(), orders=orders)
+        assert max(float((without_bonus[key] - params[key]).abs().max()) for key in params) > 1e-4

@@ -407,3 +407,11 @@ def test_a_refused_value_leaves_no_run_folder(tmp_path: Path, capsys: pytest.Cap
     err = capsys.readouterr().err
     assert "n_disc_steps=0" in err and "Traceback" not in err
     assert not logs.exists()
+
+
+def test_an_env_typo_is_refused_by_name_before_anything(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    logs = tmp_path / "logs"
+    assert zoo.main(["train", "--algo", "ppodice", "--env", "CartPol-v1", "-f", str(logs), "--n-timesteps", "64"]) == 2
+    captured = capsys.readouterr()
+    assert "--env 'CartPol-v1' is not a registered env; did you mean 'CartPole-v1'?" in captured.err
+    assert "hyperparameters for" not in captured.out and "Traceback" not in captured.err and not logs.exists()

@@ -42,6 +42,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecFrameStack, VecNormalize
 
+from sb3_ppodice.common.ranges import out_of_range
+
 __all__ = [
     "ALGORITHMS",
     "CONF_SETS",
@@ -705,6 +707,9 @@ def check_value(algo: str | type, key: str, value: Any, *, path: str | Path | No
     if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{value!r} is not a finite number", key=key, **where)
     _check_key(algo, algorithm_keys(algo), key, value, where)
+    problem = out_of_range(key, value)
+    if problem is not None:
+        raise ConfigError(f"{value!r} {problem}", key=key, **where)
     if key == "n_timesteps" and isinstance(value, float) and not value.is_integer():
         raise ConfigError(f"{value!r} is not a whole number", key="n_timesteps", **where)
     if key == "normalize" and isinstance(value, dict):

@@ -1,9 +1,21 @@
 """
 Imported once by the runner's fork server: the heavy imports (and torch's lazy ``torch._dynamo``) are paid once per
 sweep, not per run. Nothing here starts threads or touches random state: each run is a fork of this process.
+
+In the fork server itself (started by the runner's main thread) it also sets ``PR_SET_PDEATHSIG``: the fork server
+is killed with the runner, even by SIGKILL, and each run, whose parent-death signal is tied to the fork server, dies
+with it at once, before it can write another file.
 """
 
+import ctypes
+import contextlib
 import os
+import signal
+import sys
+
+if sys.platform.startswith("linux") and sys.argv[:1] == ["-c"] and "multiprocessing.forkserver" in sys.modules:
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
 
 os.environ.update(dict.fromkeys(("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"), "1"))
 

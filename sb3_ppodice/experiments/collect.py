@@ -119,8 +119,10 @@ def _read_diagnostics(folder: Path) -> pd.DataFrame:
             continue
         try:
             frame = pd.read_csv(path)
-        except (pd.errors.EmptyDataError, pd.errors.ParserError):
+        except pd.errors.EmptyDataError:
             continue
+        except (pd.errors.ParserError, UnicodeDecodeError) as error:
+            raise DamagedRunError(f"{path}: unreadable ({type(error).__name__}: {str(error).strip()})") from None
         column = next((c for c in _TIMESTEP_COLUMNS if c in frame.columns), None)
         if column is None:
             continue

@@ -118,6 +118,23 @@ def lock_file(path: Path, busy: Exception, wait: float = 0.0) -> int:
             time.sleep(0.02)
 
 
+def check_out_dir(out_dir: Path) -> None:
+    """
+    Refuse an output folder that cannot be written, before anything is made (nothing is created here).
+
+    :param out_dir: The sweep folder (it may not exist yet)
+    :raises ValueError: Naming ``--out``, the path and why: a file is in the way, or the folder (or its nearest
+        existing parent) is not writable
+    """
+    existing = out_dir
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"--out {str(out_dir)!r}: {str(existing)!r} is a file, not a folder; choose another --out")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {str(out_dir)!r}: {str(existing)!r} is not writable; choose a writable --out")
+
+
 @contextlib.contextmanager
 def sweep_lock(out_dir: Path) -> Iterator[None]:
     """
@@ -224,7 +241,12 @@ def classify(folder: Path) -> str:
 
 
 def write_plan(
-    out_dir: Path, runs: Sequence[RunSpec], spec_text: str | None, command: str, settings: Mapping[str, Any] | None = None
+    out_dir: Path,
+    runs: Sequence[RunSpec],
+    spec_text: str | None,
+    command: str,
+    settings: Mapping[str, Any] | None = None,
+    planned: Sequence[RunSpec] | None = None,
 ) -> None:
     """
     Record the sweep's plan (every run's spec and the analysis settings), the spec file and the command.
@@ -234,7 +256,10 @@ def write_plan(
     :param spec_text: The spec file's text, copied to ``sweep.yml``
     :param command: The command line
     :param settings: The spec's analysis settings (thresholds, comparisons, bootstrap), read by the report
+    :param planned: Every run of the spec, when only some of them run now (``sweep run --only``): the plan, and so
+        the report, counts them all
     """
+    runs = runs if planned is None else planned
     out_dir.mkdir(parents=True, exist_ok=True)
     if spec_text is not None:
         (out_dir / SPEC_COPY_NAME).write_text(spec_text)

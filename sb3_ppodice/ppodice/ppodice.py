@@ -21,6 +21,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_ppodice.common.ranges import check_range
+from sb3_ppodice.common.model_zip import check_model_zip, saved_file
 from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer, action_representation
 from sb3_ppodice.ppodice.divergences import adaptive_lambda, swap_coefficients, target_lambda_update
@@ -201,6 +203,12 @@ class PPODICE(PPO):
             disc_input=disc_input,
             gamma=gamma,
         )
+        ppo_numbers: dict[str, Any] = dict(
+            learning_rate=learning_rate, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs
+        )
+        ppo_numbers.update(gae_lambda=gae_lambda, clip_range=clip_range, clip_range_vf=clip_range_vf, vf_coef=vf_coef)
+        for name, value in dict(ppo_numbers, max_grad_norm=max_grad_norm, target_kl=target_kl).items():
+            check_range(name, value)  # PPO's numbers that SB3 lets through (or asserts) but the updates cannot use
         if isinstance(env, str):
             # Build the env here (as SB3 would) so that its spaces are checked before any other work.
             env = maybe_make_env(env, verbose)
@@ -403,6 +411,9 @@ class PPODICE(PPO):
         ``disc_recycle_threshold``) trains on as it did: no recycling, and its ``disc_lr_factor="auto"`` is today's
         ``"per_sample"``.
         """
+        zip_file = saved_file(path) if isinstance(path, (str, Path)) else None  # file-like objects go straight to SB3
+        if zip_file is not None:
+            check_model_zip(zip_file)  # a damaged member is named
         data, _, _ = load_from_zip_file(path, device=device, custom_objects=custom_objects)
         missing = [name for name in _DICE_ATTRIBUTES if data is None or name not in data]
         if missing:
@@ -433,6 +444,7 @@ class PPODICE(PPO):
             path = Path(ppo)
             if not path.is_file() and not path.with_suffix(".zip").is_file():
                 raise ValueError(f"ppo={str(ppo)!r} is neither a PPO model nor the path of a saved one (no such file)")
+            check_model_zip(saved_file(path) or path)
             ppo = PPO.load(ppo, env=env)
         env = env if env is not None else ppo.get_env()
         params: dict[str, Any] = {

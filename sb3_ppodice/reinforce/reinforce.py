@@ -19,6 +19,9 @@ from sb3_ppodice.common.policies import SquashedGaussianActorCriticPolicy
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
 
 OPTIMIZERS: dict[str, type[th.optim.Optimizer]] = {"sgd": th.optim.SGD, "rmsprop": th.optim.RMSprop, "adam": th.optim.Adam}
+#: The step-size study's RMSprop, ``v <- v + beta (g^2 - v)`` with ``beta = 0.05``: torch's ``alpha = 1 - beta``
+#: (torch's own default, ``alpha = 0.99``, is ``beta = 0.01``)
+STUDY_RMSPROP_BETA = 0.05
 
 
 def episode_returns(rewards: np.ndarray, episode_starts: np.ndarray, gamma: float) -> np.ndarray:
@@ -68,7 +71,8 @@ class REINFORCE(OnPolicyAlgorithm):
     :param n_episodes: Episodes per update
     :param gamma: Discount factor (1 for the classic estimator)
     :param optimizer: ``"sgd"``, ``"rmsprop"`` or ``"adam"``
-    :param optimizer_kwargs: Extra optimiser arguments (SB3's default ``eps=1e-5`` applies to Adam)
+    :param optimizer_kwargs: Extra optimiser arguments (SB3's default ``eps=1e-5`` applies to Adam). RMSprop's
+        ``alpha`` defaults to the step-size study's ``1 - 0.05 = 0.95`` (``v <- v + 0.05 (g^2 - v)``), not torch's 0.99
     :param use_baseline: Learn ``V(s)`` and subtract it from the returns
     :param vf_coef: Weight of the baseline's squared error
     :param ent_coef: Entropy bonus
@@ -112,6 +116,8 @@ class REINFORCE(OnPolicyAlgorithm):
         if "optimizer_class" in policy_kwargs:
             raise ValueError("Pass the optimiser as optimizer='sgd'|'rmsprop'|'adam', not policy_kwargs['optimizer_class']")
         policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer]
+        if optimizer == "rmsprop":
+            optimizer_kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(optimizer_kwargs or {})}
         if optimizer_kwargs is not None:
             policy_kwargs["optimizer_kwargs"] = optimizer_kwargs
         super().__init__(

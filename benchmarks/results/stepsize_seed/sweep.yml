@@ -6,6 +6,9 @@
 # checkpoint every 5 min, and a stopped sweep resumes each unfinished panel from its last one (same results):
 #   sb3-ppodice sweep run sweeps/stepsize_seed.yml --dry-run
 #   sb3-ppodice sweep run sweeps/stepsize_seed.yml --out benchmarks/results/stepsize_seed --workers 2
+# RMSprop here is torch's default decay 0.99 (rmsprop_beta 0.01, a first step of 10 step sizes), pinned: these panels
+# ran before the study's own rate existed in the engine, and are kept as an ablation. The study's RMSprop
+# (beta 0.05) is sweeps/stepsize_seed_rmsprop.yml.
 name: stepsize_seed
 kind: stepsize_batched
 description: REINFORCE, 2 policies x 2 approximators x 3 optimizers, 800 log-uniform step sizes in [1e-8, 1e4]
@@ -20,3 +23,4 @@ study:
   threshold: 5.0
   max_iterations: 2000
   baseline: false
+  rmsprop_beta: 0.01

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.optim import RMSPROP_EPS, TORCH_RMSPROP_BETA, BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params
 
 __all__ = ["FORMAT", "UNREADABLE", "CheckpointError", "PanelState", "load_state", "read_iteration", "save_state", "write_npz"]
@@ -83,6 +83,8 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
         "resumed_at": list(state.resumed_at),
         "optimizer": optimizer.name,
         "optimizer_steps": optimizer.steps,
+        "rmsprop_beta": optimizer.rmsprop_beta,
+        "rmsprop_eps": optimizer.rmsprop_eps,
         # in their order: the gradient norm sums the parameters in it, so another order rounds differently
         "params": list(state.params),
         "buffers": list(optimizer.state),
@@ -191,7 +193,9 @@ def load_state(path: str | Path, panel_hash: str) -> PanelState:
 def _state(data: Any, meta: dict[str, Any]) -> PanelState:
     """The state from an open checkpoint file"""
     params = {key: _tensor(data[f"param.{key}"]) for key in meta["params"]}
-    optimizer = BatchedOptimizer(meta["optimizer"], _tensor(data["opt.step_sizes"]), params)
+    # checkpoints saved before the RMSprop settings existed ran torch's default decay (0.99: beta 0.01)
+    beta, eps = float(meta.get("rmsprop_beta", TORCH_RMSPROP_BETA)), float(meta.get("rmsprop_eps", RMSPROP_EPS))
+    optimizer = BatchedOptimizer(meta["optimizer"], _tensor(data["opt.step_sizes"]), params, beta, eps)
     optimizer.steps = int(meta["optimizer_steps"])
     if "opt.agent_steps" in data:
         optimizer.agent_steps = _tensor(data["opt.agent_steps"])

@@ -22,7 +22,7 @@ import torch as th
 
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import PanelState
 from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
-from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.optim import RMSPROP_EPS, STUDY_RMSPROP_BETA, BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings, ppo_update
 from sb3_ppodice.experiments.stepsize.batched.reinforce import reinforce_gradients
@@ -58,6 +58,14 @@ class PanelConfig:
     :param max_iterations: Iteration cap
     :param vf_coef: Weight of the baseline's loss
     :param ppo: PPO's settings (``algorithm="ppo"`` only)
+    :param stop_at_threshold: Stop an agent at its first success (the study's iterations-to-threshold runs); False
+        runs every agent to the cap (the study's final-return runs): ``success`` and ``iterations`` then still record
+        the first success, which is the early-stopping run's (the same seeds give the same iterations up to it)
+    :param final_episodes: The final return is the mean return of the last ``final_episodes`` episodes
+        (``ceil(final_episodes / n_episodes)`` iterations), recorded as ``final_return_last`` when
+        ``stop_at_threshold`` is False
+    :param rmsprop_beta: RMSprop's rate in ``v <- v + beta (g^2 - v)`` (the study's 0.05; torch's default is 0.01)
+    :param rmsprop_eps: RMSprop's ``eps``
     :param fast_forward: End a frozen agent's run at once (a deterministic softmax policy under SGD or RMSprop, whose
         every later iteration would repeat the last one exactly); False simulates those iterations too
     """
@@ -71,6 +79,10 @@ class PanelConfig:
     threshold: float = 5.0
     max_iterations: int = 2000
     vf_coef: float = 0.5
+    stop_at_threshold: bool = True
+    final_episodes: int = 300
+    rmsprop_beta: float = STUDY_RMSPROP_BETA
+    rmsprop_eps: float = RMSPROP_EPS
     fast_forward: bool = True
     ppo: PPOSettings = field(default_factory=PPOSettings)
 
@@ -85,6 +97,13 @@ class PanelConfig:
             raise ValueError("algorithm 'ppo' needs a value function: build the Policy with baseline=True")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations={self.max_iterations} must be >= 1")
+        if self.final_episodes < 1:
+            raise ValueError(f"final_episodes={self.final_episodes} must be >= 1")
+
+    @property
+    def final_iterations(self) -> int:
+        """The iterations whose returns make the final return: ``ceil(final_episodes / n_episodes)``, at most the cap"""
+        return min(self.max_iterations, -(-self.final_episodes // self.n_episodes))
 
 
 @dataclass
@@ -180,6 +199,8 @@ def _check_resume(config: PanelConfig, resume: PanelState) -> None:
         and np.array_equal(agents["seed"], np.asarray(config.seeds, dtype=np.int64))
         and np.array_equal(agents["step_size"], np.asarray(config.step_sizes, dtype=np.float64))
         and resume.optimizer.name == config.optimizer
+        and (resume.optimizer.rmsprop_beta, resume.optimizer.rmsprop_eps) == (config.rmsprop_beta, config.rmsprop_eps)
+        and ("final_return_last" in agents) == (not config.stop_at_threshold)
         and all(values.shape[0] == config.max_iterations for values in resume.curves.values())
         and 0 <= resume.iteration < config.max_iterations
         and len(resume.generator_states) == len(resume.ids)
@@ -233,7 +254,8 @@ def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
     """:return: A panel's state before its first iteration, and the agents' generators"""
     n_total = len(config.seeds)
     params, generators = init_agents(config.policy, config.seeds)
-    optimizer = BatchedOptimizer(config.optimizer, th.as_tensor(config.step_sizes, dtype=th.float64), params)
+    step_sizes = th.as_tensor(config.step_sizes, dtype=th.float64)
+    optimizer = BatchedOptimizer(config.optimizer, step_sizes, params, config.rmsprop_beta, config.rmsprop_eps)
     agents = {
         "step_size": np.asarray(config.step_sizes, dtype=np.float64),
         "seed": np.asarray(config.seeds, dtype=np.int64),
@@ -245,11 +267,40 @@ def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
         "final_far_fraction": np.full(n_total, np.nan),
         "frozen_at": np.zeros(n_total, dtype=np.int64),
     }
+    if not config.stop_at_threshold:
+        agents["final_return_last"] = np.full(n_total, np.nan)
     curves = {
         name: np.full((config.max_iterations, n_total), np.nan, dtype=np.float32)
         for name in ("return", "entropy", "far_fraction")
     }
     return PanelState(0, th.arange(n_total), params, optimizer, [], agents, curves, 0, 0, 0.0), generators
+
+
+def _record_first_success(agents: dict[str, np.ndarray], columns: np.ndarray, success: th.Tensor, iteration: int) -> th.Tensor:
+    """Record the agents ``columns`` that succeed for the first time now; :return: no success (nobody leaves for it)"""
+    first = (success & ~th.as_tensor(agents["success"][columns])).numpy()
+    agents["success"][columns[first]] = True
+    agents["iterations"][columns[first]] = iteration
+    return th.zeros_like(success)
+
+
+def _record_leaving(
+    config: PanelConfig,
+    agents: dict[str, np.ndarray],
+    gone: np.ndarray,
+    success: th.Tensor,
+    iteration: int,
+    last: dict[str, th.Tensor],
+    leaving: th.Tensor,
+) -> None:
+    """The rows of the agents ``gone`` (ids) that leave the batch now: outcome, iterations, their last numbers."""
+    if config.stop_at_threshold:
+        agents["success"][gone] = success.numpy()
+        agents["iterations"][gone] = th.where(success, iteration, config.max_iterations).numpy()
+    else:  # the first success was recorded when it happened
+        agents["iterations"][gone[~agents["success"][gone]]] = config.max_iterations
+    for key, values in last.items():
+        agents[key][gone] = values[leaving].numpy()
 
 
 def _train(
@@ -283,6 +334,8 @@ def _train(
         curves["entropy"][iteration - 1, columns] = entropy.numpy()
         curves["far_fraction"][iteration - 1, columns] = far_fraction.numpy()
         success = lower_bound(returns) >= config.threshold
+        if not config.stop_at_threshold:  # record the first success; the agent trains on to the cap
+            success = _record_first_success(agents, columns, success, iteration)
         # A deterministic softmax policy has a zero gradient; SGD and RMSprop then leave it unchanged, so every
         # later iteration repeats this one: the agent's outcome at the cap is known now (exact fast-forward).
         frozen = deterministic & ~success & frozen_ok
@@ -295,12 +348,8 @@ def _train(
             skipped = (config.max_iterations - iteration) * lengths[frozen].sum()
             agent_steps_skipped += int(skipped)
         if leaving.any():
-            gone = ids[leaving].numpy()
-            agents["success"][gone] = success[leaving].numpy()
-            agents["iterations"][gone] = th.where(success[leaving], iteration, config.max_iterations).numpy()
-            agents["final_return"][gone] = mean_return[leaving].numpy()
-            agents["final_entropy"][gone] = entropy[leaving].numpy()
-            agents["final_far_fraction"][gone] = far_fraction[leaving].numpy()
+            last = {"final_return": mean_return, "final_entropy": entropy, "final_far_fraction": far_fraction}
+            _record_leaving(config, agents, ids[leaving].numpy(), success[leaving], iteration, last, leaving)
         stay = ~leaving
         if not stay.all():
             optimizer.keep(stay.nonzero().squeeze(1))
@@ -346,4 +395,7 @@ def _train(
         if progress is not None and iteration % every == 0:
             progress(f"iteration {iteration}: {len(ids)}/{n_total} agents training, {time.perf_counter() - started:.0f} s")
     wall_s = time.perf_counter() - started
+    if not config.stop_at_threshold:  # every agent ran to the cap (or diverged: NaN) with its curve filled
+        tail = curves["return"][config.max_iterations - config.final_iterations :].astype(np.float64)
+        agents["final_return_last"] = np.where(agents["diverged"], np.nan, tail.mean(axis=0))
     return PanelResult(agents, curves, wall_s, agent_steps, agent_steps_skipped, iteration, resumed_at=state.resumed_at)

@@ -1,9 +1,13 @@
 """
 SGD, RMSprop and Adam vectorised over agents, each agent with its own step size.
 
-The update rules are those of ``torch.optim`` with the hyperparameters an SB3 policy gets: SGD without momentum,
-RMSprop with ``alpha=0.99, eps=1e-8``, Adam with ``betas=(0.9, 0.999)`` and SB3's ``eps=1e-5``. All agents of a
-batch take their steps together, so the step count (Adam's bias correction) is one number.
+The update rules are those of ``torch.optim``: SGD without momentum, Adam with ``betas=(0.9, 0.999)`` and SB3's
+``eps=1e-5``, and RMSprop as the step-size study writes it, ``v <- v + beta (g^2 - v)``, ``theta <- theta - alpha g /
+(sqrt(v) + eps)`` with ``v`` starting at 0 and no bias correction: torch's ``RMSprop(alpha=1 - beta, eps=eps)``. The
+study's ``beta`` is 0.05 (:data:`STUDY_RMSPROP_BETA`, a first step of ``1 / sqrt(0.05)``, about 4.5 step sizes);
+torch's default decay 0.99 is ``beta = 0.01`` (:data:`TORCH_RMSPROP_BETA`, a first step of 10), which version 0.1's
+panels used. All agents of a batch take their steps together, so the step count (Adam's bias correction) is one
+number.
 """
 
 from collections.abc import Sequence
@@ -11,15 +15,30 @@ from collections.abc import Sequence
 import torch as th
 
 from sb3_ppodice.experiments.stepsize.batched.policies import Params
+from sb3_ppodice.reinforce.reinforce import STUDY_RMSPROP_BETA
 
-__all__ = ["OPTIMIZERS", "BatchedOptimizer"]
+__all__ = ["OPTIMIZERS", "RMSPROP_EPS", "STUDY_RMSPROP_BETA", "TORCH_RMSPROP_BETA", "BatchedOptimizer", "torch_kwargs"]
 
-#: Optimiser name -> its ``torch.optim`` class and the keyword arguments the batched rule reproduces
+#: torch's default RMSprop rate (decay 0.99); the study's, :data:`STUDY_RMSPROP_BETA`, is REINFORCE's default
+TORCH_RMSPROP_BETA = 0.01
+RMSPROP_EPS = 1e-8
+
+#: Optimiser name -> its ``torch.optim`` class and the keyword arguments the batched rule reproduces (RMSprop's
+#: ``alpha`` comes from the panel's ``rmsprop_beta``: see :func:`torch_kwargs`)
 OPTIMIZERS: dict[str, tuple[type[th.optim.Optimizer], dict[str, float]]] = {
     "sgd": (th.optim.SGD, {}),
-    "rmsprop": (th.optim.RMSprop, {"alpha": 0.99, "eps": 1e-8}),
+    "rmsprop": (th.optim.RMSprop, {"eps": RMSPROP_EPS}),
     "adam": (th.optim.Adam, {"eps": 1e-5}),
 }
+
+
+def torch_kwargs(name: str, rmsprop_beta: float = STUDY_RMSPROP_BETA, rmsprop_eps: float = RMSPROP_EPS) -> dict[str, float]:
+    """:return: The ``torch.optim`` keyword arguments of the batched rule ``name`` (RMSprop: ``alpha = 1 - beta``)"""
+    if name == "rmsprop":
+        return {"alpha": 1.0 - rmsprop_beta, "eps": rmsprop_eps}
+    return dict(OPTIMIZERS[name][1])
+
+
 _BETAS = (0.9, 0.999)
 
 
@@ -32,12 +51,27 @@ class BatchedOptimizer:
     :param name: ``"sgd"``, ``"rmsprop"`` or ``"adam"``
     :param step_sizes: One step size per agent, ``(N,)`` float64
     :param params: The agents' parameters (``(N, ...)`` tensors); the state is created with the same shapes
+    :param rmsprop_beta: RMSprop's ``beta`` in ``v <- v + beta (g^2 - v)``, in (0, 1]
+    :param rmsprop_eps: RMSprop's ``eps`` in ``g / (sqrt(v) + eps)``, > 0
     """
 
-    def __init__(self, name: str, step_sizes: th.Tensor, params: Params) -> None:
+    def __init__(
+        self,
+        name: str,
+        step_sizes: th.Tensor,
+        params: Params,
+        rmsprop_beta: float = STUDY_RMSPROP_BETA,
+        rmsprop_eps: float = RMSPROP_EPS,
+    ) -> None:
         if name not in OPTIMIZERS:
             raise ValueError(f"optimizer {name!r} is not supported: use one of {tuple(OPTIMIZERS)}")
+        if not 0 < rmsprop_beta <= 1:
+            raise ValueError(f"rmsprop_beta={rmsprop_beta!r} must be in (0, 1]")
+        if not rmsprop_eps > 0:
+            raise ValueError(f"rmsprop_eps={rmsprop_eps!r} must be > 0")
         self.name = name
+        self.rmsprop_beta = float(rmsprop_beta)
+        self.rmsprop_eps = float(rmsprop_eps)
         self.step_sizes = step_sizes.to(th.float64)
         self.steps = 0
         self.agent_steps: th.Tensor | None = None  # per-agent step counts, once agents step separately
@@ -106,7 +140,7 @@ class BatchedOptimizer:
                 param.sub_(_per_agent(rate, param) * grads[key])
             return
         if self.name == "rmsprop":
-            alpha, eps = OPTIMIZERS["rmsprop"][1]["alpha"], OPTIMIZERS["rmsprop"][1]["eps"]
+            alpha, eps = 1.0 - self.rmsprop_beta, self.rmsprop_eps  # torch's form of v <- v + beta (g^2 - v)
             rate = step_sizes.to(th.float32)
             for key, param in params.items():
                 square = state["sq"][key]

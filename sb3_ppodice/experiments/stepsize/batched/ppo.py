@@ -27,7 +27,13 @@ _EVAL_BLOCK = 1024  # steps per block of the no-grad pass that records old log-p
 
 @dataclass(frozen=True)
 class PPOSettings:
-    """SB3's PPO arguments the update uses (defaults: the study's, which are SB3's but for ``n_epochs``)."""
+    """
+    SB3's PPO arguments the update uses (defaults: the study's, which are SB3's but for ``n_epochs``).
+
+    ``ent_coef`` adds SB3's entropy loss, ``-ent_coef * mean(H(pi(. | s)))`` over the minibatch, with the exact
+    entropy of the softmax policy. The squashed Gaussian has no closed-form entropy (SB3 then uses ``-log pi(a | s)``);
+    it is not supported here, and a non-zero ``ent_coef`` with it is refused by :func:`ppo_update`.
+    """
 
     n_epochs: int = 10
     batch_size: int = 64
@@ -35,6 +41,7 @@ class PPOSettings:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     normalize_advantage: bool = True
+    ent_coef: float = 0.0
 
 
 def _targets(policy: Policy, params: Params, episodes: Episodes) -> th.Tensor:
@@ -76,6 +83,8 @@ def ppo_update(
     settings = settings or PPOSettings()
     if not policy.baseline:
         raise ValueError("PPO needs a value function: build the Policy with baseline=True")
+    if settings.ent_coef != 0 and not policy.discrete:
+        raise ValueError(f"ent_coef={settings.ent_coef!r}: the entropy bonus is implemented for the softmax policy only")
     batch = settings.batch_size
     # rows padded to a multiple of the evaluation block, so that every block has the same shape whatever the batch
     observation, taken, target, _, lengths = pack(episodes, _targets(policy, params, episodes), _EVAL_BLOCK)
@@ -117,6 +126,11 @@ def ppo_update(
             leaf = {key: value[rows].detach().requires_grad_(True) for key, value in work.items()}
             inputs = policy.inputs(_take(observation, flat, shape))
             log_prob = policy.log_prob(leaf, inputs, _take(taken, flat, shape))
+            entropy_term: th.Tensor | float = 0.0
+            if settings.ent_coef != 0:  # SB3: ent_coef * -mean(entropy), the exact entropy of each softmax
+                logits = policy.head(leaf, inputs)
+                entropy = -(th.softmax(logits, dim=-1) * th.log_softmax(logits, dim=-1)).sum(dim=-1)
+                entropy_term = -settings.ent_coef * th.where(mask, entropy, 0.0).sum(dim=1) / count
             value = policy.value(leaf, inputs)
             adv = _take(advantage, flat, shape)
             if settings.normalize_advantage:
@@ -129,7 +143,7 @@ def ppo_update(
             surrogate = th.min(adv * ratio, adv * clipped)
             policy_loss = -th.where(mask, surrogate, 0.0).sum(dim=1) / count
             value_loss = th.where(mask, (_take(target, flat, shape) - value) ** 2, 0.0).sum(dim=1) / count
-            (policy_loss + settings.vf_coef * value_loss).sum().backward()
+            (policy_loss + entropy_term + settings.vf_coef * value_loss).sum().backward()
             grads = {key: tensor.grad for key, tensor in leaf.items()}
             squares = th.zeros(count_rows)
             for g in grads.values():  # one parameter at a time: an elementwise sum, in a fixed order

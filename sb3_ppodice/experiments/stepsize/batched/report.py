@@ -188,6 +188,14 @@ def build_batched_report(out_dir: str | Path) -> tuple[Path, Path]:
         f" gamma = 1; an agent succeeds when mean - 3 sd / sqrt(n) of an iteration's returns reaches"
         f" {spec.get('threshold')}, and stops at {spec.get('max_iterations')} iterations otherwise."
     )
+    final_mode = "final_return_last" in agents.columns and bool(agents["final_return_last"].notna().any())
+    if final_mode:
+        doc.text(
+            "Final-return protocol: no agent stops early; every one runs all"
+            f" {spec.get('max_iterations')} iterations, and its final return is the mean return of its last"
+            f" {spec.get('final_episodes', 300)} episodes. Success and iterations are those of the first success, as in"
+            " the early-stopping run of the same seeds."
+        )
     if agents.empty:
         doc.text("No panel has finished yet.")
         figures: list[tuple[Path, str]] = []
@@ -226,6 +234,16 @@ def build_batched_report(out_dir: str | Path) -> tuple[Path, Path]:
                 "Entropy over iterations, five agents around the optimum",
             ),
         ]
+        if final_mode:
+            figures.insert(
+                2,
+                (
+                    _scatter_figure(agents, "final_return_last", "final return", figure_dir / "final_return_last.png"),
+                    f"Final return after {spec.get('max_iterations')} iterations (mean of the last"
+                    f" {spec.get('final_episodes', 300)} episodes, no early stop) vs step size: the study's Figure 2,"
+                    " bottom row",
+                ),
+            )
         doc.heading("Figures")
         for path, caption in figures:
             doc.figure(path, caption)

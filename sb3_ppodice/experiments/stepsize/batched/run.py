@@ -23,7 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from sb3_ppodice.experiments.layout import SweepBusy, atomic_write_json, command_line, read_json, sweep_lock
+from sb3_ppodice.experiments.layout import (
+    SweepBusy,
+    atomic_write_json,
+    check_out_dir,
+    command_line,
+    read_json,
+    sweep_lock,
+)
 from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
     CheckpointError,
@@ -131,8 +138,20 @@ def plan_lines(spec: BatchedSpec, out_dir: Path, workers: int) -> list[str]:
         f"Sweep {spec.name!r} (kind {KIND}): {len(panels)} panels x {spec.n} agents = {len(panels) * spec.n:,} agents",
         f"  {len(spec.algorithms)} algorithms x {len(spec.policies)} policies x {len(spec.approximators)} approximators"
         f" x {len(spec.optimizers)} optimizers; step sizes log-uniform in [{spec.low:g}, {spec.high:g}] (seed {spec.seed})",
-        f"  {spec.n_episodes} episodes per iteration, stop at mean - 3 sd / sqrt({spec.n_episodes}) >= {spec.threshold:g}"
-        f" or {spec.max_iterations} iterations; baseline: {spec.baseline}",
+        (
+            f"  {spec.n_episodes} episodes per iteration, no early stop: every agent runs {spec.max_iterations} iterations"
+            f" (final return: the mean of its last {spec.final_episodes} episodes; success: mean - 3 sd /"
+            f" sqrt({spec.n_episodes}) >= {spec.threshold:g} first reached); baseline: {spec.baseline}"
+            if spec.final_return
+            else f"  {spec.n_episodes} episodes per iteration, stop at mean - 3 sd / sqrt({spec.n_episodes}) >="
+            f" {spec.threshold:g} or {spec.max_iterations} iterations; baseline: {spec.baseline}"
+        ),
+        *(
+            [f"  RMSprop: v <- v + {spec.rmsprop_beta:g} (g^2 - v), eps {spec.rmsprop_eps:g}"]
+            if "rmsprop" in spec.optimizers
+            else []
+        ),
+        *([f"  PPO entropy coefficient: {spec.ent_coef:g}"] if spec.ent_coef else []),
         f"  finished: {len(done)} of {len(panels)} panels",
         "  panel                                      time if every agent ran to the cap with 200-step episodes",
     ]
@@ -471,6 +490,11 @@ def run_command(args: argparse.Namespace) -> int:
         print("\n".join(plan_lines(spec, out_dir, workers)))
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
+    try:
+        check_out_dir(out_dir)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
     print("\n".join(plan_lines(spec, out_dir, workers)), file=sys.stderr)
     command = command_line()
     try:

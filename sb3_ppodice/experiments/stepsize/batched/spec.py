@@ -17,8 +17,20 @@ A spec names the grid of panels (algorithm x policy x approximator x optimiser) 
       threshold: 5.0
       max_iterations: 2000
       baseline: false
+      rmsprop_beta: 0.05
+      rmsprop_eps: 1.0e-8
+      final_return: false
+      final_episodes: 300
+      ent_coef: 0.0
 
-Every key of ``study`` but ``step_sizes`` has the default shown above.
+Every key of ``study`` but ``step_sizes`` has the default shown above. ``final_return: true`` is the study's
+final-return protocol: no early stop, every agent runs to ``max_iterations``, and the mean return of its last
+``final_episodes`` episodes is recorded (``final_return_last``); ``success`` and ``iterations`` still record the first
+success, which equals the early-stopping run's. ``ent_coef`` is PPO's entropy coefficient (softmax panels only; the
+study's Figure 5), hashed only where it is not 0. ``rmsprop_beta`` is the study's RMSprop rate
+(``v <- v + beta (g^2 - v)``); version 0.1 used torch's default decay 0.99, ``rmsprop_beta: 0.01``. A panel's hash
+covers the RMSprop settings only for RMSprop panels, and only where they differ from 0.01 / 1e-8: the panels
+computed before these keys existed keep their hashes.
 """
 
 import hashlib
@@ -35,8 +47,9 @@ from pydantic import Field, ValidationError
 from sb3_ppodice.experiments.spec import Block, Count, SpecError
 from sb3_ppodice.experiments.spec_checks import validation_error
 from sb3_ppodice.experiments.stepsize.batched.engine import ALGORITHMS, PanelConfig, agent_seeds
-from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS
+from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, RMSPROP_EPS, STUDY_RMSPROP_BETA, TORCH_RMSPROP_BETA
 from sb3_ppodice.experiments.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
+from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings
 
 __all__ = [
     "KIND",
@@ -89,6 +102,20 @@ class BatchedStudy(Block):
     max_iterations: Annotated[int, Field(ge=1)] = Field(2000, description="iteration cap")
     baseline: bool = Field(
         False, description="a learned state-value baseline for REINFORCE (same approximator); PPO always learns one"
+    )
+    rmsprop_beta: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
+        STUDY_RMSPROP_BETA,
+        description="RMSprop's rate in v <- v + beta (g^2 - v), the study's 0.05 (torch's default decay 0.99 is 0.01)",
+    )
+    rmsprop_eps: Annotated[float, Field(gt=0, allow_inf_nan=False)] = Field(
+        RMSPROP_EPS, description="RMSprop's eps in g / (sqrt(v) + eps)"
+    )
+    final_return: bool = Field(
+        False, description="no early stop: run every agent to the cap and record the mean of its last episodes' returns"
+    )
+    final_episodes: Annotated[int, Field(ge=1)] = Field(300, description="episodes of the final return (final_return)")
+    ent_coef: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        0.0, description="PPO's entropy coefficient (softmax policies only)"
     )
 
 
@@ -151,6 +178,11 @@ class BatchedSpec:
     threshold: float
     max_iterations: int
     baseline: bool
+    rmsprop_beta: float = STUDY_RMSPROP_BETA
+    rmsprop_eps: float = RMSPROP_EPS
+    final_return: bool = False
+    final_episodes: int = 300
+    ent_coef: float = 0.0
 
     @property
     def panels(self) -> list[Panel]:
@@ -184,12 +216,26 @@ class BatchedSpec:
             n_episodes=self.n_episodes,
             threshold=self.threshold,
             max_iterations=self.max_iterations,
+            rmsprop_beta=self.rmsprop_beta,
+            rmsprop_eps=self.rmsprop_eps,
+            stop_at_threshold=not self.final_return,
+            final_episodes=self.final_episodes,
+            ppo=PPOSettings(ent_coef=self.ent_coef),
         )
 
     def panel_hash(self, panel: Panel) -> str:
         """:return: A hash of everything that determines the panel's results (a changed spec reruns the panel)"""
         grid = ("name", "description", "algorithms", "policies", "approximators", "optimizers")
         settings = {key: value for key, value in asdict(self).items() if key not in grid}
+        rmsprop = {"rmsprop_beta": settings.pop("rmsprop_beta"), "rmsprop_eps": settings.pop("rmsprop_eps")}
+        if panel.optimizer == "rmsprop" and rmsprop != {"rmsprop_beta": TORCH_RMSPROP_BETA, "rmsprop_eps": RMSPROP_EPS}:
+            settings.update(rmsprop)  # the panels computed before these keys existed ran 0.01 / 1e-8: same hashes
+        final = {"final_return": settings.pop("final_return"), "final_episodes": settings.pop("final_episodes")}
+        if final["final_return"]:
+            settings.update(final)  # early-stopping panels keep the hashes they had before the mode existed
+        ent_coef = settings.pop("ent_coef")
+        if ent_coef != 0 and panel.algorithm == "ppo":
+            settings["ent_coef"] = ent_coef
         settings.update(panel=asdict(panel), engine=ENGINE_VERSION)
         return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -211,6 +257,13 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
         names = getattr(study, axis)
         if len(set(names)) != len(names):
             raise SpecError(f"study.{axis}", f"duplicates in {names}", source)
+    if study.ent_coef != 0 and ("ppo" not in study.algorithms or "squashed_gaussian" in study.policies):
+        raise SpecError(
+            "study.ent_coef",
+            f"{study.ent_coef!r} needs algorithms with ppo and policies [softmax] only (the bonus is PPO's, and"
+            " implemented for the softmax policy)",
+            source,
+        )
     return BatchedSpec(
         name=spec.name,
         description=spec.description,
@@ -226,6 +279,11 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
         threshold=float(study.threshold),
         max_iterations=study.max_iterations,
         baseline=study.baseline,
+        rmsprop_beta=float(study.rmsprop_beta),
+        rmsprop_eps=float(study.rmsprop_eps),
+        final_return=study.final_return,
+        final_episodes=study.final_episodes,
+        ent_coef=float(study.ent_coef),
     )
 
 

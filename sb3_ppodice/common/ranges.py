@@ -1,0 +1,99 @@
+"""
+The ranges of the numeric hyperparameters that SB3 lets through unchecked (or checks by ``assert``), in one table
+read by every entry point: the YAML configs and sweep specs (:func:`sb3_ppodice.common.config.check_value`) and
+the ``PPODICE`` constructor. A value outside its range is refused by a ``ValueError`` naming the key, the value and
+the range. Types (``nan``, bools, strings) are checked before, by the callers.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Range:
+    """A closed, open or half-open interval, optionally of integers."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    integer: bool = False
+
+    def contains(self, value: float) -> bool:
+        """:return: Whether ``value`` lies in the range"""
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
+            return False
+        return not self.integer or float(value).is_integer()
+
+    def describe(self) -> str:
+        """:return: ``"an integer >= 1"``, ``"a number in [0, 1]"``, ``"a number > 0"``, ..."""
+        kind = "an integer" if self.integer else "a number"
+        if self.low is not None and self.high is not None:
+            return f"{kind} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}{')' if self.high_open else ']'}"
+        if self.low is not None:
+            return f"{kind} {'>' if self.low_open else '>='} {self.low:g}"
+        assert self.high is not None
+        return f"{kind} {'<' if self.high_open else '<='} {self.high:g}"
+
+
+POSITIVE = Range(0.0, low_open=True)
+#: Key -> its range. ``ent_coef`` is left free (SB3 accepts a negative bonus; some studies use one).
+RANGES: dict[str, Range] = {
+    "n_envs": Range(1, integer=True),
+    "n_timesteps": POSITIVE,
+    "n_steps": Range(1, integer=True),
+    "batch_size": Range(2, integer=True),  # SB3's PPO asserts batch_size > 1
+    "n_epochs": Range(1, integer=True),
+    "learning_rate": POSITIVE,
+    "clip_range": POSITIVE,
+    "clip_range_vf": POSITIVE,
+    "gae_lambda": Range(0.0, 1.0),
+    "gamma": Range(0.0, 1.0),
+    "max_grad_norm": POSITIVE,
+    "target_kl": POSITIVE,
+    "vf_coef": Range(0.0),
+    "tau": Range(0.0, 1.0, low_open=True),
+    "buffer_size": Range(1, integer=True),
+}
+
+
+def _number(value: Any) -> float | None:
+    """The number a value stands for: itself, the start of a ``lin_<x>`` string or schedule, or None."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            return float(value[len("lin_") :])
+        except ValueError:
+            return None  # the type check names a malformed schedule string
+    start = getattr(value, "initial_value", None)  # sb3_ppodice.common.config.LinearSchedule (the YAML's lin_<x>)
+    return float(start) if isinstance(start, (int, float)) and not isinstance(start, bool) else None
+
+
+def out_of_range(key: str, value: Any) -> str | None:
+    """
+    :param key: A hyperparameter name (keys without a range pass)
+    :param value: Its value (None, callables and non-numbers pass: their types are checked elsewhere)
+    :return: ``"must be <range>"`` when the value lies outside its key's range, else None
+    """
+    bounds = RANGES.get(key)
+    if bounds is None:
+        return None
+    if isinstance(value, bool):
+        return f"must be {bounds.describe()}, not a bool"
+    number = _number(value)
+    if number is None or (math.isfinite(number) and bounds.contains(number)):
+        return None
+    return f"must be {bounds.describe()}"
+
+
+def check_range(key: str, value: Any) -> None:
+    """:raises ValueError: ``"<key>=<value> must be <range>"`` (see :func:`out_of_range`)"""
+    problem = out_of_range(key, value)
+    if problem is not None:
+        raise ValueError(f"{key}={value!r} {problem}")

@@ -1,0 +1,80 @@
+"""``sweep run --only`` and ``--out``: a bad value is refused by name (exit 2) before anything is written."""
+
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+
+from experiments_helpers import write_spec
+from sb3_ppodice import cli
+from sb3_ppodice.experiments.layout import check_out_dir
+
+
+def test_only_keeps_the_named_algorithms(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec_path = write_spec(tmp_path)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(spec_path), "--out", str(out), "--only", "ppo", "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "2 runs" in text and not out.exists()
+    assert cli.main(["sweep", "run", str(spec_path), "--out", str(out), "--only", "ppo,ppodice", "--dry-run"]) == 0
+    assert "4 runs" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("only", ["sac", "ppo,td3", ","])
+def test_only_names_an_unknown_algorithm(tmp_path: Path, only: str, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(write_spec(tmp_path)), "--out", str(out), "--only", only]) == 2
+    err = capsys.readouterr().err
+    assert "'--only'" in err and "allowed: ['ppo', 'ppodice']" in err and not out.exists()
+
+
+def test_only_on_a_spec_without_algorithms(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from stepsize_helpers import tiny_spec
+
+    path, _ = tiny_spec(tmp_path)
+    assert cli.main(["sweep", "run", str(path), "--out", str(tmp_path / "out"), "--only", "ppo"]) == 2
+    assert "has no algorithms to choose from" in capsys.readouterr().err
+
+
+def test_an_out_under_a_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "a_file").write_text("x")
+    out = tmp_path / "a_file" / "sweep"
+    assert cli.main(["sweep", "run", str(write_spec(tmp_path)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {str(out)!r}" in err and "is a file, not a folder" in err and "Traceback" not in err
+
+
+def test_an_unwritable_out_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    real_access = os.access
+    # root writes through a read-only mode, so the permission is denied by patching the one check that reads it
+    monkeypatch.setattr(os, "access", lambda path, mode: False if Path(path) == locked else real_access(path, mode))
+    with pytest.raises(ValueError, match="is not writable"):
+        check_out_dir(locked / "sweep")
+    assert cli.main(["sweep", "run", str(write_spec(tmp_path)), "--out", str(locked / "sweep")]) == 2
+    assert "is not writable; choose a writable --out" in capsys.readouterr().err
+    assert list(locked.iterdir()) == []
+
+
+def test_a_batched_spec_refuses_an_out_under_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from stepsize_helpers import tiny_spec
+
+    path, _ = tiny_spec(tmp_path)
+    (tmp_path / "a_file").write_text("x")
+    assert cli.main(["sweep", "run", str(path), "--out", str(tmp_path / "a_file" / "x")]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert yaml.safe_load(path.read_text())["kind"] == "stepsize_batched"
+
+
+def test_only_runs_part_of_the_plan_and_the_plan_keeps_every_run(tmp_path: Path) -> None:
+    import json
+
+    spec_path = write_spec(tmp_path, seeds=[0], n_timesteps=512)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(spec_path), "--out", str(out), "--only", "ppo", "--workers", "1", "--quiet"]) == 0
+    planned = json.loads((out / "plan.json").read_text())["runs"]
+    assert sorted(run["algo"] for run in planned) == ["ppo", "ppodice"]
+    finished = sorted(path.parent.relative_to(out).parts[0] for path in out.glob("*/*/*/seed_*/result.json"))
+    assert finished == ["ppo"]

@@ -1,0 +1,81 @@
+"""
+The step-size study's final-return protocol on the batched engine: no early stop, every agent to the cap, the mean
+of its last episodes' returns. Oracles: the first success and its iteration equal the early-stopping run's, each
+agent's curve equals the early-stopping run's up to its stop, and the final return is recomputed from the curve.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from stepsize_helpers import tiny_config, tiny_spec
+from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
+from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+
+
+@pytest.mark.parametrize("optimizer", ["sgd", "rmsprop", "adam"])
+def test_final_return_runs_to_the_cap_and_keeps_the_first_success(optimizer: str) -> None:
+    settings = {"max_iterations": 30, "threshold": 0.0, "final_episodes": 10}  # 4 episodes per iteration: 3 iterations
+    early = train_panel(tiny_config(Policy("softmax", "linear"), optimizer, **settings))
+    final = train_panel(tiny_config(Policy("softmax", "linear"), optimizer, stop_at_threshold=False, **settings))
+    assert early.agents["success"].any() and not early.agents["success"].all()  # the case is not trivial
+    assert np.array_equal(final.agents["success"], early.agents["success"])
+    assert np.array_equal(final.agents["iterations"], early.agents["iterations"])
+    assert "final_return_last" not in early.agents
+    for agent, stop in enumerate(early.agents["iterations"]):
+        assert np.array_equal(final.curves["return"][:stop, agent], early.curves["return"][:stop, agent])
+        assert not np.isnan(final.curves["return"][:, agent]).any()  # ran (or was fast-forwarded) to the cap
+    k = math.ceil(10 / 4)
+    expected = final.curves["return"][-k:].astype(np.float64).mean(axis=0)
+    np.testing.assert_array_equal(final.agents["final_return_last"], expected)
+    # the agents that stopped early in the first run trained on in the second
+    assert final.agent_steps > early.agent_steps
+
+
+def test_the_mode_is_a_spec_key_and_changes_only_its_own_hashes(tmp_path) -> None:
+    _, plain = tiny_spec(tmp_path)
+    _, final = tiny_spec(tmp_path, final_return=True, final_episodes=8)
+    (panel,) = plain.panels
+    assert plain.panel_hash(panel) != final.panel_hash(panel)
+    config = final.panel_config(panel)
+    assert config.stop_at_threshold is False and config.final_episodes == 8 and config.final_iterations == 2
+    assert plain.panel_config(panel).stop_at_threshold is True
+
+
+def test_rmsprop_settings_change_only_rmsprop_hashes(tmp_path) -> None:
+    _, adam = tiny_spec(tmp_path)
+    _, adam_beta = tiny_spec(tmp_path, rmsprop_beta=0.2)
+    assert adam.panel_hash(adam.panels[0]) == adam_beta.panel_hash(adam_beta.panels[0])
+    _, study = tiny_spec(tmp_path, optimizers=["rmsprop"])
+    _, legacy = tiny_spec(tmp_path, optimizers=["rmsprop"], rmsprop_beta=0.01)
+    assert study.panel_hash(study.panels[0]) != legacy.panel_hash(legacy.panels[0])
+    assert study.panel_config(study.panels[0]).rmsprop_beta == 0.05
+
+
+def test_a_final_return_sweep_reports_the_studys_bottom_row(tmp_path) -> None:
+    import pandas as pd
+
+    from sb3_ppodice import cli
+
+    path, _ = tiny_spec(tmp_path, final_return=True, final_episodes=8, policies=["softmax"], approximators=["linear"])
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(path), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    agents = pd.read_parquet(next(out.glob("panels/*/agents.parquet")))
+    assert agents["final_return_last"].notna().all()
+    report = (out / "report.md").read_text()
+    assert "Final-return protocol" in report and "bottom row" in report
+    assert (out / "figures" / "final_return_last.png").is_file()
+
+
+def test_ppo_entropy_coefficient_is_a_spec_key(tmp_path) -> None:
+    from sb3_ppodice.experiments.spec import SpecError
+
+    _, zero = tiny_spec(tmp_path, algorithms=["ppo"])
+    _, bonus = tiny_spec(tmp_path, algorithms=["ppo"], ent_coef=0.01)
+    assert zero.panel_hash(zero.panels[0]) != bonus.panel_hash(bonus.panels[0])
+    assert bonus.panel_config(bonus.panels[0]).ppo.ent_coef == 0.01
+    with pytest.raises(SpecError, match=r"study\.ent_coef"):
+        tiny_spec(tmp_path, algorithms=["ppo"], policies=["squashed_gaussian"], ent_coef=0.01)
+    with pytest.raises(SpecError, match=r"study\.ent_coef"):
+        tiny_spec(tmp_path, ent_coef=0.01)  # REINFORCE only: no PPO to take the bonus
