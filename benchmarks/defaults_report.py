@@ -208,6 +208,15 @@ def _lambda_row(label: str, recipe: str, group: pd.DataFrame) -> str:
     )
 
 
+def _calibration_row(label: str, recipe: str, group: pd.DataFrame) -> str:
+    ratio = group["divergence"] / group["approx_kl"]
+    return (
+        f"| {label} | {recipe} | {group['divergence'].median():.3g} | {group['approx_kl'].median():.3g} | "
+        f"{ratio.median():.2f} ({ratio.min():.2f}-{ratio.max():.2f}) | {group['heldout'].median():+.3g} "
+        f"({group['heldout'].min():+.3g} to {group['heldout'].max():+.3g}) |"
+    )
+
+
 def _probe_table(frame: pd.DataFrame, runs: dict[str, str], header: str, row: Any) -> list[str]:
     """One row per configuration of ``runs`` and recipe, in the CSV's order."""
     lines = [header, "|" + "---|" * (header.replace("\\|", "").count("|") - 1)]  # escaped pipes are not columns
@@ -236,6 +245,15 @@ def probe_block() -> str:
         "| lambda | recipe | lambda: median | actor gradient \\|lambda dD\\| / \\|dPPO\\|: median (max) |"
         " cosine: median | divergence after the update: median | approx_kl: median |",
         _lambda_row,
+    )
+    parts += ["", "Calibration of the estimate, with the 0.2 defaults:", ""]
+    parts += _probe_table(
+        frame,
+        {key: label for key, label in LAMBDA_RUNS.items() if "target" in key},
+        "| lambda | recipe | divergence after the update (the minibatches' estimate): median | approx_kl: median |"
+        " divergence / approx_kl: median (min-max) | held-out estimate before the update, where the true divergence"
+        " is 0: median (min to max) |",
+        _calibration_row,
     )
     parts.append(END)
     return "\n".join(parts)

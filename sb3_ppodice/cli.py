@@ -19,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from sb3_ppodice.common.arguments import non_negative_int, positive_float, positive_int
 from sb3_ppodice.evaluate import add_evaluate_command
 
 try:
@@ -31,16 +32,6 @@ else:
 __all__ = ["COMMANDS", "add_sweep_commands", "build_parser", "main"]
 
 EXIT_USAGE = 2
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
 
 
 def _spec_kind(path: str) -> Any:
@@ -227,11 +218,11 @@ def add_sweep_commands(subparsers: Any) -> None:
         "run", help="run a sweep spec (resumable)", description="Run a sweep: finished runs are skipped."
     )
     run.add_argument("spec", help="sweep spec YAML file, or the name of a shipped spec (quick, mujoco_v5, stepsize_seed, ...)")
-    run.add_argument("--workers", type=_positive_int, default=None, help="concurrent runs (default: number of cores)")
+    run.add_argument("--workers", type=positive_int, default=None, help="concurrent runs (default: number of cores)")
     run.add_argument("--executor", choices=("local", "ray"), default="local", help="local subprocesses or Ray tasks")
     run.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else a local Ray)")
-    run.add_argument("--cpus-per-run", type=float, default=1.0, help="Ray: CPUs reserved per run")
-    run.add_argument("--max-retries", type=int, default=3, help="Ray: retries of a task whose worker died")
+    run.add_argument("--cpus-per-run", type=positive_float, default=1.0, help="Ray: CPUs reserved per run (> 0)")
+    run.add_argument("--max-retries", type=non_negative_int, default=3, help="Ray: retries of a task whose worker died (>= 0)")
     run.add_argument("--return-files", action="store_true", help="Ray: send run folders back (no shared filesystem)")
     run.add_argument("--out", default=None, help="sweep folder (default: runs/<spec name>)")
     run.add_argument("--dry-run", action="store_true", help="print the plan, its cost and the reachable p-values; run nothing")
@@ -257,7 +248,7 @@ def add_sweep_commands(subparsers: Any) -> None:
 
     report = commands.add_parser("report", help="collect a sweep folder and write report.md / report.html")
     report.add_argument("dir", help="sweep folder")
-    report.add_argument("--n-resamples", type=_positive_int, default=None, help="bootstrap resamples (default: the spec's)")
+    report.add_argument("--n-resamples", type=positive_int, default=None, help="bootstrap resamples (default: the spec's)")
     report.add_argument(
         "--strict", action="store_true", help="exit 1 when a run's files are damaged (default: report, exit 0)"
     )

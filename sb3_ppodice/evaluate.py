@@ -13,7 +13,6 @@ with ``algo`` and ``env``), else from ``--algo`` / ``--env``. The run's ``vecnor
 """
 
 import argparse
-import math
 import json
 import sys
 from dataclasses import asdict, dataclass
@@ -25,6 +24,7 @@ import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_ppodice.common.arguments import finite_float, non_negative_int, positive_int
 from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip
 from sb3_ppodice.common.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
 
@@ -143,17 +143,6 @@ def resolve_algorithm(name: str) -> type[BaseAlgorithm]:
     return algo_class
 
 
-def _finite_float(text: str) -> float:
-    """argparse type: a finite float (``nan`` and ``inf`` would make every verdict meaningless)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number")
-    return value
-
-
 def solved_threshold(env_id: str) -> float | None:
     """:return: The shipped threshold, else gymnasium's ``reward_threshold``, else None"""
     if env_id in SOLVED_THRESHOLDS:
@@ -197,6 +186,8 @@ def evaluate(
         raise FileNotFoundError(f"No model at {str(model_path)!r} (expected an SB3 .zip file)")
     if n_episodes < 1:
         raise ValueError(f"episodes={n_episodes} must be >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed={seed!r} must be an integer >= 0 (gymnasium refuses negative seeds)")
     run = find_run_info(path)
     for key, given in (("algo", algo), ("env", env_id)):
         if given is not None and key in run and str(run[key]).lower() != given.lower():
@@ -252,9 +243,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("model", help="path of the model .zip")
     parser.add_argument("--algo", help=f"algorithm ({', '.join(sorted(ALGORITHMS))} or a dotted class path)")
     parser.add_argument("--env", help="env id (default: from the run folder)")
-    parser.add_argument("--episodes", type=int, default=100, help="number of episodes (default 100)")
-    parser.add_argument("--threshold", type=_finite_float, help="solved when the mean return exceeds this (finite)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=positive_int, default=100, help="number of episodes (default 100)")
+    parser.add_argument("--threshold", type=finite_float, help="solved when the mean return exceeds this (finite)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the evaluation env (>= 0)")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of deterministic ones")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser

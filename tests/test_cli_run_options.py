@@ -78,3 +78,31 @@ def test_only_runs_part_of_the_plan_and_the_plan_keeps_every_run(tmp_path: Path)
     assert sorted(run["algo"] for run in planned) == ["ppo", "ppodice"]
     finished = sorted(path.parent.relative_to(out).parts[0] for path in out.glob("*/*/*/seed_*/result.json"))
     assert finished == ["ppo"]
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["sweep", "run", "quick", "--dry-run", "--cpus-per-run", "0"], "argument --cpus-per-run: 0 must be > 0"),
+        (["sweep", "run", "quick", "--dry-run", "--cpus-per-run", "nan"], "argument --cpus-per-run: 'nan' must be a finite"),
+        (["sweep", "run", "quick", "--dry-run", "--max-retries", "-1"], "argument --max-retries: -1 must be >= 0"),
+        (["sweep", "run", "quick", "--dry-run", "--workers", "0"], "argument --workers: 0 must be >= 1"),
+        (["sweep", "report", "x", "--n-resamples", "1.5"], "argument --n-resamples: '1.5' is not an integer"),
+        (["evaluate", "m.zip", "--seed", "-1"], "argument --seed: -1 must be >= 0"),
+        (["evaluate", "m.zip", "--episodes", "0"], "argument --episodes: 0 must be >= 1"),
+        (["evaluate", "m.zip", "--threshold", "inf"], "argument --threshold: 'inf' must be a finite number"),
+    ],
+)
+def test_each_command_line_number_is_refused_by_name(argv: list[str], fragment: str, capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 2
+    assert fragment in capsys.readouterr().err
+
+
+def test_evaluate_refuses_a_negative_seed_before_loading(tmp_path: Path) -> None:
+    from sb3_ppodice.evaluate import evaluate
+
+    (tmp_path / "m.zip").write_bytes(b"not read")
+    with pytest.raises(ValueError, match="seed=-1 must be an integer >= 0"):
+        evaluate(tmp_path / "m.zip", "ppodice", "CartPole-v1", seed=-1)
