@@ -90,7 +90,9 @@ def _sweep_run(args: argparse.Namespace) -> int:
     if engine is not None:
         if args.only:
             kind = _spec_kind(args.spec)
-            print(f"error: --only {args.only}: a spec of kind {kind!r} has no algorithms to choose from", file=sys.stderr)
+            print(
+                f"error: --only {args.only}: not supported for specs of kind {kind!r} (it runs their panels)", file=sys.stderr
+            )
             return EXIT_USAGE
         return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner

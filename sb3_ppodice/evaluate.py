@@ -25,7 +25,7 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_ppodice.common.arguments import finite_float, non_negative_int, positive_int
-from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip
+from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip, saved_file
 from sb3_ppodice.common.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
@@ -82,7 +82,7 @@ def _read_mapping(path: Path) -> dict[str, Any]:
     """
     A run folder's ``args.yml`` / ``config.yml`` / ``config.json`` as a mapping.
 
-    :raises ValueError: When the file does not parse, naming it (pass --algo and --env, or repair the file)
+    :raises ValueError: When the file does not parse, naming it
     """
     try:
         with open(path) as f:
@@ -103,25 +103,38 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     What the run folder around ``model_path`` says: ``algo``, ``env`` and the ``vecnormalize`` path, where known.
 
     :param model_path: Path of the model zip
-    :return: A dict with any of the keys ``algo``, ``env``, ``vecnormalize``, ``source``
+    :return: A dict with any of the keys ``algo``, ``env``, ``vecnormalize``, ``source``, and ``damaged`` (what
+        is wrong with each run file that did not parse: it matters only when ``--algo`` or ``--env`` is missing)
     """
     info: dict[str, Any] = {}
+    damaged: list[str] = []
     folder = model_path.parent
     for candidate in [folder, *[p for p in folder.iterdir() if p.is_dir()]]:
         args_file = candidate / "args.yml"
         if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml
-            args = _read_mapping(args_file)
+            args = _read_or_note(args_file, damaged)
             info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
         for name in ("config.json", "config.yml"):
             cfg_file = candidate / name
             if "algo" not in info and cfg_file.is_file():
-                cfg = _read_mapping(cfg_file)
+                cfg = _read_or_note(cfg_file, damaged)
                 if "algo" in cfg:
                     info.update(algo=cfg["algo"], env=cfg.get("env", cfg.get("env_id")), source=str(cfg_file))
         vec_file = candidate / "vecnormalize.pkl"
         if vec_file.is_file():
             info["vecnormalize"] = vec_file
+    if damaged:
+        info["damaged"] = damaged
     return {k: v for k, v in info.items() if v is not None}
+
+
+def _read_or_note(path: Path, damaged: list[str]) -> dict[str, Any]:
+    """:func:`_read_mapping`, or ``{}`` with the reason appended to ``damaged``"""
+    try:
+        return _read_mapping(path)
+    except ValueError as error:
+        damaged.append(str(error))
+        return {}
 
 
 def resolve_algorithm(name: str) -> type[BaseAlgorithm]:
@@ -179,11 +192,10 @@ def evaluate(
 
     import sb3_ppodice  # noqa: F401  (registers our envs)
 
-    path = Path(model_path)
-    if path.suffix != ".zip" and path.with_suffix(".zip").is_file():
-        path = path.with_suffix(".zip")
-    if not path.is_file():
+    found = saved_file(model_path)  # SB3's resolution: the path, else the path + ".zip"
+    if found is None:
         raise FileNotFoundError(f"No model at {str(model_path)!r} (expected an SB3 .zip file)")
+    path = found
     if n_episodes < 1:
         raise ValueError(f"episodes={n_episodes} must be >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -194,6 +206,8 @@ def evaluate(
             raise ValueError(f"--{key} {given!r} does not match the run folder's {key} {run[key]!r} ({run['source']})")
     algo = algo or run.get("algo")
     env_id = env_id or run.get("env")
+    if (algo is None or env_id is None) and run.get("damaged"):
+        raise ValueError(f"{'; '.join(run['damaged'])} (or pass --algo and --env)")
     if algo is None:
         raise ValueError(f"The algorithm of {str(path)!r} is unknown (SB3 zips do not record it): pass --algo")
     if env_id is None:

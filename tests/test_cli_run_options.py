@@ -34,7 +34,7 @@ def test_only_on_a_spec_without_algorithms(tmp_path: Path, capsys: pytest.Captur
 
     path, _ = tiny_spec(tmp_path)
     assert cli.main(["sweep", "run", str(path), "--out", str(tmp_path / "out"), "--only", "ppo"]) == 2
-    assert "has no algorithms to choose from" in capsys.readouterr().err
+    assert "not supported for specs of kind 'stepsize_batched'" in capsys.readouterr().err
 
 
 def test_an_out_under_a_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

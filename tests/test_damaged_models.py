@@ -87,14 +87,23 @@ def test_a_ppodice_zip_evaluated_as_ppo_is_refused_by_name(saved: Path, capsys: 
 
 
 @pytest.mark.parametrize(
-    "name, text", [("config.yml", "algo: [ppodice\n"), ("config.json", '{"algo": "ppo'), ("config.yml", "- a list\n")]
+    "name, text",
+    [
+        ("config.yml", "algo: [ppodice\n"),
+        ("config.json", '{"algo": "ppo'),
+        ("config.yml", "- a list\n"),
+        ("CartPole-v1/args.yml", "algo: [ppodice\n"),  # an rl-zoo3 run folder
+    ],
 )
 def test_a_damaged_run_file_is_named(
     saved: Path, tmp_path: Path, name: str, text: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     model = tmp_path / "model.zip"
     model.write_bytes(saved.read_bytes())
+    (tmp_path / name).parent.mkdir(exist_ok=True)
     (tmp_path / name).write_text(text)
     assert main([str(model), "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert f"the run file '{tmp_path / name}' is damaged" in err and "Traceback" not in err
+    # with --algo and --env given, the file is not needed and does not block the evaluation
+    assert main([str(model), "--algo", "ppodice", "--env", "CartPole-v1", "--episodes", "1"]) == 0

@@ -145,8 +145,10 @@ def test_no_file_changes_after_the_runner_is_killed(tmp_path):
     runner.wait()
     # The kernel kills the fork server as the runner exits, and the run as the fork server exits: once both are
     # gone the run has its SIGKILL pending and runs no more code. From here on nothing may change.
-    while _alive(parent):
+    deadline = time.monotonic() + 3
+    while _alive(parent) and time.monotonic() < deadline:
         time.sleep(0.001)
+    assert not _alive(parent), "the fork server outlived the runner"
     before = _snapshot(folder)
     deadline = time.monotonic() + 3  # a loaded machine may need a moment to finish killing it
     while time.monotonic() < deadline and _alive(pid):
@@ -155,3 +157,16 @@ def test_no_file_changes_after_the_runner_is_killed(tmp_path):
     time.sleep(1.0)
     assert _snapshot(folder) == before, "a file of the run changed after its runner was killed"
     assert not (folder / "result.json").exists()
+
+
+def _parent_death_signal(code: str) -> int:
+    probe = "import ctypes; v = ctypes.c_int(); ctypes.CDLL(None).prctl(2, ctypes.byref(v), 0, 0, 0); print(v.value)"
+    out = subprocess.run([sys.executable, "-c", f"{code}; {probe}"], capture_output=True, text=True, check=True)
+    return int(out.stdout.split()[-1])
+
+
+def test_the_fork_server_dies_with_its_runner_by_signal():
+    """The runs' snapshot test above waits for the fork server: this one checks the signal that kills it at once."""
+    in_fork_server = "import multiprocessing.forkserver; import sb3_ppodice.experiments._preload"
+    assert _parent_death_signal(in_fork_server) == signal.SIGKILL  # PR_GET_PDEATHSIG
+    assert _parent_death_signal("import sb3_ppodice.experiments._preload") == 0  # elsewhere the import changes nothing

@@ -88,3 +88,12 @@ def test_ppo_numbers_out_of_range_are_refused_by_name(name: str, value: object) 
     kwargs = {"n_steps": 64, "batch_size": 32, name: value}
     with pytest.raises(ValueError, match=f"{name}={value!r} must be"):
         PPODICE("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_numpy_numbers_are_checked_and_no_clipping_is_allowed() -> None:
+    import numpy as np
+
+    with pytest.raises(ValueError, match=r"n_steps=np\.int64\(0\) must be an integer >= 1"):
+        PPODICE("MlpPolicy", "Pendulum-v1", n_steps=np.int64(0), batch_size=32)
+    model = PPODICE("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32, max_grad_norm=INF)  # SB3's "no clipping"
+    assert model.max_grad_norm == INF

@@ -79,3 +79,58 @@ def test_ppo_entropy_coefficient_is_a_spec_key(tmp_path) -> None:
         tiny_spec(tmp_path, algorithms=["ppo"], policies=["squashed_gaussian"], ent_coef=0.01)
     with pytest.raises(SpecError, match=r"study\.ent_coef"):
         tiny_spec(tmp_path, ent_coef=0.01)  # REINFORCE only: no PPO to take the bonus
+
+
+def test_a_divergence_after_the_first_success_keeps_its_iteration() -> None:
+    """The squashed Gaussian at large steps succeeds, trains on, and may diverge: its first success stays."""
+    settings = {"max_iterations": 30, "threshold": 0.0, "final_episodes": 8}
+    policy = Policy("squashed_gaussian", "linear")
+    early = train_panel(tiny_config(policy, "sgd", **settings))
+    final = train_panel(tiny_config(policy, "sgd", stop_at_threshold=False, **settings))
+    assert (final.agents["diverged"] & final.agents["success"]).any()  # the case this test is for
+    assert np.array_equal(final.agents["success"], early.agents["success"])
+    assert np.array_equal(
+        final.agents["iterations"][early.agents["success"]], early.agents["iterations"][early.agents["success"]]
+    )
+    assert np.isnan(final.agents["final_return_last"][final.agents["diverged"]]).all()
+    assert not np.isnan(final.agents["final_return_last"][~final.agents["diverged"]]).any()
+
+
+def test_final_return_survives_checkpoints_and_shards(tmp_path) -> None:
+    from stepsize_helpers import HASH, assert_same, saving_at
+
+    from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state
+    from sb3_ppodice.experiments.stepsize.batched.shards import merge_results, result_of, split_state
+
+    config = tiny_config(Policy("softmax", "linear"), "sgd", max_iterations=30, threshold=0.0, stop_at_threshold=False)
+    whole = train_panel(config)
+    path = tmp_path / "panel.npz"
+    train_panel(config, checkpoint=saving_at(path, 10))
+    state = load_state(path, HASH)
+    assert len(state.ids) < 6  # some agents froze before the split: 6 shards leave some without training agents
+    parts = split_state(state, 6)
+    merged = merge_results([train_panel(config, resume=part) if len(part.ids) else result_of(part) for part in parts])
+    assert_same(whole, merged)
+    assert not np.isnan(merged.agents["final_return_last"]).any()
+
+
+def test_the_committed_panels_keep_their_hashes() -> None:
+    """The RMSprop, final-return and entropy keys entered the hash only where they change a panel: every committed
+    panel still matches its folder's spec, so committed sweeps resume instead of rerunning."""
+    import json
+    from pathlib import Path
+
+    from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
+
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    checked = 0
+    for folder in sorted(results.glob("stepsize_*")):
+        if not (folder / "panels").is_dir():
+            continue
+        spec = load_batched_spec(folder / "sweep.yml")
+        for panel in spec.panels:
+            info = folder / "panels" / panel.name / "panel.json"
+            if info.is_file():
+                assert json.loads(info.read_text())["hash"] == spec.panel_hash(panel), (folder.name, panel.name)
+                checked += 1
+    assert checked >= 20

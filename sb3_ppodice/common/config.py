@@ -690,6 +690,17 @@ def validate_entry(
     return copy.deepcopy(dict(entry))
 
 
+def _is_ppo_family(algo: str | type) -> bool:
+    """Whether ``algo`` is PPO or a subclass (its tighter ranges apply); False when it cannot be resolved here."""
+    from stable_baselines3 import PPO
+
+    try:
+        cls = get_algorithm_class(algo)
+    except (ValueError, ImportError, AttributeError, KeyError):
+        return False
+    return isinstance(cls, type) and issubclass(cls, PPO)
+
+
 def check_value(algo: str | type, key: str, value: Any, *, path: str | Path | None = None, env: str | None = None) -> None:
     """
     Check one key of an entry on its own: known for ``algo``, of the right type, its dotted names importable, its
@@ -707,7 +718,7 @@ def check_value(algo: str | type, key: str, value: Any, *, path: str | Path | No
     if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{value!r} is not a finite number", key=key, **where)
     _check_key(algo, algorithm_keys(algo), key, value, where)
-    problem = out_of_range(key, value)
+    problem = out_of_range(key, value, ppo_family=_is_ppo_family(algo))
     if problem is not None:
         raise ConfigError(f"{value!r} {problem}", key=key, **where)
     if key == "n_timesteps" and isinstance(value, float) and not value.is_integer():

@@ -71,8 +71,8 @@ def check_model_zip(path: str | Path) -> ModelZip:
         for name in names:
             try:
                 content = archive.read(name)
-            except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
-                raise DamagedModelError(f"member {name!r} of {str(path)!r} is damaged ({exc})") from None
+            except Exception as exc:  # CRC (BadZipFile), a broken deflate stream (zlib.error), encryption, EOF, ...
+                raise DamagedModelError(f"member {name!r} of {str(path)!r} is damaged ({type(exc).__name__}: {exc})") from None
             if name == "data":
                 try:
                     json.loads(content.decode())

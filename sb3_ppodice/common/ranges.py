@@ -6,6 +6,7 @@ the range. Types (``nan``, bools, strings) are checked before, by the callers.
 """
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,6 +20,7 @@ class Range:
     low_open: bool = False
     high_open: bool = False
     integer: bool = False
+    allow_inf: bool = False  # +inf allowed (``max_grad_norm``: SB3's "no clipping")
 
     def contains(self, value: float) -> bool:
         """:return: Whether ``value`` lies in the range"""
@@ -45,14 +47,14 @@ RANGES: dict[str, Range] = {
     "n_envs": Range(1, integer=True),
     "n_timesteps": POSITIVE,
     "n_steps": Range(1, integer=True),
-    "batch_size": Range(2, integer=True),  # SB3's PPO asserts batch_size > 1
+    "batch_size": Range(1, integer=True),
     "n_epochs": Range(1, integer=True),
     "learning_rate": POSITIVE,
     "clip_range": POSITIVE,
     "clip_range_vf": POSITIVE,
     "gae_lambda": Range(0.0, 1.0),
     "gamma": Range(0.0, 1.0),
-    "max_grad_norm": POSITIVE,
+    "max_grad_norm": Range(0.0, low_open=True, allow_inf=True),
     "target_kl": POSITIVE,
     "vf_coef": Range(0.0),
     "tau": Range(0.0, 1.0, low_open=True),
@@ -60,11 +62,15 @@ RANGES: dict[str, Range] = {
 }
 
 
+#: Tighter ranges for the PPO family: SB3's PPO asserts ``batch_size > 1`` (an advantage normalised over one sample)
+PPO_RANGES: dict[str, Range] = {"batch_size": Range(2, integer=True)}
+
+
 def _number(value: Any) -> float | None:
     """The number a value stands for: itself, the start of a ``lin_<x>`` string or schedule, or None."""
     if isinstance(value, bool):
         return None
-    if isinstance(value, (int, float)):
+    if isinstance(value, numbers.Real):  # numpy's integers and floats too
         return float(value)
     if isinstance(value, str) and value.startswith("lin_"):
         try:
@@ -75,25 +81,26 @@ def _number(value: Any) -> float | None:
     return float(start) if isinstance(start, (int, float)) and not isinstance(start, bool) else None
 
 
-def out_of_range(key: str, value: Any) -> str | None:
+def out_of_range(key: str, value: Any, ppo_family: bool = False) -> str | None:
     """
     :param key: A hyperparameter name (keys without a range pass)
     :param value: Its value (None, callables and non-numbers pass: their types are checked elsewhere)
+    :param ppo_family: Apply :data:`PPO_RANGES` too (PPO and its subclasses)
     :return: ``"must be <range>"`` when the value lies outside its key's range, else None
     """
-    bounds = RANGES.get(key)
+    bounds = (PPO_RANGES.get(key) if ppo_family else None) or RANGES.get(key)
     if bounds is None:
         return None
     if isinstance(value, bool):
         return f"must be {bounds.describe()}, not a bool"
     number = _number(value)
-    if number is None or (math.isfinite(number) and bounds.contains(number)):
+    if number is None or ((math.isfinite(number) or (bounds.allow_inf and number == math.inf)) and bounds.contains(number)):
         return None
     return f"must be {bounds.describe()}"
 
 
-def check_range(key: str, value: Any) -> None:
+def check_range(key: str, value: Any, ppo_family: bool = False) -> None:
     """:raises ValueError: ``"<key>=<value> must be <range>"`` (see :func:`out_of_range`)"""
-    problem = out_of_range(key, value)
+    problem = out_of_range(key, value, ppo_family)
     if problem is not None:
         raise ValueError(f"{key}={value!r} {problem}")

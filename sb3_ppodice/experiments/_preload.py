@@ -2,9 +2,12 @@
 Imported once by the runner's fork server: the heavy imports (and torch's lazy ``torch._dynamo``) are paid once per
 sweep, not per run. Nothing here starts threads or touches random state: each run is a fork of this process.
 
-In the fork server itself (started by the runner's main thread) it also sets ``PR_SET_PDEATHSIG``: the fork server
-is killed with the runner, even by SIGKILL, and each run, whose parent-death signal is tied to the fork server, dies
-with it at once, before it can write another file.
+In the fork server itself it also sets ``PR_SET_PDEATHSIG``: the fork server is killed with the runner, even by
+SIGKILL, and each run, whose parent-death signal is tied to the fork server, dies with it at once, before it can
+write another file. The signal follows the *thread* that started the fork server: the runner starts its runs (and so
+the fork server) from its main thread; a program that started them from a worker thread would lose its fork server
+when that thread ends. (A runner that died before the ``prctl`` call leaves the fork server to exit on its own, when
+its pipe from the runner closes.)
 """
 
 import ctypes

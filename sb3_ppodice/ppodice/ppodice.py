@@ -208,7 +208,9 @@ class PPODICE(PPO):
         )
         ppo_numbers.update(gae_lambda=gae_lambda, clip_range=clip_range, clip_range_vf=clip_range_vf, vf_coef=vf_coef)
         for name, value in dict(ppo_numbers, max_grad_norm=max_grad_norm, target_kl=target_kl).items():
-            check_range(name, value)  # PPO's numbers that SB3 lets through (or asserts) but the updates cannot use
+            check_range(
+                name, value, ppo_family=True
+            )  # PPO's numbers that SB3 lets through (or asserts) but the updates cannot use
         if isinstance(env, str):
             # Build the env here (as SB3 would) so that its spaces are checked before any other work.
             env = maybe_make_env(env, verbose)
@@ -441,10 +443,10 @@ class PPODICE(PPO):
         :return: The new model
         """
         if not isinstance(ppo, PPO):
-            path = Path(ppo)
-            if not path.is_file() and not path.with_suffix(".zip").is_file():
+            zip_file = saved_file(ppo)  # SB3's resolution: the path, else the path + ".zip"
+            if zip_file is None:
                 raise ValueError(f"ppo={str(ppo)!r} is neither a PPO model nor the path of a saved one (no such file)")
-            check_model_zip(saved_file(path) or path)
+            check_model_zip(zip_file)
             ppo = PPO.load(ppo, env=env)
         env = env if env is not None else ppo.get_env()
         params: dict[str, Any] = {

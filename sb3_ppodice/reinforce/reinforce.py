@@ -116,10 +116,11 @@ class REINFORCE(OnPolicyAlgorithm):
         if "optimizer_class" in policy_kwargs:
             raise ValueError("Pass the optimiser as optimizer='sgd'|'rmsprop'|'adam', not policy_kwargs['optimizer_class']")
         policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer]
+        given = {**policy_kwargs.get("optimizer_kwargs", {}), **(optimizer_kwargs or {})}
         if optimizer == "rmsprop":
-            optimizer_kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(optimizer_kwargs or {})}
-        if optimizer_kwargs is not None:
-            policy_kwargs["optimizer_kwargs"] = optimizer_kwargs
+            given = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **given}
+        if given or optimizer_kwargs is not None:
+            policy_kwargs["optimizer_kwargs"] = given
         super().__init__(
             policy,
             env,

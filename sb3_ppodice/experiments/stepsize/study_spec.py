@@ -208,6 +208,9 @@ def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | 
                     hyperparams["learning_rate"] = learning_rate
                     if by_name:
                         hyperparams["optimizer"] = optimizer
+                        if optimizer == "rmsprop":  # written out, so that the run's hash says which RMSprop it ran
+                            kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(hyperparams.get("optimizer_kwargs") or {})}
+                            hyperparams["optimizer_kwargs"] = kwargs
                     else:
                         policy_kwargs = hyperparams.get("policy_kwargs") or {}
                         hyperparams["policy_kwargs"] = {**policy_kwargs, "optimizer_class": OPTIMIZERS[optimizer]}

@@ -199,7 +199,10 @@ def _check_resume(config: PanelConfig, resume: PanelState) -> None:
         and np.array_equal(agents["seed"], np.asarray(config.seeds, dtype=np.int64))
         and np.array_equal(agents["step_size"], np.asarray(config.step_sizes, dtype=np.float64))
         and resume.optimizer.name == config.optimizer
-        and (resume.optimizer.rmsprop_beta, resume.optimizer.rmsprop_eps) == (config.rmsprop_beta, config.rmsprop_eps)
+        and (
+            config.optimizer != "rmsprop"  # only RMSprop reads them (and only its panel hashes cover them)
+            or (resume.optimizer.rmsprop_beta, resume.optimizer.rmsprop_eps) == (config.rmsprop_beta, config.rmsprop_eps)
+        )
         and ("final_return_last" in agents) == (not config.stop_at_threshold)
         and all(values.shape[0] == config.max_iterations for values in resume.curves.values())
         and 0 <= resume.iteration < config.max_iterations
@@ -292,13 +295,20 @@ def _record_leaving(
     iteration: int,
     last: dict[str, th.Tensor],
     leaving: th.Tensor,
+    returns: np.ndarray,
 ) -> None:
-    """The rows of the agents ``gone`` (ids) that leave the batch now: outcome, iterations, their last numbers."""
+    """
+    The rows of the agents ``gone`` (ids) that leave the batch now: outcome, iterations, their last numbers, and
+    (no early stop) the final return from their curve of ``returns``, complete by now (run or fast-forwarded to the
+    cap).
+    """
     if config.stop_at_threshold:
         agents["success"][gone] = success.numpy()
         agents["iterations"][gone] = th.where(success, iteration, config.max_iterations).numpy()
     else:  # the first success was recorded when it happened
         agents["iterations"][gone[~agents["success"][gone]]] = config.max_iterations
+        tail = returns[config.max_iterations - config.final_iterations :, gone].astype(np.float64)
+        agents["final_return_last"][gone] = tail.mean(axis=0)
     for key, values in last.items():
         agents[key][gone] = values[leaving].numpy()
 
@@ -349,7 +359,8 @@ def _train(
             agent_steps_skipped += int(skipped)
         if leaving.any():
             last = {"final_return": mean_return, "final_entropy": entropy, "final_far_fraction": far_fraction}
-            _record_leaving(config, agents, ids[leaving].numpy(), success[leaving], iteration, last, leaving)
+            gone = ids[leaving].numpy()
+            _record_leaving(config, agents, gone, success[leaving], iteration, last, leaving, curves["return"])
         stay = ~leaving
         if not stay.all():
             optimizer.keep(stay.nonzero().squeeze(1))
@@ -366,7 +377,8 @@ def _train(
         if not finite.all():
             broken = ids[~finite].numpy()
             agents["diverged"][broken] = True
-            agents["iterations"][broken] = iteration
+            # the iteration of a first success stays (no early stop: the agent trained on after it, then diverged)
+            agents["iterations"][broken[~agents["success"][broken]]] = iteration
             agents["final_return"][broken] = curves["return"][iteration - 1, broken]
             agents["final_entropy"][broken] = curves["entropy"][iteration - 1, broken]
             agents["final_far_fraction"][broken] = curves["far_fraction"][iteration - 1, broken]
@@ -395,7 +407,4 @@ def _train(
         if progress is not None and iteration % every == 0:
             progress(f"iteration {iteration}: {len(ids)}/{n_total} agents training, {time.perf_counter() - started:.0f} s")
     wall_s = time.perf_counter() - started
-    if not config.stop_at_threshold:  # every agent ran to the cap (or diverged: NaN) with its curve filled
-        tail = curves["return"][config.max_iterations - config.final_iterations :].astype(np.float64)
-        agents["final_return_last"] = np.where(agents["diverged"], np.nan, tail.mean(axis=0))
     return PanelResult(agents, curves, wall_s, agent_steps, agent_steps_skipped, iteration, resumed_at=state.resumed_at)

@@ -105,7 +105,7 @@ class BatchedStudy(Block):
     )
     rmsprop_beta: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
         STUDY_RMSPROP_BETA,
-        description="RMSprop's rate in v <- v + beta (g^2 - v), the study's 0.05 (torch's default decay 0.99 is 0.01)",
+        description="RMSprop's rate in v <- v + beta (g^2 - v), in (0, 1]: the study's 0.05 (torch's decay 0.99 is 0.01)",
     )
     rmsprop_eps: Annotated[float, Field(gt=0, allow_inf_nan=False)] = Field(
         RMSPROP_EPS, description="RMSprop's eps in g / (sqrt(v) + eps)"
