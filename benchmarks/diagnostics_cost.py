@@ -9,7 +9,7 @@ median ratio with min and max over the pairs. The time spent inside the callback
 measured directly (a figure that does not depend on the machine's noise), as a fraction of the
 learn time of the runs with the callback.
 
-Acceptance (issue 3): median overhead under 5 %.
+Acceptance: median overhead under 5 %.
 
 Usage::
 

@@ -1,5 +1,5 @@
 """
-Rebuild the tables and figures of ``docs/results.md`` from the committed run folders (issue 11).
+Rebuild the tables and figures of ``docs/results.md`` from the committed run folders.
 
     python benchmarks/results_report.py            # rewrite the generated block of docs/results.md and its figures
     python benchmarks/results_report.py --check    # exit 1 if the committed block differs from a regeneration

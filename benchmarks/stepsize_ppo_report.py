@@ -2,7 +2,7 @@
 Rebuild the PPO-vs-REINFORCE table of ``docs/stepsize_study.md`` from the committed panels of
 ``sweeps/stepsize_batched_small.yml`` (REINFORCE) and ``sweeps/stepsize_ppo_small.yml`` (PPO) on the tile coding, and
 ``sweeps/stepsize_small_mlp.yml`` (both) on the 2 x 32 ReLU network: the same 100 step sizes, agent seeds and
-100-iteration cap (issue 13, part 5).
+100-iteration cap.
 
     python benchmarks/stepsize_ppo_report.py            # rewrite the generated block of docs/stepsize_study.md
     python benchmarks/stepsize_ppo_report.py --check    # exit 1 if the committed block differs from a regeneration

@@ -1,6 +1,5 @@
 """
-Rebuild the grid tables of ``docs/stepsize_study.md`` from the committed panels of ``sweeps/stepsize_seed.yml``
-(issue 13).
+Rebuild the grid tables of ``docs/stepsize_study.md`` from the committed panels of ``sweeps/stepsize_seed.yml``.
 
     python benchmarks/stepsize_report.py            # rewrite the generated block of docs/stepsize_study.md
     python benchmarks/stepsize_report.py --check    # exit 1 if the committed block differs from a regeneration

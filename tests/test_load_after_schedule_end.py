@@ -1,6 +1,6 @@
 """
 A model trained past its total with a linear schedule (SB3's progress then ends below 0) saves, loads, predicts,
-continues training and evaluates: directly, through the harness and through the zoo wrapper (issue 9).
+continues training and evaluates: directly, through the harness and through the zoo wrapper.
 """
 
 import json

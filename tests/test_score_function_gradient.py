@@ -1,7 +1,7 @@
 """
 MultiDiscrete / MultiBinary: the swap-baseline score-function gradient is unbiased, checked against exhaustive
 enumeration of every joint action, including at large discriminator outputs where treating the
-Donsker-Varadhan softmax weights as constants is far off (issue 10).
+Donsker-Varadhan softmax weights as constants is far off.
 """
 
 import itertools

@@ -1,4 +1,4 @@
-# Issue 11, part 3: one PPODICE run on BipedalWalker-v3 aimed at the "solved" bar (mean > 300 over 100
+# One PPODICE run on BipedalWalker-v3 aimed at the "solved" bar (mean > 300 over 100
 # deterministic episodes), our defaults and the shipped entry (hyperparams/ppodice.yml: the zoo's PPO settings,
 # 32 envs x 2048 steps, VecNormalize, 5M steps). For reference, the zoo's PPO reached 287.9 after 5M steps.
 #   sb3-ppodice sweep run sweeps/bipedal_ppodice.yml --out benchmarks/results/bipedal_ppodice --workers 1

@@ -1,4 +1,4 @@
-# The step-size study at full size (issue 6): REINFORCE, PPO and PPODICE x SGD / RMSprop / Adam x softmax
+# The step-size study at full size: REINFORCE, PPO and PPODICE x SGD / RMSprop / Adam x softmax
 # (TwoGoalDiscrete) / squashed Gaussian (TwoGoal) x 20 step sizes drawn log-uniformly in [1e-5, 1] x 10 seeds
 # = 3600 runs, each until the return lower bound reaches the threshold or 500 iterations / 1M steps.
 # Thousands of core-hours at worst (every run at its cap): check the plan, then run it on a cluster:

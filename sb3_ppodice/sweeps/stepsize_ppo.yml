@@ -1,4 +1,4 @@
-# The step-size study's PPO check on the batched engine (issue 13, part 5): does the cliff appear for PPO too?
+# The step-size study's PPO check on the batched engine: does the cliff appear for PPO too?
 # PPO's update as SB3 implements it, with the study's settings (50 whole episodes per iteration, 10 epochs of minibatches of 64,
 # clip 0.2, GAE lambda = 1, gamma = 1, value loss 0.5, gradient norm 0.5, advantages normalised per minibatch) x
 # softmax x linear / 2 x 32 ReLU x SGD / RMSprop / Adam, 100 step sizes drawn log-uniformly in [1e-8, 1e4].

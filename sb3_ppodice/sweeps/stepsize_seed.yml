@@ -1,4 +1,4 @@
-# The step-size study at its original scale (issue 13) on the batched engine: REINFORCE (50 episodes per iteration,
+# The step-size study at its original scale on the batched engine: REINFORCE (50 episodes per iteration,
 # gamma = 1, no baseline) x softmax / squashed Gaussian x linear on 16 tilings x 4 tiles per dimension / 2 x 32 ReLU
 # network x SGD / RMSprop / Adam = 12 panels, each with the same 800 step sizes drawn log-uniformly in [1e-8, 1e4].
 # An agent stops when mean - 3 sd / sqrt(50) of an iteration's returns reaches 5 (only a policy that mostly reaches

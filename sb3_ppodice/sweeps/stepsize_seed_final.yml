@@ -1,4 +1,4 @@
-# The step-size study's final-return protocol (issue 29, its Figure 2 bottom row): no early stop, every agent runs
+# The step-size study's final-return protocol (its Figure 2, bottom row): no early stop, every agent runs
 # all 2,000 iterations, and its final return is the mean return of its last 300 episodes (6 iterations of 50). The
 # softmax panels of sweeps/stepsize_seed.yml (linear and network, SGD / the study's RMSprop, beta 0.05 / Adam) with
 # its 800 step sizes and seeds. Success and iterations are those of the first success: the early-stopping run's.

@@ -1,4 +1,4 @@
-# The step-size study's RMSprop (issue 29): v <- v + beta (g^2 - v) with the study's beta = 0.05 (torch's alpha 0.95),
+# The step-size study's RMSprop: v <- v + beta (g^2 - v) with the study's beta = 0.05 (torch's alpha 0.95),
 # v from 0 and no bias correction, so the first step is 1 / sqrt(0.05), about 4.5 step sizes. The four RMSprop panels
 # of sweeps/stepsize_seed.yml (policies x approximators), with its 800 step sizes, seeds, stopping rule and cap; that
 # sweep's RMSprop panels (torch's decay 0.99, beta 0.01) stay as the ablation.

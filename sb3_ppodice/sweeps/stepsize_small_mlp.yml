@@ -1,5 +1,5 @@
 # The small PPO check (sweeps/stepsize_ppo_small.yml against sweeps/stepsize_batched_small.yml) on the 2 x 32 ReLU
-# network instead of the tile coding (issue 13, part 5: "softmax-linear and softmax-NN panels"): REINFORCE and PPO
+# network instead of the tile coding (the study's "softmax-linear and softmax-NN panels"): REINFORCE and PPO
 # with the same 100 step sizes, agent seeds and 100-iteration cap, softmax over the 9 moves, SGD and Adam. PPO's
 # update is SB3's on 50 whole episodes per iteration (10 epochs of minibatches of 64, clip 0.2, GAE lambda 1,
 # gamma 1, value loss 0.5, gradient norm 0.5).

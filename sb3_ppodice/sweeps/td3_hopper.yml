@@ -1,4 +1,4 @@
-# Issue 11, part 2: the TD3 reference beside the PPO-family curves of sweeps/mujoco_v5.yml, clearly labelled with
+# The TD3 reference beside the PPO-family curves of sweeps/mujoco_v5.yml, clearly labelled with
 # its budget: Hopper-v5, the shipped TD3 entry (hyperparams/td3.yml, the zoo's MuJoCo settings), 3 seeds x 300k
 # steps, the same evaluation protocol. TD3 ran at 55-70 steps/s on one core here on 2026-12-21 (seed 0: 70 min;
 # two at a time are no slower each): about 1.2-1.5 h per run, so start the runs left at the beginning of a sitting.
