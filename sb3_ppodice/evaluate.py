@@ -113,7 +113,8 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
         args_file = candidate / "args.yml"
         if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml
             args = _read_or_note(args_file, damaged)
-            info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
+            if args.get("algo") is not None:  # a damaged or foreign args.yml leaves what was found elsewhere
+                info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
         for name in ("config.json", "config.yml"):
             cfg_file = candidate / name
             if "algo" not in info and cfg_file.is_file():

@@ -134,3 +134,34 @@ def test_the_committed_panels_keep_their_hashes() -> None:
                 assert json.loads(info.read_text())["hash"] == spec.panel_hash(panel), (folder.name, panel.name)
                 checked += 1
     assert checked >= 20
+
+
+def test_a_checkpoint_without_final_returns_is_completed_on_resume(tmp_path) -> None:
+    """A state whose left agents have no final return yet (saved before they were taken as agents left) gets them."""
+    from stepsize_helpers import HASH, saving_at
+
+    from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state
+
+    config = tiny_config(Policy("softmax", "linear"), "sgd", max_iterations=30, threshold=0.0, stop_at_threshold=False)
+    whole = train_panel(config)
+    path = tmp_path / "panel.npz"
+    train_panel(config, checkpoint=saving_at(path, 10))
+    state = load_state(path, HASH)
+    left = np.setdiff1d(np.arange(6), state.ids.numpy())
+    assert len(left)
+    state.agents["final_return_last"][left] = np.nan  # as the first version of the mode saved them
+    resumed = train_panel(config, resume=state)
+    np.testing.assert_array_equal(resumed.agents["final_return_last"], whole.agents["final_return_last"])
+
+
+def test_reinforce_merges_the_optimizer_settings() -> None:
+    from sb3_ppodice.reinforce import REINFORCE
+
+    def kwargs(**given):
+        model = REINFORCE("MlpPolicy", "CartPole-v1", seed=0, **given)
+        return model.policy.optimizer.defaults
+
+    assert kwargs(optimizer="rmsprop")["alpha"] == 0.95
+    assert kwargs(optimizer="rmsprop", optimizer_kwargs={"alpha": 0.99})["alpha"] == 0.99
+    assert kwargs(optimizer="sgd", policy_kwargs={"optimizer_kwargs": {"momentum": 0.5}})["momentum"] == 0.5
+    assert kwargs(optimizer="adam", policy_kwargs={"optimizer_kwargs": None})["eps"] == 1e-5

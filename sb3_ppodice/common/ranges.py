@@ -10,6 +10,8 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class Range:
@@ -68,7 +70,7 @@ PPO_RANGES: dict[str, Range] = {"batch_size": Range(2, integer=True)}
 
 def _number(value: Any) -> float | None:
     """The number a value stands for: itself, the start of a ``lin_<x>`` string or schedule, or None."""
-    if isinstance(value, bool):
+    if isinstance(value, (bool, np.bool_)):
         return None
     if isinstance(value, numbers.Real):  # numpy's integers and floats too
         return float(value)
@@ -91,7 +93,7 @@ def out_of_range(key: str, value: Any, ppo_family: bool = False) -> str | None:
     bounds = (PPO_RANGES.get(key) if ppo_family else None) or RANGES.get(key)
     if bounds is None:
         return None
-    if isinstance(value, bool):
+    if isinstance(value, (bool, np.bool_)):
         return f"must be {bounds.describe()}, not a bool"
     number = _number(value)
     if number is None or ((math.isfinite(number) or (bounds.allow_inf and number == math.inf)) and bounds.contains(number)):

@@ -116,7 +116,7 @@ class REINFORCE(OnPolicyAlgorithm):
         if "optimizer_class" in policy_kwargs:
             raise ValueError("Pass the optimiser as optimizer='sgd'|'rmsprop'|'adam', not policy_kwargs['optimizer_class']")
         policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer]
-        given = {**policy_kwargs.get("optimizer_kwargs", {}), **(optimizer_kwargs or {})}
+        given = {**(policy_kwargs.get("optimizer_kwargs") or {}), **(optimizer_kwargs or {})}
         if optimizer == "rmsprop":
             given = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **given}
         if given or optimizer_kwargs is not None:

@@ -215,7 +215,7 @@ def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | 
                         policy_kwargs = hyperparams.get("policy_kwargs") or {}
                         hyperparams["policy_kwargs"] = {**policy_kwargs, "optimizer_class": OPTIMIZERS[optimizer]}
                         if optimizer == "rmsprop":  # the study's beta 0.05, as REINFORCE's default (not torch's 0.01)
-                            kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **policy_kwargs.get("optimizer_kwargs", {})}
+                            kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(policy_kwargs.get("optimizer_kwargs") or {})}
                             hyperparams["policy_kwargs"]["optimizer_kwargs"] = kwargs
                     hyperparams["n_timesteps"] = sweep.n_timesteps[env_id]
                     point = {"learning_rate": learning_rate, "optimizer": optimizer, "parameterisation": parameterisation}

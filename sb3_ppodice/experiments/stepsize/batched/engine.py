@@ -242,6 +242,8 @@ def train_panel(
         state, generators = resume, resume.generators()
         if state.iteration > 0:  # a state before the first iteration starts the panel: nothing is resumed
             state.resumed_at = (*state.resumed_at, state.iteration)
+        if not config.stop_at_threshold:  # a state saved before final returns were taken as agents left
+            _fill_final_returns(config, state)
     return _train(config, state, generators, progress, every, checkpoint)
 
 
@@ -277,6 +279,16 @@ def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
         for name in ("return", "entropy", "far_fraction")
     }
     return PanelState(0, th.arange(n_total), params, optimizer, [], agents, curves, 0, 0, 0.0), generators
+
+
+def _fill_final_returns(config: PanelConfig, state: PanelState) -> None:
+    """The final return of each agent that has left (not diverged) and has none yet, from its complete curve."""
+    final = state.agents["final_return_last"]
+    left = np.setdiff1d(np.arange(len(final)), state.ids.numpy())
+    todo = left[np.isnan(final[left]) & ~state.agents["diverged"][left]]
+    if len(todo):
+        tail = state.curves["return"][config.max_iterations - config.final_iterations :, todo].astype(np.float64)
+        final[todo] = tail.mean(axis=0)
 
 
 def _record_first_success(agents: dict[str, np.ndarray], columns: np.ndarray, success: th.Tensor, iteration: int) -> th.Tensor:

@@ -130,7 +130,7 @@ def _scatter_figure(agents: pd.DataFrame, column: str, label: str, path: Path, l
         group = agents[agents["panel"] == panel]
         values = group[column] / (_max_entropy(panel) if column == "final_entropy" else 1.0)
         for mask, color, name in (
-            (group["success"], "tab:blue", "success"),
+            (group["success"] & ~group["diverged"], "tab:blue", "success"),  # final return: a success may diverge later
             (~group["success"] & ~group["diverged"], "tab:red", "failure"),
             (group["diverged"], "0.6", "diverged"),
         ):

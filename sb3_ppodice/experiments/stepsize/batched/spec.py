@@ -25,12 +25,12 @@ A spec names the grid of panels (algorithm x policy x approximator x optimiser) 
 
 Every key of ``study`` but ``step_sizes`` has the default shown above. ``final_return: true`` is the study's
 final-return protocol: no early stop, every agent runs to ``max_iterations``, and the mean return of its last
-``final_episodes`` episodes is recorded (``final_return_last``); ``success`` and ``iterations`` still record the first
-success, which equals the early-stopping run's. ``ent_coef`` is PPO's entropy coefficient (softmax panels only; the
-study's Figure 5), hashed only where it is not 0. ``rmsprop_beta`` is the study's RMSprop rate
-(``v <- v + beta (g^2 - v)``); version 0.1 used torch's default decay 0.99, ``rmsprop_beta: 0.01``. A panel's hash
-covers the RMSprop settings only for RMSprop panels, and only where they differ from 0.01 / 1e-8: the panels
-computed before these keys existed keep their hashes.
+``final_episodes`` episodes is recorded (``final_return_last``, NaN for an agent that diverged); ``success`` and
+``iterations`` still record the first success, which equals the early-stopping run's. ``ent_coef`` is PPO's
+entropy coefficient (softmax panels only; the study's Figure 5), hashed only where it is not 0. ``rmsprop_beta`` is
+the study's RMSprop rate (``v <- v + beta (g^2 - v)``); version 0.1 used torch's default decay 0.99,
+``rmsprop_beta: 0.01``. A panel's hash covers the RMSprop settings only for RMSprop panels, and only where they differ
+from 0.01 / 1e-8: the panels computed before these keys existed keep their hashes.
 """
 
 import hashlib
