@@ -96,17 +96,25 @@ def test_a_divergence_after_the_first_success_keeps_its_iteration() -> None:
     assert not np.isnan(final.agents["final_return_last"][~final.agents["diverged"]]).any()
 
 
-def test_final_return_survives_checkpoints_and_shards(tmp_path) -> None:
-    from stepsize_helpers import HASH, assert_same, saving_at
+def _halfway(tmp_path):
+    """A final-return panel run whole, and its state saved after iteration 10 (some agents frozen by then)."""
+    from stepsize_helpers import HASH, saving_at
 
     from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state
-    from sb3_ppodice.experiments.stepsize.batched.shards import merge_results, result_of, split_state
 
     config = tiny_config(Policy("softmax", "linear"), "sgd", max_iterations=30, threshold=0.0, stop_at_threshold=False)
     whole = train_panel(config)
     path = tmp_path / "panel.npz"
     train_panel(config, checkpoint=saving_at(path, 10))
-    state = load_state(path, HASH)
+    return config, whole, load_state(path, HASH)
+
+
+def test_final_return_survives_checkpoints_and_shards(tmp_path) -> None:
+    from stepsize_helpers import assert_same
+
+    from sb3_ppodice.experiments.stepsize.batched.shards import merge_results, result_of, split_state
+
+    config, whole, state = _halfway(tmp_path)
     assert len(state.ids) < 6  # some agents froze before the split: 6 shards leave some without training agents
     parts = split_state(state, 6)
     merged = merge_results([train_panel(config, resume=part) if len(part.ids) else result_of(part) for part in parts])
@@ -138,15 +146,7 @@ def test_the_committed_panels_keep_their_hashes() -> None:
 
 def test_a_checkpoint_without_final_returns_is_completed_on_resume(tmp_path) -> None:
     """A state whose left agents have no final return yet (saved before they were taken as agents left) gets them."""
-    from stepsize_helpers import HASH, saving_at
-
-    from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state
-
-    config = tiny_config(Policy("softmax", "linear"), "sgd", max_iterations=30, threshold=0.0, stop_at_threshold=False)
-    whole = train_panel(config)
-    path = tmp_path / "panel.npz"
-    train_panel(config, checkpoint=saving_at(path, 10))
-    state = load_state(path, HASH)
+    config, whole, state = _halfway(tmp_path)
     left = np.setdiff1d(np.arange(6), state.ids.numpy())
     assert len(left)
     state.agents["final_return_last"][left] = np.nan  # as the first version of the mode saved them
