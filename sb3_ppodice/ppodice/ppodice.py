@@ -203,14 +203,20 @@ class PPODICE(PPO):
             disc_input=disc_input,
             gamma=gamma,
         )
-        ppo_numbers: dict[str, Any] = dict(
-            learning_rate=learning_rate, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs
-        )
-        ppo_numbers.update(gae_lambda=gae_lambda, clip_range=clip_range, clip_range_vf=clip_range_vf, vf_coef=vf_coef)
-        for name, value in dict(ppo_numbers, max_grad_norm=max_grad_norm, target_kl=target_kl).items():
-            check_range(
-                name, value, ppo_family=True
-            )  # PPO's numbers that SB3 lets through (or asserts) but the updates cannot use
+        # PPO's numbers that SB3 lets through (or only asserts) but the updates cannot use
+        for name, value in (
+            ("learning_rate", learning_rate),
+            ("n_steps", n_steps),
+            ("batch_size", batch_size),
+            ("n_epochs", n_epochs),
+            ("gae_lambda", gae_lambda),
+            ("clip_range", clip_range),
+            ("clip_range_vf", clip_range_vf),
+            ("vf_coef", vf_coef),
+            ("max_grad_norm", max_grad_norm),
+            ("target_kl", target_kl),
+        ):
+            check_range(name, value, ppo_family=True)
         if isinstance(env, str):
             # Build the env here (as SB3 would) so that its spaces are checked before any other work.
             env = maybe_make_env(env, verbose)

@@ -24,6 +24,11 @@ OPTIMIZERS: dict[str, type[th.optim.Optimizer]] = {"sgd": th.optim.SGD, "rmsprop
 STUDY_RMSPROP_BETA = 0.05
 
 
+def study_rmsprop_kwargs(given: dict[str, Any] | None = None) -> dict[str, Any]:
+    """:return: ``given`` torch RMSprop arguments, with ``alpha`` the study's ``1 - beta`` unless ``given`` sets it"""
+    return {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(given or {})}
+
+
 def episode_returns(rewards: np.ndarray, episode_starts: np.ndarray, gamma: float) -> np.ndarray:
     """
     Monte-Carlo returns ``G_t = sum_{k >= t} gamma^(k - t) r_k`` within each episode (no bootstrap, also at
@@ -118,7 +123,7 @@ class REINFORCE(OnPolicyAlgorithm):
         policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer]
         given = {**(policy_kwargs.get("optimizer_kwargs") or {}), **(optimizer_kwargs or {})}
         if optimizer == "rmsprop":
-            given = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **given}
+            given = study_rmsprop_kwargs(given)
         if given or optimizer_kwargs is not None:
             policy_kwargs["optimizer_kwargs"] = given
         super().__init__(

@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import BeforeValidator, Field, ValidationError
 
 from sb3_ppodice.common import config
-from sb3_ppodice.reinforce.reinforce import STUDY_RMSPROP_BETA
+from sb3_ppodice.reinforce.reinforce import study_rmsprop_kwargs
 from sb3_ppodice.experiments import integration
 from sb3_ppodice.experiments.plan import configuration_runs
 from sb3_ppodice.experiments.spec import Block, Count, RunSpec, SpecError, SweepSpec, whole_number
@@ -209,13 +209,12 @@ def expand_study(sweep: SweepSpec, overrides: Mapping[str, Mapping[str, Any]] | 
                     if by_name:
                         hyperparams["optimizer"] = optimizer
                         if optimizer == "rmsprop":  # written out, so that the run's hash says which RMSprop it ran
-                            kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(hyperparams.get("optimizer_kwargs") or {})}
-                            hyperparams["optimizer_kwargs"] = kwargs
+                            hyperparams["optimizer_kwargs"] = study_rmsprop_kwargs(hyperparams.get("optimizer_kwargs"))
                     else:
                         policy_kwargs = hyperparams.get("policy_kwargs") or {}
                         hyperparams["policy_kwargs"] = {**policy_kwargs, "optimizer_class": OPTIMIZERS[optimizer]}
                         if optimizer == "rmsprop":  # the study's beta 0.05, as REINFORCE's default (not torch's 0.01)
-                            kwargs = {"alpha": 1.0 - STUDY_RMSPROP_BETA, **(policy_kwargs.get("optimizer_kwargs") or {})}
+                            kwargs = study_rmsprop_kwargs(policy_kwargs.get("optimizer_kwargs"))
                             hyperparams["policy_kwargs"]["optimizer_kwargs"] = kwargs
                     hyperparams["n_timesteps"] = sweep.n_timesteps[env_id]
                     point = {"learning_rate": learning_rate, "optimizer": optimizer, "parameterisation": parameterisation}

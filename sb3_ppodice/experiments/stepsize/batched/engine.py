@@ -281,14 +281,18 @@ def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
     return PanelState(0, th.arange(n_total), params, optimizer, [], agents, curves, 0, 0, 0.0), generators
 
 
+def _final_returns(config: PanelConfig, returns: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """:return: The mean return of the last ``final_iterations`` iterations of the agents ``columns`` (complete curves)"""
+    return returns[config.max_iterations - config.final_iterations :, columns].astype(np.float64).mean(axis=0)
+
+
 def _fill_final_returns(config: PanelConfig, state: PanelState) -> None:
     """The final return of each agent that has left (not diverged) and has none yet, from its complete curve."""
     final = state.agents["final_return_last"]
     left = np.setdiff1d(np.arange(len(final)), state.ids.numpy())
     todo = left[np.isnan(final[left]) & ~state.agents["diverged"][left]]
     if len(todo):
-        tail = state.curves["return"][config.max_iterations - config.final_iterations :, todo].astype(np.float64)
-        final[todo] = tail.mean(axis=0)
+        final[todo] = _final_returns(config, state.curves["return"], todo)
 
 
 def _record_first_success(agents: dict[str, np.ndarray], columns: np.ndarray, success: th.Tensor, iteration: int) -> th.Tensor:
@@ -319,8 +323,7 @@ def _record_leaving(
         agents["iterations"][gone] = th.where(success, iteration, config.max_iterations).numpy()
     else:  # the first success was recorded when it happened
         agents["iterations"][gone[~agents["success"][gone]]] = config.max_iterations
-        tail = returns[config.max_iterations - config.final_iterations :, gone].astype(np.float64)
-        agents["final_return_last"][gone] = tail.mean(axis=0)
+        agents["final_return_last"][gone] = _final_returns(config, returns, gone)
     for key, values in last.items():
         agents[key][gone] = values[leaving].numpy()
 

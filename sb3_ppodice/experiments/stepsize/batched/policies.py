@@ -250,6 +250,21 @@ class Policy:
             return log_softmax_at(out, taken)
         return squashed_log_prob(out, params["log_std"][:, None, :], taken)
 
+    def log_prob_and_entropy(self, params: Params, inputs: th.Tensor, taken: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        :meth:`log_prob` and the exact entropy of the softmax at the same inputs, from one pass through the head
+        (PPO's entropy bonus). ``-(p * log p)`` from ``log_softmax`` keeps the gradient finite where a probability
+        underflows to 0 (``torch.special.entr``, as :func:`~sb3_ppodice.common.distributions.categorical_entropy`
+        uses, does not).
+
+        :return: ``(log pi(a | s), H(pi(. | s)))``, each ``(N, B)``
+        """
+        if not self.discrete:
+            raise ValueError("the entropy bonus is implemented for the softmax policy only")
+        out = self.head(params, inputs)
+        log_p = th.log_softmax(out, dim=-1)
+        return log_softmax_at(out, taken), -(log_p.exp() * log_p).sum(dim=-1)
+
     def entropy(self, params: Params, observation: th.Tensor) -> th.Tensor:
         """
         Entropy at one observation per agent: exact (softmax) or the 1000-bin discretised entropy summed over both

@@ -125,12 +125,12 @@ def ppo_update(
 
             leaf = {key: value[rows].detach().requires_grad_(True) for key, value in work.items()}
             inputs = policy.inputs(_take(observation, flat, shape))
-            log_prob = policy.log_prob(leaf, inputs, _take(taken, flat, shape))
             entropy_term: th.Tensor | float = 0.0
             if settings.ent_coef != 0:  # SB3: ent_coef * -mean(entropy), the exact entropy of each softmax
-                logits = policy.head(leaf, inputs)
-                entropy = -(th.softmax(logits, dim=-1) * th.log_softmax(logits, dim=-1)).sum(dim=-1)
+                log_prob, entropy = policy.log_prob_and_entropy(leaf, inputs, _take(taken, flat, shape))
                 entropy_term = -settings.ent_coef * th.where(mask, entropy, 0.0).sum(dim=1) / count
+            else:
+                log_prob = policy.log_prob(leaf, inputs, _take(taken, flat, shape))
             value = policy.value(leaf, inputs)
             adv = _take(advantage, flat, shape)
             if settings.normalize_advantage:
