@@ -183,12 +183,13 @@ def build_batched_report(out_dir: str | Path) -> tuple[Path, Path]:
     spec = plan.get("sweep", {})
     doc = Document()
     doc.heading(f"Step-size study (batched): {spec.get('name', out_dir.name)}", 1)
+    final_mode = "final_return_last" in agents.columns and bool(agents["final_return_last"].notna().any())
     doc.text(
         f"{len(panels)} finished panels, {len(agents)} agents. REINFORCE, {spec.get('n_episodes')} episodes per iteration,"
         f" gamma = 1; an agent succeeds when mean - 3 sd / sqrt(n) of an iteration's returns reaches"
-        f" {spec.get('threshold')}, and stops at {spec.get('max_iterations')} iterations otherwise."
+        f" {spec.get('threshold')}"
+        + ("." if final_mode else f", and stops at {spec.get('max_iterations')} iterations otherwise.")
     )
-    final_mode = "final_return_last" in agents.columns and bool(agents["final_return_last"].notna().any())
     if final_mode:
         doc.text(
             "Final-return protocol: no agent stops early; every one runs all"
