@@ -20,7 +20,7 @@ BAD: dict[str, list[object]] = {
     "n_disc_steps": [0, -3, 2.5, True, NAN, "5", None],
     "disc_lr_factor": [0.0, -1.0, NAN, INF, True, "fast", None, [1.0]],
     "disc_lr_schedule": ["linear", "", None, 1, ["follow"]],
-    "disc_net_arch": [[], [64, -1], [64, 0], [64, True], [64, 2.5], "64", 64, {"pi": [64]}],
+    "disc_net_arch": [[64, -1], [64, 0], [64, True], [64, 2.5], "64", 64, {"pi": [64]}],
     "disc_activation_fn": ["relu", "torch.nn.ReLU", th.nn.ReLU(), 1, None, th.optim.Adam],
     "disc_ortho_coef": [-1e-4, NAN, INF, True, "1e-4", None],
     "disc_max_grad_norm": [0.0, -0.5, NAN, INF, True, None, "0.5"],
@@ -33,6 +33,7 @@ BAD: dict[str, list[object]] = {
     "disc_recycle_threshold": [-0.1, 1.0, 2.0, NAN, INF, True, "off"],
     "gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
     "disc_input": ["features", "", None, 1, ["observation"]],
+    "disc_gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
 }
 
 

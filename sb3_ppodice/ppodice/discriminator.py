@@ -196,7 +196,7 @@ class DiscHealth(NamedTuple):
     """What the discriminator looks like on a batch it has not been trained on (see :meth:`DiscriminatorTrainer.health`)."""
 
     estimate: float  # D_hat on the batch
-    active_fraction: float  # fraction of the MLP's hidden units active on at least one row
+    active_fraction: float  # fraction of the MLP's hidden units active on at least one row (NaN: none, linear)
     dead_layers: int  # hidden layers with no active unit: the output no longer depends on the input
     constant: bool  # g is the same on every row (to rounding), so D_hat is 0 and its gradient too
     # per hidden layer, each unit's mean activation slope over the rows divided by the layer's mean (ReDo's score)
@@ -505,7 +505,8 @@ class DiscriminatorTrainer:
         # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
         spread = float(g.max() - g.min())
         constant = spread <= 1e-6 * (1.0 + float(g.abs().max()))
-        return DiscHealth(float(estimate), active / max(total, 1), dead_layers, constant, tuple(scores))
+        fraction = active / total if total else float("nan")  # a linear discriminator has no hidden units
+        return DiscHealth(float(estimate), fraction, dead_layers, constant, tuple(scores))
 
     def recycle_(self, unit_scores: Sequence[th.Tensor], threshold: float, generator: th.Generator) -> int:
         """

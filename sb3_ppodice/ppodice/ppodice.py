@@ -104,7 +104,8 @@ class PPODICE(PPO):
         (the paper's 10 on its MuJoCo recipe)
     :param disc_lr_schedule: ``"follow"`` the policy's schedule or keep c * the initial rate ``"constant"``
         (what the authors ran)
-    :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``)
+    :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``; ``[]`` is linear in the
+        discriminator's features, with no hidden units to count or recycle)
     :param disc_activation_fn: Activation of the discriminator MLP
     :param disc_ortho_coef: Weight of the orthogonality penalty ``sum ||W W^T o (1 - I)||_F^2`` on its weights
     :param disc_max_grad_norm: Gradient-norm clip for the discriminator
@@ -123,6 +124,9 @@ class PPODICE(PPO):
         the fresh rollout is at most this fraction of their layer's mean (ReDo, Sokar et al. 2023: fresh incoming
         weights, zero outgoing weights, reset Adam moments; logged as ``train/disc_recycled``), in ``[0, 1)``;
         ``None`` recycles nothing (the paper and the authors)
+    :param disc_gamma: The discount of the visitation distributions the divergence compares, in ``[0, 1)``; ``None``
+        (default) uses ``gamma``, as the paper does. Set it to train PPO with undiscounted returns (``gamma=1``) and a
+        discounted divergence
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -179,6 +183,7 @@ class PPODICE(PPO):
         target_divergence: float = 0.1,
         disc_recycle_threshold: float | None = 0.025,
         disc_input: str = "observation",
+        disc_gamma: float | None = None,
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -202,6 +207,7 @@ class PPODICE(PPO):
             disc_recycle_threshold=disc_recycle_threshold,
             disc_input=disc_input,
             gamma=gamma,
+            disc_gamma=disc_gamma,
         )
         # PPO's numbers that SB3 lets through (or only asserts) but the updates cannot use
         for name, value in (
@@ -268,6 +274,7 @@ class PPODICE(PPO):
         self.target_divergence = float(target_divergence)
         self.disc_recycle_threshold = None if disc_recycle_threshold is None else float(disc_recycle_threshold)
         self.disc_input = disc_input
+        self.disc_gamma = None if disc_gamma is None else float(disc_gamma)
         # dice_lambda="target": the lambda of the next update (saved with the model)
         self.target_lambda = TARGET_LAMBDA_INIT
 
@@ -313,7 +320,7 @@ class PPODICE(PPO):
             self.discriminator,
             learning_rate=self._disc_learning_rate(),
             divergence=self.divergence,
-            gamma=self.gamma,
+            gamma=self.dice_gamma,
             ortho_coef=self.disc_ortho_coef,
             max_grad_norm=self.disc_max_grad_norm,
             weight_decay=self.disc_weight_decay,
@@ -357,6 +364,11 @@ class PPODICE(PPO):
         """
         progress = min(max(self._current_progress_remaining, 0.0), 1.0) if self.disc_lr_schedule == "follow" else 1.0
         return self.disc_lr_factor_value * float(self.lr_schedule(progress))
+
+    @property
+    def dice_gamma(self) -> float:
+        """The discount of the visitation distributions the divergence compares: ``disc_gamma``, else ``gamma``."""
+        return float(self.gamma) if getattr(self, "disc_gamma", None) is None else float(self.disc_gamma)  # type: ignore[arg-type]
 
     @property
     def n_minibatches(self) -> int:
@@ -806,7 +818,7 @@ class PPODICE(PPO):
                 est.g[n0 + n :],
                 self.disc_trainer.outputs(self._disc_obs(obs_0), sample_0.redraw),
                 self.disc_trainer.outputs(self._disc_obs(rollout_data.next_observations), sample_next.redraw),
-                self.gamma,
+                self.dice_gamma,
             )
             surrogate = score_function_surrogate(sample_0, coefs.coef0) + score_function_surrogate(
                 sample_next, coefs.coef_next

@@ -100,11 +100,25 @@ def _check_module_class(name: str, value: Any) -> None:
         raise ValueError(f"{name}={value!r} must be a torch.nn.Module subclass such as torch.nn.ReLU{hint}")
 
 
-def _check_gamma(gamma: Any) -> None:
-    """The visitation distributions weight by ``1 - gamma``: refuse what SB3 lets through but the estimator cannot use."""
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 <= gamma < 1:
+def _check_gamma(gamma: Any, disc_gamma: Any) -> None:
+    """
+    The visitation distributions weight the initial states by ``1 - disc_gamma`` (``disc_gamma`` None: ``gamma``):
+    refuse what SB3 lets through but the estimator cannot use. With a ``disc_gamma`` of its own, PPO's ``gamma``
+    may be 1 (undiscounted returns, as in episodic studies).
+    """
+    if disc_gamma is None:
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 <= gamma < 1:
+            raise ValueError(
+                f"gamma={gamma!r} must be a float in [0, 1): PPO-DICE's divergence weights the initial states by 1 - gamma"
+                " (set disc_gamma in [0, 1) to train PPO with gamma = 1)"
+            )
+        return
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 <= gamma <= 1:
+        raise ValueError(f"gamma={gamma!r} must be a float in [0, 1]")
+    if isinstance(disc_gamma, bool) or not isinstance(disc_gamma, (int, float)) or not 0 <= disc_gamma < 1:
         raise ValueError(
-            f"gamma={gamma!r} must be a float in [0, 1): PPO-DICE's divergence weights the initial states by 1 - gamma"
+            f"disc_gamma={disc_gamma!r} must be a float in [0, 1) or None (the policy's gamma): the divergence weights "
+            "the initial states by 1 - disc_gamma"
         )
 
 
@@ -177,6 +191,7 @@ def check_dice_params(
     disc_recycle_threshold: float | None,
     gamma: Any,
     disc_input: str = "observation",
+    disc_gamma: Any = None,
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
@@ -193,12 +208,11 @@ def check_dice_params(
     _check_choice("disc_lr_schedule", disc_lr_schedule, DISC_LR_SCHEDULES)
     if disc_net_arch is not None and (
         not isinstance(disc_net_arch, (list, tuple))
-        or not disc_net_arch
         or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in disc_net_arch)
     ):
         raise ValueError(
-            f"disc_net_arch={disc_net_arch!r} must be a non-empty list of positive integers (hidden layer widths; "
-            "the health keys and the recycling need hidden units)"
+            f"disc_net_arch={disc_net_arch!r} must be a list of positive integers (hidden layer widths; [] is a linear "
+            "discriminator, which has no units to count or recycle)"
         )
     _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
     _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
@@ -217,7 +231,7 @@ def check_dice_params(
         raise ValueError(
             f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments or None"
         )
-    _check_gamma(gamma)
+    _check_gamma(gamma, disc_gamma)
     _check_choice("disc_input", disc_input, DISC_INPUTS)
     if disc_input == "policy_features" and disc_features_extractor_class is not None:
         raise ValueError(

@@ -17,7 +17,15 @@ import torch as th
 from sb3_ppodice.experiments.stepsize.batched.policies import Params
 from sb3_ppodice.reinforce.reinforce import STUDY_RMSPROP_BETA
 
-__all__ = ["OPTIMIZERS", "RMSPROP_EPS", "STUDY_RMSPROP_BETA", "TORCH_RMSPROP_BETA", "BatchedOptimizer", "torch_kwargs"]
+__all__ = [
+    "OPTIMIZERS",
+    "RMSPROP_EPS",
+    "STUDY_RMSPROP_BETA",
+    "TORCH_RMSPROP_BETA",
+    "BatchedOptimizer",
+    "clip_grad_norms",
+    "torch_kwargs",
+]
 
 #: torch's default RMSprop rate (decay 0.99); the study's, :data:`STUDY_RMSPROP_BETA`, is REINFORCE's default
 TORCH_RMSPROP_BETA = 0.01
@@ -44,6 +52,21 @@ _BETAS = (0.9, 0.999)
 
 def _per_agent(values: th.Tensor, like: th.Tensor) -> th.Tensor:
     return values.view(-1, *([1] * (like.dim() - 1)))
+
+
+def clip_grad_norms(grads: Params, max_norm: float) -> Params:
+    """
+    ``torch.nn.utils.clip_grad_norm_`` per agent: each agent's gradients scaled by ``max_norm / (norm + 1e-6)`` when
+    that is below 1, the norm taken over all its parameters (summed one parameter at a time, in a fixed order).
+
+    :param grads: ``(N, ...)`` gradients
+    :return: The clipped gradients (new tensors)
+    """
+    squares = th.zeros(next(iter(grads.values())).shape[0])
+    for g in grads.values():
+        squares = squares + g.flatten(1).pow(2).sum(dim=1)
+    scale = (max_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
+    return {key: g * _per_agent(scale, g) for key, g in grads.items()}
 
 
 class BatchedOptimizer:

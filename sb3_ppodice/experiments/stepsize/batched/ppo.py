@@ -12,13 +12,17 @@ alone, as in :mod:`~.reinforce`.
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch as th
 
-from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer, clip_grad_norms
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
-from sb3_ppodice.experiments.stepsize.batched.reinforce import pack
-from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns
+from sb3_ppodice.experiments.stepsize.batched.reinforce import pack, pack_steps
+from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns, take_steps
+
+if TYPE_CHECKING:
+    from sb3_ppodice.experiments.stepsize.batched.dice import DiceLog, DiceRegularizer
 
 __all__ = ["PPOSettings", "ppo_update"]
 
@@ -56,13 +60,30 @@ def _targets(policy: Policy, params: Params, episodes: Episodes) -> th.Tensor:
     return returns
 
 
-def _take(values: th.Tensor, flat: th.Tensor, shape: tuple[int, int]) -> th.Tensor:
-    """The minibatch's entries (flat indices into the first two axes) of an ``(N, W, ...)`` array, shaped ``shape``"""
-    return values.reshape(-1, *values.shape[2:]).index_select(0, flat).view(*shape, *values.shape[2:])
-
-
 def _in_blocks(n_columns: int, block: int) -> list[slice]:
     return [slice(start, start + block) for start in range(0, n_columns, block)]
+
+
+def _normalised(adv: th.Tensor, mask: th.Tensor, count: th.Tensor) -> th.Tensor:
+    """SB3's advantage normalisation per agent over its minibatch rows (none for a minibatch of one step)"""
+    mean = th.where(mask, adv, 0.0).sum(dim=1, keepdim=True) / count[:, None]
+    spread = th.where(mask, (adv - mean) ** 2, 0.0).sum(dim=1, keepdim=True) / (count[:, None] - 1).clamp_min(1)
+    normalised = (adv - mean) / (spread.sqrt() + 1e-8)
+    return th.where((count > 1)[:, None], normalised, adv)
+
+
+def _epoch_order(
+    by_length: th.Tensor, lengths: th.Tensor, width: int, generators: Sequence[th.Generator], replay: th.Tensor | None
+) -> th.Tensor:
+    """Each agent's shuffle of its own steps for one epoch ``(N, W)``, from its generator (or ``replay``, for tests)"""
+    order = th.zeros((len(lengths), width), dtype=th.int64)
+    for slot, agent in enumerate(by_length.tolist()):
+        length = int(lengths[slot])
+        if replay is not None:
+            order[slot, :length] = replay[agent, :length]
+        else:
+            order[slot, :length] = th.randperm(length, generator=generators[slot])
+    return order
 
 
 def ppo_update(
@@ -73,12 +94,16 @@ def ppo_update(
     generators: Sequence[th.Generator],
     settings: PPOSettings | None = None,
     orders: Sequence[th.Tensor] | None = None,
-) -> None:
+    regularizer: "DiceRegularizer | None" = None,
+) -> "DiceLog | None":
     """
     Update every agent's parameters in place from its episodes.
 
     :param generators: Each agent's generator (draws the epoch shuffles)
     :param orders: For tests: the shuffles to use instead, one ``(N, L_max)`` tensor per epoch
+    :param regularizer: PPODICE's hooks (:class:`~.dice.DiceRegularizer`): its discriminator steps and its term in
+        each minibatch's loss; None is PPO
+    :return: The regulariser's numbers of this update (None without one)
     """
     settings = settings or PPOSettings()
     if not policy.baseline:
@@ -104,15 +129,14 @@ def ppo_update(
             old_log_prob[:, part] = policy.log_prob(work, inputs, taken[:, part])
             old_value[:, part] = policy.value(work, inputs)
     advantage = target - old_value
+    if regularizer is not None:
+        from sb3_ppodice.experiments.stepsize.batched.dice import next_observations
+
+        next_observation = pack_steps(episodes, next_observations(episodes), width)[by_length]
+        regularizer.start(work, observation, taken, next_observation, lengths, by_length, optimizer.step_sizes)
     positions = th.arange(batch)
     for epoch in range(settings.n_epochs):
-        order = th.zeros((n_agents, width), dtype=th.int64)
-        for slot, agent in enumerate(by_length.tolist()):
-            length = int(lengths[slot])
-            if orders is not None:
-                order[slot, :length] = orders[epoch][agent, :length]
-            else:
-                order[slot, :length] = th.randperm(length, generator=ordered_generators[slot])
+        order = _epoch_order(by_length, lengths, width, ordered_generators, None if orders is None else orders[epoch])
         for start in range(0, width, batch):
             count_rows = int((lengths > start).sum())
             if count_rows == 0:
@@ -124,34 +148,34 @@ def ppo_update(
             shape = (count_rows, batch)
 
             leaf = {key: value[rows].detach().requires_grad_(True) for key, value in work.items()}
-            inputs = policy.inputs(_take(observation, flat, shape))
+            inputs = policy.inputs(take_steps(observation, flat, shape))
             entropy_term: th.Tensor | float = 0.0
             if settings.ent_coef != 0:  # SB3: ent_coef * -mean(entropy), the exact entropy of each softmax
-                log_prob, entropy = policy.log_prob_and_entropy(leaf, inputs, _take(taken, flat, shape))
+                log_prob, entropy = policy.log_prob_and_entropy(leaf, inputs, take_steps(taken, flat, shape))
                 entropy_term = -settings.ent_coef * th.where(mask, entropy, 0.0).sum(dim=1) / count
             else:
-                log_prob = policy.log_prob(leaf, inputs, _take(taken, flat, shape))
+                log_prob = policy.log_prob(leaf, inputs, take_steps(taken, flat, shape))
             value = policy.value(leaf, inputs)
-            adv = _take(advantage, flat, shape)
+            extra = None
+            if regularizer is not None:  # its discriminator steps come first, as in PPODICE.train
+                logits = policy.head(leaf, inputs)
+                extra = regularizer.minibatch(leaf, rows, flat, shape, mask, count, logits)
+            adv = take_steps(advantage, flat, shape)
             if settings.normalize_advantage:
-                mean = th.where(mask, adv, 0.0).sum(dim=1, keepdim=True) / count[:, None]
-                spread = th.where(mask, (adv - mean) ** 2, 0.0).sum(dim=1, keepdim=True) / (count[:, None] - 1).clamp_min(1)
-                normalised = (adv - mean) / (spread.sqrt() + 1e-8)
-                adv = th.where((count > 1)[:, None], normalised, adv)
-            ratio = th.exp(log_prob - _take(old_log_prob, flat, shape))
+                adv = _normalised(adv, mask, count)
+            ratio = th.exp(log_prob - take_steps(old_log_prob, flat, shape))
             clipped = th.clamp(ratio, 1 - settings.clip_range, 1 + settings.clip_range)
             surrogate = th.min(adv * ratio, adv * clipped)
             policy_loss = -th.where(mask, surrogate, 0.0).sum(dim=1) / count
-            value_loss = th.where(mask, (_take(target, flat, shape) - value) ** 2, 0.0).sum(dim=1) / count
-            (policy_loss + entropy_term + settings.vf_coef * value_loss).sum().backward()
-            grads = {key: tensor.grad for key, tensor in leaf.items()}
-            squares = th.zeros(count_rows)
-            for g in grads.values():  # one parameter at a time: an elementwise sum, in a fixed order
-                if g is not None:
-                    squares = squares + g.flatten(1).pow(2).sum(dim=1)
-            scale = (settings.max_grad_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
-            clipped_grads = {key: g * scale.view(-1, *([1] * (g.dim() - 1))) for key, g in grads.items() if g is not None}
-            optimizer.step_rows(work, clipped_grads, rows)
+            value_loss = th.where(mask, (take_steps(target, flat, shape) - value) ** 2, 0.0).sum(dim=1) / count
+            loss = policy_loss + entropy_term + settings.vf_coef * value_loss
+            if extra is not None:
+                loss = loss + extra
+            loss.sum().backward()
+            grads = {key: tensor.grad for key, tensor in leaf.items() if tensor.grad is not None}
+            optimizer.step_rows(work, clip_grad_norms(grads, settings.max_grad_norm), rows)
+    log = None if regularizer is None else regularizer.finish(work)
     optimizer.permute(restore)
     for key, value in work.items():
         params[key].copy_(value[restore])
+    return log

@@ -16,7 +16,7 @@ import torch as th
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, monte_carlo_returns
 
-__all__ = ["BLOCK_STEPS", "pack", "reinforce_gradients"]
+__all__ = ["BLOCK_STEPS", "pack", "pack_steps", "reinforce_gradients"]
 
 #: Steps per block of the gradient computation
 BLOCK_STEPS = 1024
@@ -42,6 +42,21 @@ def pack(episodes: Episodes, returns: th.Tensor, block_steps: int) -> tuple[th.T
     target[agent, destination] = returns.reshape(n_agents, -1)[agent, column]
     valid = th.arange(width)[None, :] < lengths[:, None]
     return observation, taken, target, valid, lengths
+
+
+def pack_steps(episodes: Episodes, values: th.Tensor, width: int) -> th.Tensor:
+    """
+    Per-step ``values`` ``(N, E, T, ...)`` packed as :func:`pack` packs the observations: each agent's steps at the
+    front of its row, in (episode, time) order, rows of ``width`` (zeros after the agent's last step).
+    """
+    n_agents = episodes.valid.shape[0]
+    flat_valid = episodes.valid.reshape(n_agents, -1)
+    agent, column = flat_valid.nonzero(as_tuple=True)
+    destination = (flat_valid.cumsum(dim=1) - 1)[agent, column]
+    flat = values.reshape(n_agents, flat_valid.shape[1], *values.shape[3:])
+    packed = th.zeros((n_agents, width, *flat.shape[2:]), dtype=values.dtype)
+    packed[agent, destination] = flat[agent, column]
+    return packed
 
 
 def reinforce_gradients(

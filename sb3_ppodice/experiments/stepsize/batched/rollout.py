@@ -14,7 +14,7 @@ import torch as th
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
 
-__all__ = ["Episodes", "collect", "draw_noise", "monte_carlo_returns"]
+__all__ = ["Episodes", "collect", "draw_noise", "monte_carlo_returns", "take_steps"]
 
 
 @dataclass
@@ -132,3 +132,8 @@ def monte_carlo_returns(episodes: Episodes) -> th.Tensor:
     """
     rewards = episodes.reward.to(th.float32).to(th.float64)
     return rewards.flip(-1).cumsum(-1).flip(-1).to(th.float32)
+
+
+def take_steps(values: th.Tensor, flat: th.Tensor, shape: tuple[int, int]) -> th.Tensor:
+    """The entries at ``flat`` (flat indices into the first two axes) of an ``(N, W, ...)`` array, shaped ``shape``"""
+    return values.reshape(-1, *values.shape[2:]).index_select(0, flat).view(*shape, *values.shape[2:])
