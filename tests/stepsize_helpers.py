@@ -70,11 +70,12 @@ CASES = [
     (Policy("softmax", "linear"), "sgd", "reinforce"),  # the tile gradient, fast-forwarded agents
     (Policy("squashed_gaussian", "mlp"), "adam", "reinforce"),  # autograd, normal noise, Adam's moments
     (Policy("softmax", "linear", baseline=True), "adam", "ppo"),  # minibatch shuffles, per-agent step counts
+    (Policy("softmax", "mlp", baseline=True), "adam", "ppodice"),  # discriminators, their Adam, lambdas, recycling
 ]
-CASE_IDS = ["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam"]
+CASE_IDS = ["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam", "ppodice-softmax-mlp-adam"]
 
 
 def case_config(case: tuple[Policy, str, str]) -> PanelConfig:
-    """:return: The tiny panel of a case (PPO at 4 iterations, it is slower)"""
+    """:return: The tiny panel of a case (PPO and PPODICE at 4 iterations, they are slower)"""
     policy, optimizer, algorithm = case
-    return tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=4 if algorithm == "ppo" else 8)
+    return tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=8 if algorithm == "reinforce" else 4)

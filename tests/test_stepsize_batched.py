@@ -265,14 +265,17 @@ def _by_seed(result, config):
 @pytest.mark.parametrize(
     "policy, algorithm",
     [(policy, "reinforce") for policy in POLICIES]
-    + [(Policy("softmax", approximator, baseline=True), "ppo") for approximator in ("linear", "mlp")],
+    + [
+        (Policy("softmax", approximator, baseline=True), algorithm)
+        for approximator in ("linear", "mlp")
+        for algorithm in ("ppo", "ppodice")
+    ],
     ids=str,
 )
 def test_agents_are_independent_bit_for_bit(policy, algorithm):
-    small = _panel(policy, "adam", [1, 4, 6], algorithm=algorithm, max_iterations=3 if algorithm == "ppo" else 6)
-    large = _panel(
-        policy, "adam", [7, 4, 0, 1, 5, 3, 6, 2], algorithm=algorithm, max_iterations=3 if algorithm == "ppo" else 6
-    )
+    iterations = 6 if algorithm == "reinforce" else 3
+    small = _panel(policy, "adam", [1, 4, 6], algorithm=algorithm, max_iterations=iterations)
+    large = _panel(policy, "adam", [7, 4, 0, 1, 5, 3, 6, 2], algorithm=algorithm, max_iterations=iterations)
     a, b = _by_seed(train_panel(small), small), _by_seed(train_panel(large), large)
     for seed, (agent, curves) in a.items():
         other_agent, other_curves = b[seed]

@@ -47,6 +47,11 @@ def _write(tmp_path: Path, spec: dict, name: str = "spec.yml") -> Path:
         ({"seed": 1.5}, "study.seed", "1.5 is not a non-negative integer"),
         ({"policies": []}, "study.policies", "expected a non-empty list"),
         ({"policies": ["softmax", "softmax"]}, "study.policies", "duplicates"),
+        ({"algorithms": ["ppodice"], "policies": ["squashed_gaussian"]}, "study.policies", "[softmax] only"),
+        ({"algorithms": ["ppodice"], "dice": {"gamma": 1.0}}, "study.dice.gamma", "1.0"),
+        ({"algorithms": ["ppodice"], "dice": {"dice_lambda": "adaptive"}}, "study.dice.dice_lambda", "adaptive"),
+        ({"algorithms": ["ppodice"], "dice": {"target_divergence": 0}}, "study.dice.target_divergence", "0"),
+        ({"algorithms": ["ppodice"], "dice": {"n_disc_step": 2}}, "study.dice.n_disc_step", "did you mean 'n_disc_steps'"),
     ],
 )
 def test_bad_spec_exits_2_before_writing_anything(tmp_path, capsys, change, key, fragment):
@@ -166,3 +171,32 @@ def test_figure_titles_name_the_algorithm_when_a_folder_holds_two():
         fig, axes = _grid(panels)
         assert sorted(ax.get_title() for ax in axes.values()) == titles
         plt.close(fig)
+
+
+def test_ppodice_panels_run_report_and_hash_their_settings(tmp_path):
+    """PPO and PPODICE panels side by side through the CLI: PPODICE's curves reach the stored tables, its settings
+    reach its hash only (the PPO panel keeps its hash), and lambda 0 gives PPO's numbers."""
+    spec = json.loads(json.dumps(SPEC))
+    spec["study"].update(algorithms=["ppo", "ppodice"], approximators=["mlp"], max_iterations=2)
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(_write(tmp_path, spec)), "--out", str(out), "--workers", "1"]) == 0
+    agents, curves, panels = load_panels(out)
+    assert sorted(panels["panel"]) == ["ppo-softmax-mlp-adam", "ppodice-softmax-mlp-adam"]
+    dice = curves[curves["panel"] == "ppodice-softmax-mlp-adam"]
+    assert {"divergence", "dice_lambda", "divergence_heldout", "disc_active_fraction"} <= set(curves.columns)
+    first = dice[dice["iteration"] == 1]
+    assert np.isfinite(first["divergence"]).all() and (first["dice_lambda"] == 0.1).all()  # the target mode's start
+    assert "The optimum per panel" in (out / "report.md").read_text()
+    base = load_batched_spec(_write(tmp_path, spec, "a.yml"))
+    spec["study"]["dice"] = {"target_divergence": 0.02}
+    other = load_batched_spec(_write(tmp_path, spec, "b.yml"))
+    ppo, ppodice = base.panels
+    assert base.panel_hash(ppo) == other.panel_hash(ppo) and base.panel_hash(ppodice) != other.panel_hash(ppodice)
+    # a fixed lambda of 0 is PPO, agent for agent
+    spec["study"].update(algorithms=["ppodice"], dice={"dice_lambda": 0.0})
+    zero = tmp_path / "zero"
+    assert main(["sweep", "run", str(_write(tmp_path, spec, "c.yml")), "--out", str(zero), "--no-report"]) == 0
+    zero_agents = load_panels(zero)[0]
+    ppo_agents = agents[agents["panel"] == "ppo-softmax-mlp-adam"].reset_index(drop=True)
+    for column in ("success", "iterations", "final_return", "final_entropy"):
+        assert np.array_equal(zero_agents[column].to_numpy(), ppo_agents[column].to_numpy(), equal_nan=True), column

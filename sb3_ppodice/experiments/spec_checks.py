@@ -172,7 +172,12 @@ def schema_rows(model: type[BaseModel] = SweepFile, prefix: str = "") -> list[tu
         annotation, metadata, _ = _unwrap(info.annotation)
         inner = _unwrap(typing.get_args(annotation)[-1] if typing.get_origin(annotation) is dict else annotation)[0]
         expected = "see the description" if annotation is Any else _expected(annotation, [*info.metadata, *metadata])
-        default = "required" if info.is_required() else json.dumps(info.default)
+        if info.is_required():
+            default = "required"
+        elif info.default_factory is not None:  # a nested block: its own keys follow with their defaults
+            default = "see below"
+        else:
+            default = json.dumps(info.default)
         rows.append((key, expected, default, info.description or ""))
         if isinstance(inner, type) and issubclass(inner, BaseModel):
             rows.extend(schema_rows(inner, key + (".<name>." if inner is not annotation else ".")))

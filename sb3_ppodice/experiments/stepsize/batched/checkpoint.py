@@ -14,13 +14,16 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
 
 from sb3_ppodice.experiments.stepsize.batched.optim import RMSPROP_EPS, TORCH_RMSPROP_BETA, BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params
+
+if TYPE_CHECKING:
+    from sb3_ppodice.experiments.stepsize.batched.dice import DiceState
 
 __all__ = ["FORMAT", "UNREADABLE", "CheckpointError", "PanelState", "load_state", "read_iteration", "save_state", "write_npz"]
 
@@ -47,6 +50,7 @@ class PanelState:
     :param agent_steps_skipped: Steps of fast-forwarded iterations so far
     :param wall_s: Wall time spent so far (over every segment)
     :param resumed_at: The iterations after which earlier segments resumed, in order
+    :param dice: PPODICE's discriminators, their optimiser, lambdas and generators (PPODICE panels only)
     """
 
     iteration: int
@@ -60,6 +64,7 @@ class PanelState:
     agent_steps_skipped: int
     wall_s: float
     resumed_at: tuple[int, ...] = ()
+    dice: "DiceState | None" = None
 
     def generators(self) -> list[th.Generator]:
         """:return: New generators in the saved states"""
@@ -102,6 +107,24 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
     arrays["generators"] = np.stack(states) if states else np.zeros((0, 0), dtype=np.uint8)
     arrays.update({f"agents.{key}": value for key, value in state.agents.items()})
     arrays.update({f"curves.{key}": value for key, value in state.curves.items()})
+    if state.dice is not None:
+        dice = state.dice
+        meta["dice_params"], meta["dice_buffers"] = list(dice.disc), list(dice.optimizer.state)
+        arrays["meta"] = np.array(json.dumps(meta))
+        arrays.update(_optimizer_arrays("dice.", dice.disc, dice.optimizer))
+        arrays["dice.lam"] = dice.lam.numpy()
+        arrays["dice.generators"] = np.stack([g.get_state().numpy() for g in dice.generators])
+    return arrays
+
+
+def _optimizer_arrays(prefix: str, params: Params, optimizer: BatchedOptimizer) -> dict[str, np.ndarray]:
+    """Parameters and optimiser state under ``prefix`` (the discriminators': ``dice.``)"""
+    arrays = {f"{prefix}param.{key}": value.detach().numpy() for key, value in params.items()}
+    arrays[f"{prefix}opt.step_sizes"] = optimizer.step_sizes.numpy()
+    if optimizer.agent_steps is not None:
+        arrays[f"{prefix}opt.agent_steps"] = optimizer.agent_steps.numpy()
+    for name, buffers in optimizer.state.items():
+        arrays.update({f"{prefix}opt.{name}.{key}": value.numpy() for key, value in buffers.items()})
     return arrays
 
 
@@ -202,6 +225,7 @@ def _state(data: Any, meta: dict[str, Any]) -> PanelState:
     optimizer.state = {name: {key: _tensor(data[f"opt.{name}.{key}"]) for key in params} for name in meta["buffers"]}
     generators = [_tensor(row) for row in data["generators"]]
     return PanelState(
+        dice=_dice_state(data, meta),
         iteration=int(meta["iteration"]),
         ids=_tensor(data["ids"]),
         params=params,
@@ -214,3 +238,22 @@ def _state(data: Any, meta: dict[str, Any]) -> PanelState:
         wall_s=float(meta["wall_s"]),
         resumed_at=tuple(int(i) for i in meta.get("resumed_at", ())),  # absent from files saved before it existed
     )
+
+
+def _dice_state(data: Any, meta: dict[str, Any]) -> "DiceState | None":
+    """PPODICE's part of a state, or None (the file of another algorithm)"""
+    if "dice_params" not in meta:
+        return None
+    from sb3_ppodice.experiments.stepsize.batched.dice import DiceState
+
+    disc = {key: _tensor(data[f"dice.param.{key}"]) for key in meta["dice_params"]}
+    optimizer = BatchedOptimizer("adam", _tensor(data["dice.opt.step_sizes"]), disc)
+    if "dice.opt.agent_steps" in data:
+        optimizer.agent_steps = _tensor(data["dice.opt.agent_steps"])
+    optimizer.state = {name: {key: _tensor(data[f"dice.opt.{name}.{key}"]) for key in disc} for name in meta["dice_buffers"]}
+    generators = []
+    for row in data["dice.generators"]:
+        generator = th.Generator()
+        generator.set_state(_tensor(row))
+        generators.append(generator)
+    return DiceState(disc, optimizer, _tensor(data["dice.lam"]), generators)

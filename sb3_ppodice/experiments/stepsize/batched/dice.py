@@ -144,6 +144,13 @@ def _forward(policy: Policy, disc: Params, inputs: th.Tensor) -> list[th.Tensor]
     return acts
 
 
+def _outputs_on_both(policy: Policy, disc: Params, inputs: th.Tensor, inputs_next: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """``g(s, .)`` and ``g(s', .)`` from one pass over ``s`` and ``s'`` stacked along the rows (as PPODICE stacks its
+    blocks): ``(N, B, 9)`` each"""
+    out = _forward(policy, disc, th.cat([inputs, inputs_next], dim=1))[-1]
+    return out[:, : inputs.shape[1]], out[:, inputs.shape[1] :]
+
+
 def _estimate(
     g0: th.Tensor, g: th.Tensor, g_next: th.Tensor, mask: th.Tensor, count: th.Tensor, gamma: float
 ) -> tuple[th.Tensor, th.Tensor]:
@@ -363,8 +370,7 @@ class DiceRegularizer:
         for _ in range(settings.n_disc_steps):
             self._disc_step(disc, rows, inputs, inputs_next, rep0, one_hot, rep_next, mask, count)
         with th.no_grad():
-            out = _forward(policy, disc, inputs)[-1]
-            out_next = _forward(policy, disc, inputs_next)[-1]
+            out, out_next = _outputs_on_both(policy, disc, inputs, inputs_next)
             g0, g, g_next = (out * rep0).sum(-1), (out * one_hot).sum(-1), (out_next * rep_next).sum(-1)
             estimate, w = _estimate(g0, g, g_next, mask, count, settings.gamma)
         self._sums[rows] += estimate.to(th.float64)
@@ -392,8 +398,7 @@ class DiceRegularizer:
         """One Adam step of the discriminators of the agents ``rows`` on ``-D + ortho penalty`` (in place)."""
         settings = self.settings
         leaf = {key: value.detach().requires_grad_(True) for key, value in disc.items()}
-        out = _forward(self.policy, leaf, inputs)[-1]
-        out_next = _forward(self.policy, leaf, inputs_next)[-1]
+        out, out_next = _outputs_on_both(self.policy, leaf, inputs, inputs_next)
         estimate, _ = _estimate(
             (out * rep0).sum(-1), (out * one_hot).sum(-1), (out_next * rep_next).sum(-1), mask, count, settings.gamma
         )

@@ -21,6 +21,7 @@ import numpy as np
 import torch as th
 
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import PanelState
+from sb3_ppodice.experiments.stepsize.batched.dice import DiceLog, DiceRegularizer, DiceSettings, DiceState
 from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
 from sb3_ppodice.experiments.stepsize.batched.optim import RMSPROP_EPS, STUDY_RMSPROP_BETA, BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Params, Policy
@@ -40,7 +41,11 @@ __all__ = [
     "train_panel",
 ]
 
-ALGORITHMS = ("reinforce", "ppo")
+ALGORITHMS = ("reinforce", "ppo", "ppodice")
+#: The algorithms that update with :func:`~.ppo.ppo_update` after the check (and need a value function)
+PPO_FAMILY = ("ppo", "ppodice")
+#: PPODICE's curves, per iteration and agent: the numbers of the update that followed the iteration's check
+DICE_CURVES = ("divergence", "dice_lambda", "divergence_heldout", "disc_active_fraction")
 #: Optimisers that leave parameters unchanged at a zero gradient (Adam's momentum does not)
 FROZEN_EXACT = ("sgd", "rmsprop")
 
@@ -52,12 +57,14 @@ class PanelConfig:
     :param optimizer: ``"sgd"``, ``"rmsprop"`` or ``"adam"``
     :param step_sizes: One step size per agent
     :param seeds: One seed per agent (parameters and episodes)
-    :param algorithm: ``"reinforce"`` or ``"ppo"`` (:mod:`~.ppo`; needs a policy with a baseline, its value function)
+    :param algorithm: ``"reinforce"``, ``"ppo"`` (:mod:`~.ppo`; needs a policy with a baseline, its value function)
+        or ``"ppodice"`` (PPO with :mod:`~.dice`'s regulariser; softmax policies)
     :param n_episodes: Episodes per iteration (``E``), >= 2
     :param threshold: Return threshold of the lower-bound rule
     :param max_iterations: Iteration cap
     :param vf_coef: Weight of the baseline's loss
-    :param ppo: PPO's settings (``algorithm="ppo"`` only)
+    :param ppo: PPO's settings (``"ppo"`` and ``"ppodice"``)
+    :param dice: PPODICE's settings (``"ppodice"`` only)
     :param stop_at_threshold: Stop an agent at its first success (the study's iterations-to-threshold runs); False
         runs every agent to the cap (the study's final-return runs): ``success`` and ``iterations`` then still record
         the first success, which is the early-stopping run's (the same seeds give the same iterations up to it)
@@ -85,6 +92,7 @@ class PanelConfig:
     rmsprop_eps: float = RMSPROP_EPS
     fast_forward: bool = True
     ppo: PPOSettings = field(default_factory=PPOSettings)
+    dice: DiceSettings = field(default_factory=DiceSettings)
 
     def __post_init__(self) -> None:
         if len(self.step_sizes) != len(self.seeds):
@@ -93,8 +101,10 @@ class PanelConfig:
             raise ValueError(f"algorithm {self.algorithm!r} is not supported: use one of {ALGORITHMS}")
         if self.n_episodes < 2:
             raise ValueError(f"n_episodes={self.n_episodes} must be >= 2 (the lower bound needs a standard deviation)")
-        if self.algorithm == "ppo" and not self.policy.baseline:
-            raise ValueError("algorithm 'ppo' needs a value function: build the Policy with baseline=True")
+        if self.algorithm in PPO_FAMILY and not self.policy.baseline:
+            raise ValueError(f"algorithm {self.algorithm!r} needs a value function: build the Policy with baseline=True")
+        if self.algorithm == "ppodice" and not self.policy.discrete:
+            raise ValueError("algorithm 'ppodice' is implemented for the softmax policy only")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations={self.max_iterations} must be >= 1")
         if self.final_episodes < 1:
@@ -112,7 +122,8 @@ class PanelResult:
     :param agents: One row per agent: ``step_size, seed, success, diverged, iterations, final_return,
         final_entropy, final_far_fraction``
     :param curves: Per iteration and agent: ``(max_iterations, N)`` arrays ``return``, ``entropy``,
-        ``far_fraction`` (NaN after the agent left)
+        ``far_fraction`` (NaN after the agent left), and for PPODICE :data:`DICE_CURVES` (the update after the
+        iteration's check; NaN where the agent was not updated)
     :param wall_s: Wall time of the panel (over every segment; the work lost after a segment's last checkpoint is
         not counted)
     :param agent_steps: Environment steps taken by all agents together
@@ -207,6 +218,8 @@ def _check_resume(config: PanelConfig, resume: PanelState) -> None:
         and all(values.shape[0] == config.max_iterations for values in resume.curves.values())
         and 0 <= resume.iteration < config.max_iterations
         and len(resume.generator_states) == len(resume.ids)
+        and (resume.dice is not None) == (config.algorithm == "ppodice")
+        and (resume.dice is None or len(resume.dice.lam) == len(resume.ids))
     ):
         raise ValueError(
             f"the state to resume (iteration {resume.iteration}, optimizer {resume.optimizer.name!r},"
@@ -274,11 +287,11 @@ def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
     }
     if not config.stop_at_threshold:
         agents["final_return_last"] = np.full(n_total, np.nan)
-    curves = {
-        name: np.full((config.max_iterations, n_total), np.nan, dtype=np.float32)
-        for name in ("return", "entropy", "far_fraction")
-    }
-    return PanelState(0, th.arange(n_total), params, optimizer, [], agents, curves, 0, 0, 0.0), generators
+    names = ("return", "entropy", "far_fraction") + (DICE_CURVES if config.algorithm == "ppodice" else ())
+    curves = {name: np.full((config.max_iterations, n_total), np.nan, dtype=np.float32) for name in names}
+    dice = DiceState.start(config.policy, config.dice, config.seeds) if config.algorithm == "ppodice" else None
+    state = PanelState(0, th.arange(n_total), params, optimizer, [], agents, curves, 0, 0, 0.0, dice=dice)
+    return state, generators
 
 
 def _final_returns(config: PanelConfig, returns: np.ndarray, columns: np.ndarray) -> np.ndarray:
@@ -326,6 +339,41 @@ def _record_leaving(
         agents["final_return_last"][gone] = _final_returns(config, returns, gone)
     for key, values in last.items():
         agents[key][gone] = values[leaving].numpy()
+
+
+def _keep(optimizer: BatchedOptimizer, dice: DiceState | None, keep: th.Tensor) -> None:
+    """Keep the optimiser state (and the discriminators) of the agents ``keep`` (a mask) only"""
+    rows = keep.nonzero().squeeze(1)
+    optimizer.keep(rows)
+    if dice is not None:
+        dice.keep(rows)
+
+
+def _ppo_family_update(
+    config: PanelConfig,
+    dice: DiceState | None,
+    params: Params,
+    optimizer: BatchedOptimizer,
+    episodes: Episodes,
+    generators: list[th.Generator],
+) -> DiceLog | None:
+    """PPO's update of every agent, with PPODICE's regulariser when ``dice`` is given; :return: its numbers"""
+    regularizer = None
+    if dice is not None:
+        regularizer = DiceRegularizer(config.policy, dice, config.dice, config.ppo.n_epochs, config.ppo.batch_size)
+    return ppo_update(config.policy, params, optimizer, episodes, generators, config.ppo, regularizer=regularizer)
+
+
+def _record_dice(curves: dict[str, np.ndarray], iteration: int, columns: np.ndarray, log: DiceLog) -> None:
+    """PPODICE's numbers of the update after iteration ``iteration``'s check, for the agents ``columns``"""
+    values = {
+        "divergence": log.divergence,
+        "dice_lambda": log.lam,
+        "divergence_heldout": log.heldout,
+        "disc_active_fraction": log.active,
+    }
+    for name, value in values.items():
+        curves[name][iteration - 1, columns] = value.numpy()
 
 
 def _train(
@@ -378,14 +426,16 @@ def _train(
             _record_leaving(config, agents, gone, success[leaving], iteration, last, leaving, curves["return"])
         stay = ~leaving
         if not stay.all():
-            optimizer.keep(stay.nonzero().squeeze(1))
+            _keep(optimizer, state.dice, stay)
             if grads is None:
                 episodes = episodes.select(stay.nonzero().squeeze(1))
         ids, generators, params, grads = _subset(stay, ids, generators, params, grads)
         if len(ids) == 0:
             break
         if grads is None:
-            ppo_update(policy, params, optimizer, episodes, generators, config.ppo)
+            log = _ppo_family_update(config, state.dice, params, optimizer, episodes, generators)
+            if log is not None:
+                _record_dice(curves, iteration, ids.numpy(), log)
         else:
             optimizer.step(params, grads)
         finite = _finite(params)
@@ -397,7 +447,7 @@ def _train(
             agents["final_return"][broken] = curves["return"][iteration - 1, broken]
             agents["final_entropy"][broken] = curves["entropy"][iteration - 1, broken]
             agents["final_far_fraction"][broken] = curves["far_fraction"][iteration - 1, broken]
-            optimizer.keep(finite.nonzero().squeeze(1))
+            _keep(optimizer, state.dice, finite)
             ids, generators, params, grads = _subset(finite, ids, generators, params, grads)
             if len(ids) == 0:
                 break
@@ -417,6 +467,7 @@ def _train(
                     agent_steps_skipped,
                     elapsed,
                     state.resumed_at,
+                    state.dice,
                 )
             )
         if progress is not None and iteration % every == 0:

@@ -240,28 +240,32 @@ class Policy:
         out = self.head(params, inputs)
         return softmax(out) if self.discrete else out
 
-    def log_prob(self, params: Params, inputs: th.Tensor, taken: th.Tensor) -> th.Tensor:
+    def log_prob(self, params: Params, inputs: th.Tensor, taken: th.Tensor, head: th.Tensor | None = None) -> th.Tensor:
         """
         :param taken: Move indices ``(N, B)`` or pre-squash Gaussian draws ``u`` ``(N, B, 2)``
+        :param head: :meth:`head` at ``inputs``, if the caller has it (computed otherwise)
         :return: ``log pi(a | s)`` with SB3's conventions (the squashing correction included), ``(N, B)``
         """
-        out = self.head(params, inputs)
+        out = self.head(params, inputs) if head is None else head
         if self.discrete:
             return log_softmax_at(out, taken)
         return squashed_log_prob(out, params["log_std"][:, None, :], taken)
 
-    def log_prob_and_entropy(self, params: Params, inputs: th.Tensor, taken: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    def log_prob_and_entropy(
+        self, params: Params, inputs: th.Tensor, taken: th.Tensor, head: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
         """
         :meth:`log_prob` and the exact entropy of the softmax at the same inputs, from one pass through the head
         (PPO's entropy bonus). ``-(p * log p)`` from ``log_softmax`` keeps the gradient finite where a probability
         underflows to 0 (``torch.special.entr``, as :func:`~sb3_ppodice.common.distributions.categorical_entropy`
         uses, does not).
 
+        :param head: :meth:`head` at ``inputs``, if the caller has it (computed otherwise)
         :return: ``(log pi(a | s), H(pi(. | s)))``, each ``(N, B)``
         """
         if not self.discrete:
             raise ValueError("the entropy bonus is implemented for the softmax policy only")
-        out = self.head(params, inputs)
+        out = self.head(params, inputs) if head is None else head
         log_p = th.log_softmax(out, dim=-1)
         return log_softmax_at(out, taken), -(log_p.exp() * log_p).sum(dim=-1)
 

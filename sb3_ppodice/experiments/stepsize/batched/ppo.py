@@ -150,15 +150,15 @@ def ppo_update(
             leaf = {key: value[rows].detach().requires_grad_(True) for key, value in work.items()}
             inputs = policy.inputs(take_steps(observation, flat, shape))
             entropy_term: th.Tensor | float = 0.0
+            logits = policy.head(leaf, inputs)
             if settings.ent_coef != 0:  # SB3: ent_coef * -mean(entropy), the exact entropy of each softmax
-                log_prob, entropy = policy.log_prob_and_entropy(leaf, inputs, take_steps(taken, flat, shape))
+                log_prob, entropy = policy.log_prob_and_entropy(leaf, inputs, take_steps(taken, flat, shape), logits)
                 entropy_term = -settings.ent_coef * th.where(mask, entropy, 0.0).sum(dim=1) / count
             else:
-                log_prob = policy.log_prob(leaf, inputs, take_steps(taken, flat, shape))
+                log_prob = policy.log_prob(leaf, inputs, take_steps(taken, flat, shape), logits)
             value = policy.value(leaf, inputs)
             extra = None
             if regularizer is not None:  # its discriminator steps come first, as in PPODICE.train
-                logits = policy.head(leaf, inputs)
                 extra = regularizer.minibatch(leaf, rows, flat, shape, mask, count, logits)
             adv = take_steps(advantage, flat, shape)
             if settings.normalize_advantage:

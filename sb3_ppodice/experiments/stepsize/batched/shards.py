@@ -52,6 +52,10 @@ def split_state(state: PanelState, n_shards: int) -> list[PanelState]:
         rows = (state.ids % n_shards == shard).nonzero().squeeze(1)
         optimizer = copy.deepcopy(state.optimizer)
         optimizer.keep(rows)
+        dice = None
+        if state.dice is not None:
+            dice = copy.deepcopy(state.dice)
+            dice.keep(rows)
         first = shard == 0
         shards.append(
             PanelState(
@@ -66,6 +70,7 @@ def split_state(state: PanelState, n_shards: int) -> list[PanelState]:
                 agent_steps_skipped=state.agent_steps_skipped if first else 0,
                 wall_s=state.wall_s,
                 resumed_at=state.resumed_at,
+                dice=dice,
             )
         )
     return shards

@@ -22,6 +22,7 @@ A spec names the grid of panels (algorithm x policy x approximator x optimiser) 
       final_return: false
       final_episodes: 300
       ent_coef: 0.0
+      dice: {gamma: 0.99, dice_lambda: target, target_divergence: 0.1, n_disc_steps: 1, recycle_threshold: 0.025}
 
 Every key of ``study`` but ``step_sizes`` has the default shown above. ``final_return: true`` is the study's
 final-return protocol: no early stop, every agent runs to ``max_iterations``, and the mean return of its last
@@ -30,13 +31,15 @@ final-return protocol: no early stop, every agent runs to ``max_iterations``, an
 entropy coefficient (softmax panels only; the study's Figure 5), hashed only where it is not 0. ``rmsprop_beta`` is
 the study's RMSprop rate (``v <- v + beta (g^2 - v)``); version 0.1 used torch's default decay 0.99,
 ``rmsprop_beta: 0.01``. A panel's hash covers the RMSprop settings only for RMSprop panels, and only where they differ
-from 0.01 / 1e-8: the panels computed before these keys existed keep their hashes.
+from 0.01 / 1e-8: the panels computed before these keys existed keep their hashes. ``dice`` holds PPODICE's settings
+(``algorithms: [ppodice]``, softmax policies only; :class:`~.dice.DiceSettings`; ``hidden`` defaults to a linear
+discriminator on the tile coding and 2 x 32 on the position); only PPODICE panels hash it.
 """
 
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -46,7 +49,8 @@ from pydantic import Field, ValidationError
 
 from sb3_ppodice.experiments.spec import Block, Count, SpecError
 from sb3_ppodice.experiments.spec_checks import validation_error
-from sb3_ppodice.experiments.stepsize.batched.engine import ALGORITHMS, PanelConfig, agent_seeds
+from sb3_ppodice.experiments.stepsize.batched.dice import DiceSettings
+from sb3_ppodice.experiments.stepsize.batched.engine import ALGORITHMS, PPO_FAMILY, PanelConfig, agent_seeds
 from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, RMSPROP_EPS, STUDY_RMSPROP_BETA, TORCH_RMSPROP_BETA
 from sb3_ppodice.experiments.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
 from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings
@@ -82,13 +86,35 @@ class StepSizes(Block):
     n: Count = Field(description="agents per panel")
 
 
+class DiceBlock(Block):
+    """``study.dice``: PPODICE's settings on the engine (PPODICE's defaults, with the divergence's own discount)."""
+
+    gamma: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
+        0.99, description="the divergence's discount, in [0, 1) (the study's PPO keeps gamma = 1)"
+    )
+    dice_lambda: Any = Field(
+        "target", description="'target' (one lambda per update, held near target_divergence) or a fixed float >= 0"
+    )  # checked by parse_batched_spec: a union's pydantic error names the union's member, not the key
+    target_divergence: Annotated[float, Field(gt=0, allow_inf_nan=False)] = Field(
+        0.1, description="the divergence per update the target mode holds (> 0)"
+    )
+    n_disc_steps: Annotated[int, Field(ge=1)] = Field(1, description="K, discriminator steps per minibatch")
+    recycle_threshold: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] | None = Field(
+        0.025, description="ReDo's threshold for dormant discriminator units, in [0, 1), or null (no recycling)"
+    )
+    hidden: list[Annotated[int, Field(ge=1)]] | None = Field(
+        None, description="the discriminator's hidden layers (null: linear on the tiles, [32, 32] on the position)"
+    )
+
+
 class BatchedStudy(Block):
     """The ``study`` block of a ``kind: stepsize_batched`` spec."""
 
     algorithms: list[Literal[ALGORITHMS]] = Field(  # type: ignore[valid-type]
         ["reinforce"],
         min_length=1,
-        description="the algorithms of the panels (ppo: 10 epochs of minibatches of 64, clip 0.2, GAE lambda 1)",
+        description="the algorithms of the panels (ppo: 10 epochs of minibatches of 64, clip 0.2, GAE lambda 1;"
+        " ppodice: ppo with PPODICE's regulariser, study.dice)",
     )
     policies: list[Literal[POLICIES]] = _names(POLICIES, "policies")  # type: ignore[valid-type]
     approximators: list[Literal[APPROXIMATORS]] = _names(APPROXIMATORS, "approximators")  # type: ignore[valid-type]
@@ -117,6 +143,7 @@ class BatchedStudy(Block):
     ent_coef: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
         0.0, description="PPO's entropy coefficient (softmax policies only)"
     )
+    dice: DiceBlock = Field(default_factory=DiceBlock, description="PPODICE's settings (algorithms with ppodice)")
 
 
 class BatchedFile(Block):
@@ -183,6 +210,7 @@ class BatchedSpec:
     final_return: bool = False
     final_episodes: int = 300
     ent_coef: float = 0.0
+    dice: DiceSettings = field(default_factory=DiceSettings)
 
     @property
     def panels(self) -> list[Panel]:
@@ -208,7 +236,7 @@ class BatchedSpec:
     def panel_config(self, panel: Panel) -> PanelConfig:
         """:return: The engine's configuration of ``panel``"""
         return PanelConfig(
-            Policy(panel.policy, panel.approximator, baseline=self.baseline or panel.algorithm == "ppo"),
+            Policy(panel.policy, panel.approximator, baseline=self.baseline or panel.algorithm in PPO_FAMILY),
             panel.optimizer,
             self.step_sizes,
             self.seeds,
@@ -221,6 +249,7 @@ class BatchedSpec:
             stop_at_threshold=not self.final_return,
             final_episodes=self.final_episodes,
             ppo=PPOSettings(ent_coef=self.ent_coef),
+            dice=self.dice,
         )
 
     def panel_hash(self, panel: Panel) -> str:
@@ -234,8 +263,11 @@ class BatchedSpec:
         if final["final_return"]:
             settings.update(final)  # early-stopping panels keep the hashes they had before the mode existed
         ent_coef = settings.pop("ent_coef")
-        if ent_coef != 0 and panel.algorithm == "ppo":
+        if ent_coef != 0 and panel.algorithm in PPO_FAMILY:
             settings["ent_coef"] = ent_coef
+        dice = settings.pop("dice")
+        if panel.algorithm == "ppodice":  # the other panels keep the hashes they had before PPODICE existed
+            settings["dice"] = dice
         settings.update(panel=asdict(panel), engine=ENGINE_VERSION)
         return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -257,11 +289,21 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
         names = getattr(study, axis)
         if len(set(names)) != len(names):
             raise SpecError(f"study.{axis}", f"duplicates in {names}", source)
-    if study.ent_coef != 0 and ("ppo" not in study.algorithms or "squashed_gaussian" in study.policies):
+    if study.ent_coef != 0 and (not set(study.algorithms) & set(PPO_FAMILY) or "squashed_gaussian" in study.policies):
         raise SpecError(
             "study.ent_coef",
-            f"{study.ent_coef!r} needs algorithms with ppo and policies [softmax] only (the bonus is PPO's, and"
-            " implemented for the softmax policy)",
+            f"{study.ent_coef!r} needs algorithms with ppo or ppodice and policies [softmax] only (the bonus is PPO's,"
+            " and implemented for the softmax policy)",
+            source,
+        )
+    lam = study.dice.dice_lambda
+    fixed = not isinstance(lam, bool) and isinstance(lam, (int, float)) and math.isfinite(lam) and lam >= 0
+    if lam != "target" and not fixed:
+        raise SpecError("study.dice.dice_lambda", f"{lam!r} is not 'target' or a finite float >= 0", source)
+    if "ppodice" in study.algorithms and "squashed_gaussian" in study.policies:
+        raise SpecError(
+            "study.policies",
+            f"{study.policies} with algorithm ppodice: PPODICE on the engine is implemented for [softmax] only",
             source,
         )
     return BatchedSpec(
@@ -284,6 +326,14 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
         final_return=study.final_return,
         final_episodes=study.final_episodes,
         ent_coef=float(study.ent_coef),
+        dice=DiceSettings(
+            gamma=float(study.dice.gamma),
+            hidden=None if study.dice.hidden is None else tuple(study.dice.hidden),
+            n_disc_steps=study.dice.n_disc_steps,
+            dice_lambda=study.dice.dice_lambda if isinstance(study.dice.dice_lambda, str) else float(study.dice.dice_lambda),
+            target_divergence=float(study.dice.target_divergence),
+            recycle_threshold=None if study.dice.recycle_threshold is None else float(study.dice.recycle_threshold),
+        ),
     )
 
 
