@@ -5,14 +5,17 @@ two-goal world, where the visitation distributions of every policy can be comput
 
 Agents (softmax policies, PPO's study settings, PPODICE's regulariser at its defaults or with a fixed lambda) train
 for ``--iterations`` iterations; after every update the engine's estimate over the iteration (what the target mode
-follows) is set beside the exact ``KL(d_new pi_new || rho pi_old)`` between the policies before and after that
-update, its two parts (the state shift and the policy's own change) and the held-out estimate before the update
-(where the true divergence is 0: the estimator's spread with nothing to find).
+follows) is set beside the exact estimand ``KL(d_new pi_new || rho pi_old)`` between the policies before and after
+that update, its two parts (the state shift and the policy's own change), its value with no update (the offset of
+using rollout states as the visitation distribution) and the held-out estimate before the update.
 
-    python benchmarks/calibration_exact.py --out benchmarks/results/calibration_exact/target.csv
-    python benchmarks/calibration_exact.py --dice-lambda 0 --out benchmarks/results/calibration_exact/monitor.csv
+    python benchmarks/calibration_exact.py --seeds 2 --iterations 10 --out benchmarks/results/calibration_exact/target.csv
+    python benchmarks/calibration_exact.py --seeds 2 --iterations 10 --dice-lambda 0 \
+        --step-budget 15 --out benchmarks/results/calibration_exact/monitor_budget15.csv
 
-The first command writes one row per agent and update, then prints the summary table.
+Each command writes one row per agent and update, then prints the summary table. With a fixed lambda of 0 the
+policies follow PPO bit for bit whatever the discriminator, so runs with different discriminator settings estimate
+the same updates.
 """
 
 import argparse
@@ -72,6 +75,7 @@ def run(approximator: str, optimizer: str, step_sizes: list[float], n_seeds: int
                     "exact_state_kl": float(exact.state_kl[agent]),
                     "exact_policy_kl": float(exact.policy_kl[agent]),
                     "exact_rollout_policy_kl": float(exact.rollout_policy_kl[agent]),
+                    "exact_baseline": float(exact.baseline[agent]),
                 }
             )
     return pd.DataFrame(rows)
@@ -85,8 +89,14 @@ def summary(rows: pd.DataFrame) -> str:
         " | held-out estimate before the update: median (10th-90th) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    bands = [(0.0, 0.01), (0.01, 0.1), (0.1, np.inf)]
+    bands = [(0.0, 0.01), (0.01, 0.1), (0.1, 1.0), (1.0, np.inf)]
     for approximator, part in rows.groupby("approximator", sort=False):
+        infinite = part[~np.isfinite(part["exact_kl"])]
+        if len(infinite):
+            lines.append(
+                f"| {approximator} | infinite (the new policy visits what the old one cannot) | {len(infinite)} | inf"
+                f" | {infinite['estimate'].median():.4f} | 0 | - | - | {infinite['heldout'].median():+.4f} |"
+            )
         part = part[np.isfinite(part["estimate"]) & np.isfinite(part["exact_kl"])]
         for low, high in [(0.0, np.inf), *bands]:
             cell = part[(part["exact_kl"] >= low) & (part["exact_kl"] < high)]
@@ -95,7 +105,7 @@ def summary(rows: pd.DataFrame) -> str:
             ratio = cell["estimate"] / cell["exact_kl"]
             rho = stats.spearmanr(cell["estimate"], cell["exact_kl"]).statistic if len(cell) > 2 else float("nan")
             share = (cell["exact_state_kl"] / cell["exact_kl"]).median()
-            band = "all" if high == np.inf and low == 0 else f"[{low:g}, {high:g})"
+            band = "all finite" if high == np.inf and low == 0 else f"[{low:g}, {high:g})"
             held = cell["heldout"]
             lines.append(
                 f"| {approximator} | {band} | {len(cell)} | {cell['exact_kl'].median():.4f} | {cell['estimate'].median():.4f}"
@@ -114,6 +124,8 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=12)
     parser.add_argument("--n-episodes", type=int, default=50)
     parser.add_argument("--dice-lambda", default="target", help="'target' or a fixed float >= 0")
+    parser.add_argument("--step-budget", type=float, default=None, help="the discriminator's budget (default PPODICE's)")
+    parser.add_argument("--n-disc-steps", type=int, default=1, help="K")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="CSV of the rows")
     args = parser.parse_args()
@@ -121,7 +133,8 @@ def main() -> None:
         parser.error(f"--out {args.out} is a folder: give a CSV file")
     lam = args.dice_lambda if args.dice_lambda == "target" else float(args.dice_lambda)
     th.set_num_threads(1)
-    settings = DiceSettings(dice_lambda=lam)
+    budget = {} if args.step_budget is None else {"step_budget": args.step_budget}
+    settings = DiceSettings(dice_lambda=lam, n_disc_steps=args.n_disc_steps, **budget)
     started = time.perf_counter()
     frames = [
         run(approximator, args.optimizer, args.step_sizes, args.seeds, args.iterations, args.n_episodes, settings, args.seed)

@@ -1,6 +1,6 @@
 """The exact visitation distributions of the discrete two-goal world: the lattice against the world's own steps, the
-long-run distribution against a simulation of the process, the discounted visitation against its defining
-equation, and the divergence's chain rule and zero."""
+rollouts' state distribution against simulated episodes, the discounted visitation against its defining equation,
+and the divergence's chain rule, its value with no update and its growth."""
 
 import math
 
@@ -10,9 +10,9 @@ import torch as th
 from sb3_ppodice.common.envs.two_goal import START
 from sb3_ppodice.experiments.stepsize.batched.engine import agent_seeds, init_agents
 from sb3_ppodice.experiments.stepsize.batched.exact import (
+    episode_occupancy,
     exact_divergence,
     lattice,
-    stationary,
     transition_matrices,
     visitation,
 )
@@ -44,25 +44,27 @@ def test_the_lattice_is_closed_under_the_worlds_steps():
     assert 300 < len(positions) <= 21 * 21
 
 
-def test_the_long_run_distribution_matches_a_simulation():
-    """2,000 copies of the process (goals restart it, no step limit) run 600 steps; their state frequencies over the
-    last 400 match rho within a total variation of 0.02."""
+@pytest.mark.parametrize("drifting", [True, False], ids=["short-episodes", "near-uniform"])
+def test_the_rollouts_state_distribution_matches_simulated_episodes(drifting):
+    """3,000 episodes from the start (a goal or the 200-step limit ends them): their state frequencies match rho
+    within a total variation of 0.02."""
     policy = Policy("softmax", "mlp")
-    params = _drifting(policy, 1)
+    params = _drifting(policy, 1) if drifting else init_agents(policy, agent_seeds(4, 1))[0]
     with th.no_grad():
         probs = policy.output(params, policy.inputs(STATES.positions.to(th.float32)[None]))[0].to(th.float64)
-    rho = stationary(transition_matrices(probs[None], STATES.following))[0]
+    rho = episode_occupancy(probs[None], STATES, WORLD.max_steps)[0]
     generator = th.Generator().manual_seed(0)
-    state = th.zeros(2000, dtype=th.int64)
+    state = th.full((3000,), STATES.start, dtype=th.int64)
+    alive = th.ones(3000, dtype=th.bool)
     counts = th.zeros(len(STATES.positions), dtype=th.float64)
-    for t in range(600):
-        move = categorical_draw(probs[state].to(th.float32), th.rand((2000, 1), generator=generator))
+    for _ in range(WORLD.max_steps):
+        counts += th.bincount(state[alive], minlength=len(counts)).to(th.float64)
+        move = categorical_draw(probs[state].to(th.float32), th.rand((3000, 1), generator=generator))
+        alive &= ~STATES.terminal[state, move]
         state = STATES.following[state, move]
-        if t >= 200:
-            counts += th.bincount(state, minlength=len(counts)).to(th.float64)
     frequency = counts / counts.sum()
     assert 0.5 * float((frequency - rho).abs().sum()) < 0.02
-    assert float((rho @ transition_matrices(probs[None], STATES.following)[0] - rho).abs().max()) < 1e-12
+    assert drifting == bool(alive.float().mean() < 0.01)  # the drifting agent's episodes end in a goal
 
 
 def test_the_discounted_visitation_solves_its_equation():
@@ -79,11 +81,16 @@ def test_the_discounted_visitation_solves_its_equation():
 
 
 @pytest.mark.parametrize("approximator", ["linear", "mlp"])
-def test_divergence_zero_chain_rule_and_growth(approximator):
+def test_divergence_baseline_chain_rule_and_growth(approximator):
     policy = Policy("softmax", approximator)
     old = _drifting(policy, 3)
     same = exact_divergence(policy, old, old, STATES, 0.99)
-    assert float(same.kl.abs().max()) < 1e-9 and float(same.policy_kl.abs().max()) == 0.0  # lstsq: rho to ~1e-12
+    # no update: the estimand is its baseline, near 0 where episodes end in a goal long before the step limit
+    assert th.allclose(same.kl, same.baseline, atol=1e-12) and float(same.policy_kl.abs().max()) == 0.0
+    assert float(same.baseline.max()) < 1e-3
+    uniform = init_agents(policy, agent_seeds(4, 2))[0]
+    offset = exact_divergence(policy, uniform, uniform, STATES, 0.99).baseline
+    assert (offset > 10 * same.baseline.max()).all()  # near-uniform agents hit the limit: rho is not the long run
     generator = th.Generator().manual_seed(3)
     noise = {key: th.randn(value.shape, generator=generator) for key, value in old.items()}
     sizes = []
@@ -92,7 +99,7 @@ def test_divergence_zero_chain_rule_and_growth(approximator):
         exact = exact_divergence(policy, old, new, STATES, 0.99)
         assert th.allclose(exact.kl, exact.state_kl + exact.policy_kl, atol=1e-10)  # the chain rule
         assert (exact.state_kl >= -1e-12).all() and (exact.policy_kl > 0).all()
-        sizes.append(exact.kl)
+        sizes.append(exact.kl - exact.baseline)
     # a small change: the divergence grows with its square (10x the step, about 100x the divergence)
     ratio = sizes[1] / sizes[0]
     assert ((ratio > 30) & (ratio < 300)).all(), ratio
