@@ -90,9 +90,9 @@ STEPS_PER_SECOND: dict[tuple[str, str, str], float] = {
     ("ppo", "linear", "squashed_gaussian"): 4e4,
     ("ppo", "mlp", "softmax"): 4e4,
     ("ppo", "mlp", "squashed_gaussian"): 4e4,
-    # PPODICE: PPO's rate times the ratio measured on 16-agent softmax panels (0.35 linear, 0.39 MLP; BENCHMARKS.md)
-    ("ppodice", "linear", "softmax"): 1.4e4,
-    ("ppodice", "mlp", "softmax"): 1.6e4,
+    # PPODICE: PPO's rate over the paired time ratio of benchmarks/batched_dice_cost.py (2.39 for both; BENCHMARKS.md)
+    ("ppodice", "linear", "softmax"): 1.7e4,
+    ("ppodice", "mlp", "softmax"): 1.7e4,
 }
 _MAX_STEPS = 200
 #: Seconds between two checkpoints of a running panel
