@@ -1,10 +1,17 @@
 """Helpers for the step-size panel tests (not a test module): a tiny panel, a tiny sweep spec, result comparison."""
 
+import warnings
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+import torch as th
 import yaml
+from stable_baselines3.common.logger import configure
+
+from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
+from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, torch_kwargs
 
 from sb3_ppodice.experiments.stepsize.batched.checkpoint import PanelState, save_state
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds
@@ -79,3 +86,40 @@ def case_config(case: tuple[Policy, str, str]) -> PanelConfig:
     """:return: The tiny panel of a case (PPO and PPODICE at 4 iterations, they are slower)"""
     policy, optimizer, algorithm = case
     return tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=8 if algorithm == "reinforce" else 4)
+
+
+def study_model(model_class: type, policy: Policy, optimizer: str, learning_rate: float, n_steps: int, **kwargs: Any) -> Any:
+    """
+    An SB3 PPO-family model with the study's PPO settings on the two-goal env of ``policy`` (tile-coded for the linear
+    approximator: ``net_arch=[]``; else 2 x 32 ReLU), ``n_steps`` steps per rollout, seed 0, no logger output.
+
+    :param kwargs: The model's other arguments (``ent_coef``, PPODICE's)
+    """
+    env = gym.make(TWO_GOAL_DISCRETE_ID if policy.discrete else TWO_GOAL_ID)
+    if policy.approximator == "linear":
+        env = TileCodingWrapper(env)
+        policy_kwargs: dict = {"net_arch": []}
+    else:
+        policy_kwargs = {"net_arch": [32, 32], "activation_fn": th.nn.ReLU}
+    policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer][0]
+    policy_kwargs["optimizer_kwargs"] = torch_kwargs(optimizer)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # a buffer size that is no multiple of the minibatch: on purpose
+        model = model_class(
+            "MlpPolicy",
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_size=64,
+            n_epochs=10,
+            gamma=1.0,
+            gae_lambda=1.0,
+            vf_coef=0.5,
+            max_grad_norm=0.5,
+            policy_kwargs=policy_kwargs,
+            seed=0,
+            device="cpu",
+            **kwargs,
+        )
+    model.set_logger(configure(None, []))
+    return model

@@ -3,14 +3,12 @@ agent independence bit for bit, determinism, and the exact fast-forward of froze
 
 import itertools
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 
-from stable_baselines3.common.logger import configure
 
 from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
 from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, init_agents, lower_bound, train_panel
@@ -22,6 +20,7 @@ from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, 
 from sb3_ppodice.experiments.stepsize.batched.world import TileCoder, TwoGoalWorld
 from sb3_ppodice.reinforce import REINFORCE
 from sb3_ppodice.reinforce.reinforce import STUDY_RMSPROP_BETA
+from stepsize_helpers import study_model
 
 POLICIES = [Policy(kind, approximator) for kind in ("softmax", "squashed_gaussian") for approximator in ("linear", "mlp")]
 
@@ -340,34 +339,7 @@ def test_tile_cells_match_the_wrapper_at_and_around_every_step():
 def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int, ent_coef: float = 0.0):
     from stable_baselines3 import PPO
 
-    env = gym.make(TWO_GOAL_DISCRETE_ID if policy.discrete else TWO_GOAL_ID)
-    if policy.approximator == "linear":
-        env = TileCodingWrapper(env)
-        policy_kwargs: dict = {"net_arch": []}
-    else:
-        policy_kwargs = {"net_arch": [32, 32], "activation_fn": th.nn.ReLU}
-    policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer][0]
-    policy_kwargs["optimizer_kwargs"] = torch_kwargs(optimizer)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # a buffer size that is no multiple of the minibatch: on purpose
-        model = PPO(
-            "MlpPolicy",
-            env,
-            learning_rate=learning_rate,
-            n_steps=n_steps,
-            batch_size=64,
-            n_epochs=10,
-            gamma=1.0,
-            gae_lambda=1.0,
-            ent_coef=ent_coef,
-            vf_coef=0.5,
-            max_grad_norm=0.5,
-            policy_kwargs=policy_kwargs,
-            seed=0,
-            device="cpu",
-        )
-    model.set_logger(configure(None, []))
-    return model
+    return study_model(PPO, policy, optimizer, learning_rate, n_steps, ent_coef=ent_coef)
 
 
 @pytest.mark.parametrize(

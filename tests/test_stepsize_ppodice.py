@@ -3,16 +3,14 @@ episodes, a fixed lambda of 0 against the engine's PPO bit for bit, the agents' 
 divergence estimate against its definition."""
 
 import math
-import warnings
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.logger import configure
+
+from stepsize_helpers import study_model
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TileCodingWrapper
 from sb3_ppodice.common.envs.two_goal import START
 from sb3_ppodice.experiments.stepsize.batched.dice import (
     DiceRegularizer,
@@ -21,7 +19,7 @@ from sb3_ppodice.experiments.stepsize.batched.dice import (
     next_observations,
 )
 from sb3_ppodice.experiments.stepsize.batched.engine import agent_seeds, init_agents
-from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, BatchedOptimizer, torch_kwargs
+from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
 from sb3_ppodice.experiments.stepsize.batched.policies import Policy
 from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings, ppo_update
 from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, draw_noise
@@ -29,36 +27,7 @@ from sb3_ppodice.experiments.stepsize.batched.world import TileCoder, TwoGoalWor
 
 
 def _ppodice(policy: Policy, optimizer: str, learning_rate: float, n_steps: int, hidden: tuple[int, ...], **dice):
-    env = gym.make(TWO_GOAL_DISCRETE_ID)
-    if policy.approximator == "linear":
-        env = TileCodingWrapper(env)
-        policy_kwargs: dict = {"net_arch": []}
-    else:
-        policy_kwargs = {"net_arch": [32, 32], "activation_fn": th.nn.ReLU}
-    policy_kwargs["optimizer_class"] = OPTIMIZERS[optimizer][0]
-    policy_kwargs["optimizer_kwargs"] = torch_kwargs(optimizer)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # a buffer size that is no multiple of the minibatch: on purpose
-        model = PPODICE(
-            "MlpPolicy",
-            env,
-            learning_rate=learning_rate,
-            n_steps=n_steps,
-            batch_size=64,
-            n_epochs=10,
-            gamma=1.0,
-            disc_gamma=0.99,
-            gae_lambda=1.0,
-            vf_coef=0.5,
-            max_grad_norm=0.5,
-            disc_net_arch=list(hidden),
-            policy_kwargs=policy_kwargs,
-            seed=0,
-            device="cpu",
-            **dice,
-        )
-    model.set_logger(configure(None, []))
-    return model
+    return study_model(PPODICE, policy, optimizer, learning_rate, n_steps, disc_gamma=0.99, disc_net_arch=list(hidden), **dice)
 
 
 def _policy_params(model, policy: Policy) -> dict[str, th.Tensor]:
