@@ -137,14 +137,16 @@ def settings_table(frames: dict[str, pd.DataFrame]) -> str:
     """
     lines = [
         "| discriminator | approximator | updates (infinite estimand) | estimand: median (10th-90th) | offset with no"
-        " update: median | estimate: median (10th-90th) | estimate / estimand: median (10th-90th) | Spearman rho |"
+        " update: median | estimate: median (10th-90th) | estimate / estimand, where it is 0.01 or more: median"
+        " (10th-90th) | Spearman rho |"
         " estimate / estimand where the estimand is above 0.1: median (updates) | held-out estimate: median |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, rows in frames.items():
         for approximator, part in rows.groupby("approximator", sort=False):
             finite = part[np.isfinite(part["exact_kl"]) & np.isfinite(part["estimate"])]
-            ratio = finite["estimate"] / finite["exact_kl"]
+            above = finite[finite["exact_kl"] >= 0.01]  # below, the estimator's own spread (about 0.01-0.02) dominates
+            ratio = above["estimate"] / above["exact_kl"]
             large = finite[finite["exact_kl"] > 0.1]
             large_ratio = (large["estimate"] / large["exact_kl"]).median() if len(large) else float("nan")
             rho = stats.spearmanr(finite["estimate"], finite["exact_kl"]).statistic
