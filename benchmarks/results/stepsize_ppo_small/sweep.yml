@@ -1,17 +1,17 @@
-# The PPO check at the small spec's scale, for a first answer to "does the cliff appear for PPO too?": the same 100
-# step sizes, agent seeds and 100-iteration cap as sweeps/stepsize_batched_small.yml (REINFORCE), with PPO as SB3
-# runs it (50 whole episodes per iteration, 10 epochs of minibatches of 64, clip 0.2, GAE lambda 1, gamma 1, value
-# loss 0.5, gradient norm 0.5), linear softmax on the tile coding, SGD and Adam. At most about 1 h on one core
-# (PPO costs about 50x REINFORCE per step); the full PPO check is sweeps/stepsize_ppo.yml.
-#   sb3-ppodice sweep run sweeps/stepsize_ppo_small.yml --workers 2
-name: stepsize_ppo_small
+# PPODICE beside PPO on the agents of sweeps/stepsize_ppo_small.yml: the same 100 step sizes and seeds, the study's
+# PPO settings, softmax x linear (a linear discriminator on the tiles) x Adam / SGD, 100 iterations. The PPO panels
+# have the hashes of stepsize_ppo_small's, so in its folder only the PPODICE panels run: a small-scale first look at
+# whether the regulariser moves the cliff, before sweeps/cliff_ppodice.yml (275 agents, 200 iterations, both
+# approximators).
+#   sb3-ppodice sweep run sweeps/stepsize_ppodice_small.yml --out benchmarks/results/stepsize_ppo_small --workers 1
+name: stepsize_ppodice_small
 kind: stepsize_batched
-description: PPO, linear softmax, SGD / Adam, 100 log-uniform step sizes in [1e-6, 1e+2], 100 iterations
+description: PPO and PPODICE, linear softmax, Adam / SGD, 100 log-uniform step sizes in [1e-6, 1e+2], 100 iterations
 study:
-  algorithms: [ppo]
+  algorithms: [ppo, ppodice]
   policies: [softmax]
   approximators: [linear]
-  optimizers: [sgd, adam]
+  optimizers: [adam, sgd]
   step_sizes: {low: 1.0e-6, high: 1.0e+2, n: 100}
   n_episodes: 50
   threshold: 5.0
