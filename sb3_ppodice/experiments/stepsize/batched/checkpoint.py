@@ -96,21 +96,16 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
         "agents": list(state.agents),
         "curves": list(state.curves),
     }
+    if state.dice is not None:
+        meta["dice_params"], meta["dice_buffers"] = list(state.dice.disc), list(state.dice.optimizer.state)
     arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta)), "ids": state.ids.numpy()}
-    arrays.update({f"param.{key}": value.detach().numpy() for key, value in state.params.items()})
-    arrays["opt.step_sizes"] = optimizer.step_sizes.numpy()
-    if optimizer.agent_steps is not None:
-        arrays["opt.agent_steps"] = optimizer.agent_steps.numpy()
-    for name, buffers in optimizer.state.items():
-        arrays.update({f"opt.{name}.{key}": value.numpy() for key, value in buffers.items()})
+    arrays.update(_optimizer_arrays("", state.params, optimizer))
     states = [generator.numpy() for generator in state.generator_states]
     arrays["generators"] = np.stack(states) if states else np.zeros((0, 0), dtype=np.uint8)
     arrays.update({f"agents.{key}": value for key, value in state.agents.items()})
     arrays.update({f"curves.{key}": value for key, value in state.curves.items()})
     if state.dice is not None:
         dice = state.dice
-        meta["dice_params"], meta["dice_buffers"] = list(dice.disc), list(dice.optimizer.state)
-        arrays["meta"] = np.array(json.dumps(meta))
         arrays.update(_optimizer_arrays("dice.", dice.disc, dice.optimizer))
         arrays["dice.lam"] = dice.lam.numpy()
         arrays["dice.generators"] = np.stack([g.get_state().numpy() for g in dice.generators])
@@ -118,7 +113,7 @@ def _arrays(state: PanelState, panel_hash: str) -> dict[str, np.ndarray]:
 
 
 def _optimizer_arrays(prefix: str, params: Params, optimizer: BatchedOptimizer) -> dict[str, np.ndarray]:
-    """Parameters and optimiser state under ``prefix`` (the discriminators': ``dice.``)"""
+    """Parameters and optimiser state under ``prefix`` (the policies': none; the discriminators': ``dice.``)"""
     arrays = {f"{prefix}param.{key}": value.detach().numpy() for key, value in params.items()}
     arrays[f"{prefix}opt.step_sizes"] = optimizer.step_sizes.numpy()
     if optimizer.agent_steps is not None:
@@ -215,14 +210,10 @@ def load_state(path: str | Path, panel_hash: str) -> PanelState:
 
 def _state(data: Any, meta: dict[str, Any]) -> PanelState:
     """The state from an open checkpoint file"""
-    params = {key: _tensor(data[f"param.{key}"]) for key in meta["params"]}
     # checkpoints saved before the RMSprop settings existed ran torch's default decay (0.99: beta 0.01)
     beta, eps = float(meta.get("rmsprop_beta", TORCH_RMSPROP_BETA)), float(meta.get("rmsprop_eps", RMSPROP_EPS))
-    optimizer = BatchedOptimizer(meta["optimizer"], _tensor(data["opt.step_sizes"]), params, beta, eps)
+    params, optimizer = _load_optimizer(data, "", meta["optimizer"], meta["params"], meta["buffers"], beta, eps)
     optimizer.steps = int(meta["optimizer_steps"])
-    if "opt.agent_steps" in data:
-        optimizer.agent_steps = _tensor(data["opt.agent_steps"])
-    optimizer.state = {name: {key: _tensor(data[f"opt.{name}.{key}"]) for key in params} for name in meta["buffers"]}
     generators = [_tensor(row) for row in data["generators"]]
     return PanelState(
         dice=_dice_state(data, meta),
@@ -240,17 +231,31 @@ def _state(data: Any, meta: dict[str, Any]) -> PanelState:
     )
 
 
+def _load_optimizer(
+    data: Any,
+    prefix: str,
+    name: str,
+    keys: list[str],
+    buffers: list[str],
+    rmsprop_beta: float = TORCH_RMSPROP_BETA,
+    rmsprop_eps: float = RMSPROP_EPS,
+) -> tuple[Params, BatchedOptimizer]:
+    """The parameters and optimiser :func:`_optimizer_arrays` wrote under ``prefix``"""
+    params = {key: _tensor(data[f"{prefix}param.{key}"]) for key in keys}
+    optimizer = BatchedOptimizer(name, _tensor(data[f"{prefix}opt.step_sizes"]), params, rmsprop_beta, rmsprop_eps)
+    if f"{prefix}opt.agent_steps" in data:
+        optimizer.agent_steps = _tensor(data[f"{prefix}opt.agent_steps"])
+    optimizer.state = {buffer: {key: _tensor(data[f"{prefix}opt.{buffer}.{key}"]) for key in params} for buffer in buffers}
+    return params, optimizer
+
+
 def _dice_state(data: Any, meta: dict[str, Any]) -> "DiceState | None":
     """PPODICE's part of a state, or None (the file of another algorithm)"""
     if "dice_params" not in meta:
         return None
     from sb3_ppodice.experiments.stepsize.batched.dice import DiceState
 
-    disc = {key: _tensor(data[f"dice.param.{key}"]) for key in meta["dice_params"]}
-    optimizer = BatchedOptimizer("adam", _tensor(data["dice.opt.step_sizes"]), disc)
-    if "dice.opt.agent_steps" in data:
-        optimizer.agent_steps = _tensor(data["dice.opt.agent_steps"])
-    optimizer.state = {name: {key: _tensor(data[f"dice.opt.{name}.{key}"]) for key in disc} for name in meta["dice_buffers"]}
+    disc, optimizer = _load_optimizer(data, "dice.", "adam", meta["dice_params"], meta["dice_buffers"])
     generators = []
     for row in data["dice.generators"]:
         generator = th.Generator()

@@ -349,6 +349,7 @@ class DiceRegularizer:
         shape: tuple[int, int],
         mask: th.Tensor,
         count: th.Tensor,
+        inputs: th.Tensor,
         logits: th.Tensor,
     ) -> th.Tensor | None:
         """
@@ -357,11 +358,11 @@ class DiceRegularizer:
 
         :param leaf: The policies of the agents ``rows``, with gradients
         :param flat: The minibatch's flat indices into the packed ``(N, W)`` arrays
-        :param logits: The policy's logits at the minibatch's ``s`` (with their graph)
+        :param inputs: What the policy read at the minibatch's ``s`` (the update's own)
+        :param logits: The policy's logits there (with their graph)
         """
         policy, state, settings = self.policy, self.state, self.settings
         disc = {key: value[rows] for key, value in state.disc.items()}
-        inputs = policy.inputs(take_steps(self.observation, flat, shape))
         inputs_next = policy.inputs(take_steps(self.next_observation, flat, shape))
         probs = th.softmax(logits, dim=-1)
         probs_next = th.softmax(policy.head(leaf, inputs_next), dim=-1)

@@ -159,7 +159,7 @@ def ppo_update(
             value = policy.value(leaf, inputs)
             extra = None
             if regularizer is not None:  # its discriminator steps come first, as in PPODICE.train
-                extra = regularizer.minibatch(leaf, rows, flat, shape, mask, count, logits)
+                extra = regularizer.minibatch(leaf, rows, flat, shape, mask, count, inputs, logits)
             adv = take_steps(advantage, flat, shape)
             if settings.normalize_advantage:
                 adv = _normalised(adv, mask, count)
