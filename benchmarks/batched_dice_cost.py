@@ -25,8 +25,8 @@ def rate(algorithm: str, approximator: str, n_agents: int, iterations: int) -> f
     import torch as th
 
     th.set_num_threads(1)
-    from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
-    from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+    from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
+    from sb3_ppodice.stepsize.batched.policies import Policy
 
     sizes = tuple(float(x) for x in np.geomspace(1e-4, 1e-1, n_agents))
     config = PanelConfig(

@@ -28,8 +28,8 @@ def sb3_rate(policy: str, approximator: str, steps: int) -> float:
     import torch as th
 
     th.set_num_threads(1)
-    from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
-    from sb3_ppodice.reinforce import REINFORCE
+    from sb3_ppodice.stepsize.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
+    from sb3_ppodice.stepsize.reinforce import REINFORCE
 
     env = gym.make(TWO_GOAL_DISCRETE_ID if policy == "softmax" else TWO_GOAL_ID)
     kwargs: dict[str, Any] = {"net_arch": [32, 32], "activation_fn": th.nn.ReLU}
@@ -55,8 +55,8 @@ def batched_rate(policy: str, approximator: str, n_agents: int, iterations: int)
     import torch as th
 
     th.set_num_threads(1)
-    from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
-    from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+    from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
+    from sb3_ppodice.stepsize.batched.policies import Policy
 
     config = PanelConfig(
         Policy(policy, approximator), "adam", (1e-8,) * n_agents, agent_seeds(0, n_agents), max_iterations=iterations

@@ -1,7 +1,7 @@
 """
 Is PPODICE's divergence estimate calibrated? Against the exact divergence, on the batched engine's discrete
 two-goal world, where the visitation distributions of every policy can be computed exactly
-(:mod:`sb3_ppodice.experiments.stepsize.batched.exact`).
+(:mod:`sb3_ppodice.stepsize.batched.exact`).
 
 Agents (softmax policies, PPO's study settings, PPODICE's regulariser at its defaults or with a fixed lambda) train
 for ``--iterations`` iterations; after every update the engine's estimate over the iteration (what the target mode
@@ -27,14 +27,14 @@ import pandas as pd
 import torch as th
 from scipy import stats
 
-from sb3_ppodice.experiments.stepsize.batched.dice import DiceRegularizer, DiceSettings, DiceState
-from sb3_ppodice.experiments.stepsize.batched.engine import agent_seeds, init_agents
-from sb3_ppodice.experiments.stepsize.batched.exact import exact_divergence, lattice
-from sb3_ppodice.experiments.stepsize.batched.optim import BatchedOptimizer
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings, ppo_update
-from sb3_ppodice.experiments.stepsize.batched.rollout import collect, draw_noise
-from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
+from sb3_ppodice.stepsize.batched.dice import DiceRegularizer, DiceSettings, DiceState
+from sb3_ppodice.stepsize.batched.engine import agent_seeds, init_agents
+from sb3_ppodice.stepsize.batched.exact import exact_divergence, lattice
+from sb3_ppodice.stepsize.batched.optim import BatchedOptimizer
+from sb3_ppodice.stepsize.batched.policies import Policy
+from sb3_ppodice.stepsize.batched.ppo import PPOSettings, ppo_update
+from sb3_ppodice.stepsize.batched.rollout import collect, draw_noise
+from sb3_ppodice.stepsize.batched.world import TwoGoalWorld
 
 
 def run(approximator: str, optimizer: str, step_sizes: list[float], n_seeds: int, iterations: int, n_episodes: int,

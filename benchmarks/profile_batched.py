@@ -12,8 +12,8 @@ import pstats
 import numpy as np
 import torch as th
 
-from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
-from sb3_ppodice.experiments.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
+from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
+from sb3_ppodice.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
 
 
 def main() -> None:

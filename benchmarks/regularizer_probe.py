@@ -42,7 +42,7 @@ HORIZONS = {"cartpole": 100_000, "hopper": 1_000_000, "halfcheetah": 1_000_000}
 def build(recipe: str, seed: int, overrides: dict[str, Any]) -> Any:
     """The PPODICE model of a recipe, with ``overrides`` on its PPO-DICE keys."""
     if recipe in _ENV_IDS:
-        from sb3_ppodice.common import config
+        from sb3_ppodice.experiments import config
 
         model, _ = config.make_model("ppodice", _ENV_IDS[recipe], overrides=overrides, seed=seed, device="cpu")
         return model

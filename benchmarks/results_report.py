@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sb3_ppodice.evaluate import SOLVED_THRESHOLDS
+from sb3_ppodice.experiments.evaluate import SOLVED_THRESHOLDS
 from sb3_ppodice.experiments import analysis, plots
 from sb3_ppodice.experiments.collect import Tables, collect
 

@@ -36,11 +36,11 @@ def generated_block(figures: bool = False) -> str:
     """:return: The block, markers included (``figures`` is unused)"""
     del figures
     parts = [BEGIN, "", "A sweep spec (`kind: sweep`, the default):", "", _table(schema_rows(SweepFile))]
-    for kind in kinds.STUDY_KINDS:
+    for kind in kinds.study_kinds():
         study = kinds.study(kind)
         assert study is not None
         parts += ["", f"The `study` block of `kind: {kind}`:", "", _table(schema_rows(study.SCHEMA, "study."))]
-    for kind in kinds.ENGINES:
+    for kind in kinds.engine_kinds():
         engine = kinds.engine(kind)
         assert engine is not None
         parts += ["", f"A `kind: {kind}` spec (its own engine):", "", _table(schema_rows(engine.SCHEMA))]

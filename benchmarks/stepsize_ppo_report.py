@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from sb3_ppodice.experiments.stepsize.batched.report import optimum_table, window_size
-from sb3_ppodice.experiments.stepsize.batched.store import load_panels
+from sb3_ppodice.stepsize.batched.report import optimum_table, window_size
+from sb3_ppodice.stepsize.batched.store import load_panels
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from generated_docs import check_or_write

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.report import optimum_table, window_size
-from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
-from sb3_ppodice.experiments.stepsize.batched.store import load_panels
+from sb3_ppodice.stepsize.batched.policies import Policy
+from sb3_ppodice.stepsize.batched.report import optimum_table, window_size
+from sb3_ppodice.stepsize.batched.spec import load_batched_spec
+from sb3_ppodice.stepsize.batched.store import load_panels
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from generated_docs import check_or_write

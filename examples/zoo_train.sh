@@ -31,5 +31,5 @@ sb3-ppodice-zoo train --algo td3 --env Hopper-v5 -n "$STEPS" --seed "$SEED" -f "
 sb3-ppodice-zoo train --algo ppo --conf-set paper --env Hopper-v5 -n "$STEPS" --seed "$SEED" -f "$LOGS/paper" --num-threads 1
 sb3-ppodice-zoo train --algo ppodice --conf-set paper --env Hopper-v5 -n "$STEPS" --seed "$SEED" -f "$LOGS/paper" --num-threads 1
 
-# Watch the last PPO-DICE run (python -m sb3_ppodice.zoo works the same as sb3-ppodice-zoo)
-python -m sb3_ppodice.zoo enjoy --algo ppodice --env Hopper-v5 -f "$LOGS" -n 1000 --no-render
+# Watch the last PPO-DICE run (python -m sb3_ppodice.experiments.zoo works the same as sb3-ppodice-zoo)
+python -m sb3_ppodice.experiments.zoo enjoy --algo ppodice --env Hopper-v5 -f "$LOGS" -n 1000 --no-render

@@ -2,7 +2,7 @@
 
 import os
 
-from sb3_ppodice.common import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
+from sb3_ppodice.stepsize import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
 from sb3_ppodice.common.callbacks import (
     EntropyCollapseCallback,
     PolicyDiagnosticsCallback,

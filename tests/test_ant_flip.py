@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_ppodice.common.envs import AntFlipTermination, torso_up_z
+from sb3_ppodice.common.wrappers import AntFlipTermination, torso_up_z
 
 
 def test_up_axis_from_quaternion():

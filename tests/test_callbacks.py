@@ -35,7 +35,7 @@ from sb3_ppodice.common import (
     UpdateDiagnostics,
     reward_lower_bound,
 )
-from sb3_ppodice.common.policies import SquashedGaussianActorCriticPolicy
+from sb3_ppodice.stepsize.policies import SquashedGaussianActorCriticPolicy
 
 th.set_num_threads(1)
 

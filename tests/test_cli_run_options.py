@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from experiments_helpers import write_spec
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.layout import check_out_dir
 
 
@@ -101,7 +101,7 @@ def test_each_command_line_number_is_refused_by_name(argv: list[str], fragment: 
 
 
 def test_evaluate_refuses_a_negative_seed_before_loading(tmp_path: Path) -> None:
-    from sb3_ppodice.evaluate import evaluate
+    from sb3_ppodice.experiments.evaluate import evaluate
 
     (tmp_path / "m.zip").write_bytes(b"not read")
     with pytest.raises(ValueError, match="seed=-1 must be an integer >= 0"):

@@ -18,8 +18,8 @@ from extras import skip_unless
 from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize, is_vecenv_wrapped
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.common import config
-from sb3_ppodice.common.config import ConfigError, LinearSchedule
+from sb3_ppodice.experiments import config
+from sb3_ppodice.experiments.config import ConfigError, LinearSchedule
 
 REPO = Path(__file__).resolve().parents[1]
 # Env used to build the `default` and `atari` entries (continuous, so that TD3 applies too)
@@ -121,9 +121,9 @@ def test_wheel_contains_hyperparams(tmp_path: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     for _, algo, path in config.shipped_files():
         assert f"sb3_ppodice/{path.relative_to(REPO / 'sb3_ppodice').as_posix()}" in names, algo
-    assert "sb3_ppodice/common/config.py" in names and "sb3_ppodice/zoo.py" in names
+    assert "sb3_ppodice/experiments/config/checks.py" in names and "sb3_ppodice/experiments/zoo.py" in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
-    assert "sb3-ppodice-zoo = sb3_ppodice.zoo:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+    assert "sb3-ppodice-zoo = sb3_ppodice.experiments.zoo:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
 
 
 @pytest.mark.parametrize(

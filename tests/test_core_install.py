@@ -42,7 +42,7 @@ def test_the_command_line_names_the_missing_extra() -> None:
     code = (
         "import sys\n"
         "sys.modules['pydantic'] = None\n"
-        "from sb3_ppodice import cli\n"
+        "from sb3_ppodice.experiments import cli\n"
         "sys.exit(cli.main(['sweep', 'run', 'quick', '--dry-run']))\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.collect import collect
 from sb3_ppodice.experiments.report import build_report
 

@@ -9,7 +9,7 @@ from stable_baselines3 import PPO
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.common.model_zip import DamagedModelError, check_model_zip
-from sb3_ppodice.evaluate import main
+from sb3_ppodice.experiments.evaluate import main
 
 MEMBERS = ["data", "pytorch_variables.pth", "policy.pth", "policy.optimizer.pth", "discriminator.pth", "disc_optimizer.pth"]
 

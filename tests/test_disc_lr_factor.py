@@ -6,7 +6,7 @@ disc_lr_factor: "auto" holds the discriminator's Adam movement per update at DIS
 import pytest
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.common import config
+from sb3_ppodice.experiments import config
 from sb3_ppodice.ppodice.settings import (
     DISC_STEP_BUDGET,
     PER_SAMPLE_DISC_LR_BUDGET,

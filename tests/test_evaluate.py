@@ -8,7 +8,7 @@ import yaml
 from stable_baselines3 import PPO
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.evaluate import evaluate, find_run_info, main, solved_threshold
+from sb3_ppodice.experiments.evaluate import evaluate, find_run_info, main, solved_threshold
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +92,12 @@ def test_thresholds():
 
 
 def test_help_keeps_the_example_commands_on_their_own_lines(capsys):
-    from sb3_ppodice.cli import main
+    from sb3_ppodice.experiments.cli import main
 
     with pytest.raises(SystemExit):
         main(["evaluate", "--help"])
     lines = capsys.readouterr().out.splitlines()
-    assert "    python -m sb3_ppodice.evaluate MODEL --algo ppodice --env BipedalWalker-v3 --episodes 100" in lines
+    assert "    python -m sb3_ppodice.experiments.evaluate MODEL --algo ppodice --env BipedalWalker-v3 --episodes 100" in lines
     assert not any("``" in line for line in lines)
 
 

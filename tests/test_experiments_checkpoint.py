@@ -241,7 +241,7 @@ def test_checkpoint_freq_is_refused_for_a_study(tmp_path):
 
 
 def test_dry_run_names_the_runs_that_resume_from_a_checkpoint(runs, tmp_path, capsys):
-    from sb3_ppodice.cli import main
+    from sb3_ppodice.experiments.cli import main
 
     run, spec = runs["run"], _spec(tmp_path)
     out = tmp_path / "out"

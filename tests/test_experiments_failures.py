@@ -7,7 +7,7 @@ import pytest
 
 from experiments_helpers import child_env, write_spec
 
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.layout import RESULT_NAME
 from sb3_ppodice.experiments.plan import expand, load_spec
 from sb3_ppodice.experiments.runner import open_sweep

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from experiments_helpers import write_spec
 
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.report import build_report
 from sb3_ppodice.experiments.plan import expand, load_spec
 
@@ -42,7 +42,7 @@ def test_sigkill_runner_then_resume(tmp_path):
     spec_path = write_spec(tmp_path, seeds=[0, 1, 2, 3], n_timesteps=8000, evaluation=evaluation, algorithms={"ppo": {}})
     runs = expand(load_spec(spec_path))
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "sb3_ppodice.cli", "sweep", "run", str(spec_path), "--out", str(out)]
+    command = [sys.executable, "-m", "sb3_ppodice.experiments.cli", "sweep", "run", str(spec_path), "--out", str(out)]
     runner = subprocess.Popen(
         [*command, "--workers", "2", "--quiet", "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
@@ -115,7 +115,7 @@ def test_the_recorded_command_is_what_a_user_types():
     from sb3_ppodice.experiments.layout import command_line
 
     assert command_line(["/x/bin/sb3-ppodice", "sweep", "run", "quick"]) == "sb3-ppodice sweep run quick"
-    assert command_line(["/x/sb3_ppodice/cli.py", "sweep", "run", "a b.yml"]) == "sb3-ppodice sweep run 'a b.yml'"
+    assert command_line(["/x/sb3_ppodice/experiments/cli.py", "sweep", "run", "a b.yml"]) == "sb3-ppodice sweep run 'a b.yml'"
     assert command_line([]) == "sb3-ppodice"
 
 
@@ -131,7 +131,18 @@ def test_no_file_changes_after_the_runner_is_killed(tmp_path):
     (run,) = expand(load_spec(spec_path))
     out = tmp_path / "out"
     folder = out / run.run_id
-    command = [sys.executable, "-m", "sb3_ppodice.cli", "sweep", "run", str(spec_path), "--out", str(out), "--workers", "1"]
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_ppodice.experiments.cli",
+        "sweep",
+        "run",
+        str(spec_path),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+    ]
     runner = subprocess.Popen([*command, "--quiet", "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not ((folder / "evaluations.npz").is_file() and (folder / "status.json").is_file()):

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from scipy import stats as sp_stats
 
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments import integration
 from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, parse_spec

@@ -7,7 +7,7 @@ import pandas as pd
 from experiments_helpers import write_spec
 from stable_baselines3 import PPO
 
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.collect import collect
 from sb3_ppodice.experiments.plan import expand, load_spec
 
@@ -78,7 +78,7 @@ def test_tiny_sweep_end_to_end(tmp_path, capsys):
 
 
 def test_zoo_env_wrapper_and_callback_keys_are_honoured(tmp_path):
-    """The zoo's env_wrapper and callback keys mean in a sweep what they mean through the zoo (common/config.py)."""
+    """The zoo's env_wrapper and callback keys mean in a sweep what they mean through the zoo (experiments/config/)."""
     hyperparams = {
         "env_wrapper": ["gymnasium.wrappers.TimeAwareObservation"],  # CartPole's 4 observations + the time step
         "callback": [{"stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes": {"max_episodes": 3}}],

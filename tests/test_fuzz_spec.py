@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_ppodice import cli
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.common.ranges import PPO_RANGES, RANGES, Range
 from test_fuzz_constructor import BAD
 

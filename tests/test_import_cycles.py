@@ -55,3 +55,38 @@ def test_the_checker_finds_a_cycle_through_a_function_level_import(tmp_path: Pat
     checker = _planted(tmp_path, monkeypatch, modules)
     assert checker.cycles(checker.graph()) == [["sb3_ppodice.a", "sb3_ppodice.b", "sb3_ppodice.c"]]
     assert checker.main() == 1
+
+
+#: room -> the rooms it may import (the top-level ``sb3_ppodice`` package registers the study's envs with gymnasium)
+ROOMS = {
+    "sb3_ppodice.ppodice": {"sb3_ppodice.ppodice", "sb3_ppodice.common"},
+    "sb3_ppodice.common": {"sb3_ppodice.common"},
+    "sb3_ppodice.experiments": {"sb3_ppodice.experiments", "sb3_ppodice.common", "sb3_ppodice.ppodice"},
+    "sb3_ppodice.stepsize": {"sb3_ppodice.stepsize", "sb3_ppodice.experiments", "sb3_ppodice.common", "sb3_ppodice.ppodice"},
+}
+
+
+def _room(module: str) -> str | None:
+    return next((room for room in ROOMS if module == room or module.startswith(room + ".")), None)
+
+
+def _crossings(edges: dict[str, set[str]]) -> list[tuple[str, str]]:
+    return sorted(
+        (module, target)
+        for module, targets in edges.items()
+        if (room := _room(module)) is not None
+        for target in targets
+        if (other := _room(target)) is not None and other not in ROOMS[room]
+    )
+
+
+def test_each_room_imports_only_the_rooms_below_it() -> None:
+    """The algorithm never imports the harness or the study; the harness never imports the study (entry points)."""
+    edges = _checker().graph()
+    assert {_room(module) for module in edges} >= set(ROOMS)
+    assert _crossings(edges) == []
+
+
+def test_the_room_check_can_fail() -> None:
+    edges = {"sb3_ppodice.ppodice.ppodice": {"sb3_ppodice.experiments.config.files"}, "sb3_ppodice.experiments.plan": set()}
+    assert _crossings(edges) == [("sb3_ppodice.ppodice.ppodice", "sb3_ppodice.experiments.config.files")]

@@ -16,8 +16,8 @@ from experiments_helpers import write_spec
 from extras import import_extra
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.evaluate import main as evaluate_main
-from sb3_ppodice import cli
+from sb3_ppodice.experiments.evaluate import main as evaluate_main
+from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.plan import expand, load_spec
 
 REPO = Path(__file__).resolve().parents[1]
@@ -108,10 +108,21 @@ def test_zoo_model_loads_and_enjoys(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import_extra("rl_zoo3.train", "zoo")
-    from sb3_ppodice import zoo
+    from sb3_ppodice.experiments import zoo
 
     log_folder = tmp_path / "logs"
-    command = [sys.executable, "-m", "sb3_ppodice.zoo", "train", "--algo", "ppodice", "--env", "CartPole-v1", "-n", "1000"]
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_ppodice.experiments.zoo",
+        "train",
+        "--algo",
+        "ppodice",
+        "--env",
+        "CartPole-v1",
+        "-n",
+        "1000",
+    ]
     command += ["-f", str(log_folder), "--seed", "0", "--eval-freq", "-1", "--verbose", "0", "--num-threads", "1"]
     environ = {
         **os.environ,

@@ -8,8 +8,8 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.common.policies import SquashedGaussianActorCriticPolicy
-from sb3_ppodice.reinforce import REINFORCE, episode_returns
+from sb3_ppodice.stepsize.policies import SquashedGaussianActorCriticPolicy
+from sb3_ppodice.stepsize.reinforce import REINFORCE, episode_returns
 
 PAYOFF = np.array([1.0, 0.0, 0.5])
 

@@ -10,16 +10,16 @@ import pytest
 import torch as th
 
 
-from sb3_ppodice.common.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
-from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, init_agents, lower_bound, train_panel
-from sb3_ppodice.experiments.stepsize.batched.linear import collect_steps, linear_gradients
-from sb3_ppodice.experiments.stepsize.batched.optim import OPTIMIZERS, BatchedOptimizer, torch_kwargs
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.reinforce import reinforce_gradients
-from sb3_ppodice.experiments.stepsize.batched.rollout import Episodes, collect, draw_noise
-from sb3_ppodice.experiments.stepsize.batched.world import TileCoder, TwoGoalWorld
-from sb3_ppodice.reinforce import REINFORCE
-from sb3_ppodice.reinforce.reinforce import STUDY_RMSPROP_BETA
+from sb3_ppodice.stepsize.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
+from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, init_agents, lower_bound, train_panel
+from sb3_ppodice.stepsize.batched.linear import collect_steps, linear_gradients
+from sb3_ppodice.stepsize.batched.optim import OPTIMIZERS, BatchedOptimizer, torch_kwargs
+from sb3_ppodice.stepsize.batched.policies import Policy
+from sb3_ppodice.stepsize.batched.reinforce import reinforce_gradients
+from sb3_ppodice.stepsize.batched.rollout import Episodes, collect, draw_noise
+from sb3_ppodice.stepsize.batched.world import TileCoder, TwoGoalWorld
+from sb3_ppodice.stepsize.reinforce import REINFORCE
+from sb3_ppodice.stepsize.reinforce import STUDY_RMSPROP_BETA
 from stepsize_helpers import study_model
 
 POLICIES = [Policy(kind, approximator) for kind in ("softmax", "squashed_gaussian") for approximator in ("linear", "mlp")]
@@ -355,8 +355,8 @@ def _sb3_ppo(policy: Policy, optimizer: str, learning_rate: float, n_steps: int,
 def test_one_ppo_iteration_equals_sb3_ppo(policy, optimizer, learning_rate, ent_coef):
     """Our episodes, fed to SB3's rollout buffer with SB3's own values, log-probs and truncation bootstrap; SB3's
     minibatch shuffles replayed; then SB3's PPO.train and our update must land on the same parameters."""
-    from sb3_ppodice.experiments.stepsize.batched.ppo import PPOSettings, ppo_update
-    from sb3_ppodice.experiments.stepsize.batched.rollout import collect
+    from sb3_ppodice.stepsize.batched.ppo import PPOSettings, ppo_update
+    from sb3_ppodice.stepsize.batched.rollout import collect
 
     world = TwoGoalWorld(policy.discrete)
     n_episodes = 4

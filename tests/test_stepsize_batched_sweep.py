@@ -8,11 +8,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from sb3_ppodice.cli import main
-from sb3_ppodice.experiments.stepsize.batched.report import optimum_table
+from sb3_ppodice.experiments.cli import main
+from sb3_ppodice.stepsize.batched.report import optimum_table
 from sb3_ppodice.experiments.spec import SpecError
-from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec, log_uniform, parse_batched_spec
-from sb3_ppodice.experiments.stepsize.batched.store import curve_iterations, load_panels
+from sb3_ppodice.stepsize.batched.spec import load_batched_spec, log_uniform, parse_batched_spec
+from sb3_ppodice.stepsize.batched.store import curve_iterations, load_panels
 
 SPEC = {
     "name": "tiny",
@@ -162,7 +162,7 @@ def test_optimum_table_by_hand():
 def test_figure_titles_name_the_algorithm_when_a_folder_holds_two():
     import matplotlib.pyplot as plt
 
-    from sb3_ppodice.experiments.stepsize.batched.report import _grid
+    from sb3_ppodice.stepsize.batched.report import _grid
 
     for panels, titles in (
         (["ppo-softmax-mlp-sgd", "reinforce-softmax-mlp-sgd"], ["ppo-softmax-mlp / sgd", "reinforce-softmax-mlp / sgd"]),

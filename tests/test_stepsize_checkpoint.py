@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 from stepsize_helpers import CASE_IDS, CASES, HASH, assert_same, case_config, saving_at, tiny_config, tiny_spec
 
-from sb3_ppodice.cli import main
-from sb3_ppodice.experiments.stepsize.batched.checkpoint import (
+from sb3_ppodice.experiments.cli import main
+from sb3_ppodice.stepsize.batched.checkpoint import (
     CheckpointError,
     load_state,
     read_iteration,
     save_state,
 )
-from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.run import run_panel
-from sb3_ppodice.experiments.stepsize.batched.store import checkpoint_path, load_panels, panel_folder
+from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
+from sb3_ppodice.stepsize.batched.policies import Policy
+from sb3_ppodice.stepsize.batched.run import run_panel
+from sb3_ppodice.stepsize.batched.store import checkpoint_path, load_panels, panel_folder
 
 
 @pytest.mark.parametrize("case", CASES, ids=CASE_IDS)

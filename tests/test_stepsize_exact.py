@@ -7,17 +7,17 @@ import math
 import pytest
 import torch as th
 
-from sb3_ppodice.common.envs.two_goal import START
-from sb3_ppodice.experiments.stepsize.batched.engine import agent_seeds, init_agents
-from sb3_ppodice.experiments.stepsize.batched.exact import (
+from sb3_ppodice.stepsize.envs.two_goal import START
+from sb3_ppodice.stepsize.batched.engine import agent_seeds, init_agents
+from sb3_ppodice.stepsize.batched.exact import (
     episode_occupancy,
     exact_divergence,
     lattice,
     transition_matrices,
     visitation,
 )
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy, categorical_draw
-from sb3_ppodice.experiments.stepsize.batched.world import TwoGoalWorld
+from sb3_ppodice.stepsize.batched.policies import Policy, categorical_draw
+from sb3_ppodice.stepsize.batched.world import TwoGoalWorld
 
 WORLD = TwoGoalWorld(True)
 STATES = lattice(WORLD)

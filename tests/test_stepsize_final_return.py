@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from stepsize_helpers import tiny_config, tiny_spec
-from sb3_ppodice.experiments.stepsize.batched.engine import train_panel
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy
+from sb3_ppodice.stepsize.batched.engine import train_panel
+from sb3_ppodice.stepsize.batched.policies import Policy
 
 
 @pytest.mark.parametrize("optimizer", ["sgd", "rmsprop", "adam"])
@@ -56,7 +56,7 @@ def test_rmsprop_settings_change_only_rmsprop_hashes(tmp_path) -> None:
 def test_a_final_return_sweep_reports_the_studys_bottom_row(tmp_path) -> None:
     import pandas as pd
 
-    from sb3_ppodice import cli
+    from sb3_ppodice.experiments import cli
 
     path, _ = tiny_spec(tmp_path, final_return=True, final_episodes=8, policies=["softmax"], approximators=["linear"])
     out = tmp_path / "out"
@@ -100,7 +100,7 @@ def _halfway(tmp_path):
     """A final-return panel run whole, and its state saved after iteration 10 (some agents frozen by then)."""
     from stepsize_helpers import HASH, saving_at
 
-    from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state
+    from sb3_ppodice.stepsize.batched.checkpoint import load_state
 
     config = tiny_config(Policy("softmax", "linear"), "sgd", max_iterations=30, threshold=0.0, stop_at_threshold=False)
     whole = train_panel(config)
@@ -112,7 +112,7 @@ def _halfway(tmp_path):
 def test_final_return_survives_checkpoints_and_shards(tmp_path) -> None:
     from stepsize_helpers import assert_same
 
-    from sb3_ppodice.experiments.stepsize.batched.shards import merge_results, result_of, split_state
+    from sb3_ppodice.stepsize.batched.shards import merge_results, result_of, split_state
 
     config, whole, state = _halfway(tmp_path)
     assert len(state.ids) < 6  # some agents froze before the split: 6 shards leave some without training agents
@@ -128,7 +128,7 @@ def test_the_committed_panels_keep_their_hashes() -> None:
     import json
     from pathlib import Path
 
-    from sb3_ppodice.experiments.stepsize.batched.spec import load_batched_spec
+    from sb3_ppodice.stepsize.batched.spec import load_batched_spec
 
     results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
     checked = 0
@@ -155,7 +155,7 @@ def test_a_checkpoint_without_final_returns_is_completed_on_resume(tmp_path) -> 
 
 
 def test_reinforce_merges_the_optimizer_settings() -> None:
-    from sb3_ppodice.reinforce import REINFORCE
+    from sb3_ppodice.stepsize.reinforce import REINFORCE
 
     def kwargs(**given):
         model = REINFORCE("MlpPolicy", "CartPole-v1", seed=0, **given)

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from stepsize_helpers import CASE_IDS, CASES, HASH, assert_same, case_config, saving_at, tiny_config, tiny_spec
 
-from sb3_ppodice.cli import main
-from sb3_ppodice.experiments.stepsize.batched.checkpoint import load_state, save_state
-from sb3_ppodice.experiments.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, start_state, train_panel
-from sb3_ppodice.experiments.stepsize.batched.policies import Policy
-from sb3_ppodice.experiments.stepsize.batched.run import prepare_shards, run_shard, shard_iterations, shard_plan
-from sb3_ppodice.experiments.stepsize.batched.shards import (
+from sb3_ppodice.experiments.cli import main
+from sb3_ppodice.stepsize.batched.checkpoint import load_state, save_state
+from sb3_ppodice.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, start_state, train_panel
+from sb3_ppodice.stepsize.batched.policies import Policy
+from sb3_ppodice.stepsize.batched.run import prepare_shards, run_shard, shard_iterations, shard_plan
+from sb3_ppodice.stepsize.batched.shards import (
     ShardError,
     load_result,
     merge_results,
@@ -20,7 +20,7 @@ from sb3_ppodice.experiments.stepsize.batched.shards import (
     save_result,
     split_state,
 )
-from sb3_ppodice.experiments.stepsize.batched.store import (
+from sb3_ppodice.stepsize.batched.store import (
     checkpoint_path,
     load_panels,
     panel_folder,

@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from sb3_ppodice import cli
-from sb3_ppodice.experiments.stepsize import study
+from sb3_ppodice.experiments import cli
+from sb3_ppodice.stepsize import study
 from sb3_ppodice.experiments.spec import RunSpec, SpecError
 from sb3_ppodice.experiments.plan import expand, load_spec, parse_spec
 from sb3_ppodice.experiments.train import train_one
@@ -95,7 +95,7 @@ def test_expansion_counts_and_resolved_hyperparams():
         softmax = run.point["parameterisation"] == "softmax"
         assert run.env_id == ("sb3_ppodice/TwoGoalDiscrete-v0" if softmax else "sb3_ppodice/TwoGoal-v0")
         assert run.hyperparams["policy"] == (
-            "MlpPolicy" if softmax else "sb3_ppodice.common.policies.SquashedGaussianActorCriticPolicy"
+            "MlpPolicy" if softmax else "sb3_ppodice.stepsize.policies.SquashedGaussianActorCriticPolicy"
         )
         if run.algo == "reinforce":
             assert run.hyperparams["optimizer"] == run.point["optimizer"] and "policy_kwargs" not in run.hyperparams

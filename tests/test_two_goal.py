@@ -8,8 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sb3_ppodice  # noqa: F401  (registers the envs)
-from sb3_ppodice.common.envs import TileCodingWrapper
-from sb3_ppodice.common.envs.two_goal import FAR_GOAL, NEAR_GOAL, START, TwoGoalDiscreteEnv, TwoGoalEnv
+from sb3_ppodice.stepsize.envs import TileCodingWrapper
+from sb3_ppodice.stepsize.envs.two_goal import FAR_GOAL, NEAR_GOAL, START, TwoGoalDiscreteEnv, TwoGoalEnv
 
 
 def _straight_line_return(goal, bonus, radius=0.1, step=0.05, cost=0.01):

@@ -1,4 +1,4 @@
-"""rl-zoo3 integration: ``python -m sb3_ppodice.zoo train|enjoy``, our confs for PPO/TD3, ``-optimize``, errors."""
+"""rl-zoo3 integration: ``python -m sb3_ppodice.experiments.zoo train|enjoy``, our confs for PPO/TD3, ``-optimize``, errors."""
 
 import argparse
 import os
@@ -18,8 +18,8 @@ import_extra("rl_zoo3.train", "zoo")
 from stable_baselines3 import PPO, TD3  # noqa: E402
 
 from sb3_ppodice import PPODICE  # noqa: E402
-from sb3_ppodice import zoo  # noqa: E402
-from sb3_ppodice.common import config  # noqa: E402
+from sb3_ppodice.experiments import zoo  # noqa: E402
+from sb3_ppodice.experiments import config  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 QUIET = ["--verbose", "0", "--num-threads", "1"]
@@ -47,7 +47,18 @@ def _in_tmp_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 def ppodice_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The issue's command, run as a user would (a subprocess)."""
     log_folder = tmp_path_factory.mktemp("logs")
-    command = [sys.executable, "-m", "sb3_ppodice.zoo", "train", "--algo", "ppodice", "--env", "Pendulum-v1", "-n", "2048"]
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_ppodice.experiments.zoo",
+        "train",
+        "--algo",
+        "ppodice",
+        "--env",
+        "Pendulum-v1",
+        "-n",
+        "2048",
+    ]
     command += ["-f", str(log_folder), "--seed", "0", "--eval-freq", "1024", "--eval-episodes", "1", *QUIET]
     environ = {
         **os.environ,

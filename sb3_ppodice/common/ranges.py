@@ -1,6 +1,6 @@
 """
 The ranges of the numeric hyperparameters that SB3 lets through unchecked (or checks by ``assert``), in one table
-read by every entry point: the YAML configs and sweep specs (:func:`sb3_ppodice.common.config.check_value`) and
+read by every entry point: the YAML configs and sweep specs (:func:`sb3_ppodice.experiments.config.check_value`) and
 the ``PPODICE`` constructor. A value outside its range is refused by a ``ValueError`` naming the key, the value and
 the range. Types (``nan``, bools, strings) are checked before, by the callers.
 """
@@ -79,7 +79,7 @@ def _number(value: Any) -> float | None:
             return float(value[len("lin_") :])
         except ValueError:
             return None  # the type check names a malformed schedule string
-    start = getattr(value, "initial_value", None)  # sb3_ppodice.common.config.LinearSchedule (the YAML's lin_<x>)
+    start = getattr(value, "initial_value", None)  # sb3_ppodice.experiments.config.LinearSchedule (the YAML's lin_<x>)
     return float(start) if isinstance(start, (int, float)) and not isinstance(start, bool) else None
 
 

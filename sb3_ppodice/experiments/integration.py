@@ -1,6 +1,6 @@
 """
 The harness's only coupling to the rest of the package and to SB3: algorithm registry, hyperparameter loading and
-model / env construction with the zoo's semantics (:mod:`sb3_ppodice.common.config`), diagnostics, cost estimates.
+model / env construction with the zoo's semantics (:mod:`sb3_ppodice.experiments.config`), diagnostics, cost estimates.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_ppodice.common import config
+from sb3_ppodice.experiments import config
 
 __all__ = [
     "ALGORITHMS",
@@ -63,7 +63,7 @@ def package_version() -> str:
 def algorithm_class(class_name: str) -> type:
     """
     :param class_name: Dotted name of a ``BaseAlgorithm`` subclass
-    :return: The class (:func:`sb3_ppodice.common.config.get_algorithm_class`, cached)
+    :return: The class (:func:`sb3_ppodice.experiments.config.get_algorithm_class`, cached)
     :raises ValueError: If it is not importable or not an SB3 algorithm
     """
     return config.get_algorithm_class(class_name)
@@ -153,7 +153,7 @@ def build_training(
 ) -> tuple[Any, Any, Any, list[Any]]:
     """
     Build the model, its training env, an evaluation env wrapped the same way (``VecNormalize`` frozen) and the
-    entry's own callbacks, with the zoo's semantics (:mod:`sb3_ppodice.common.config`).
+    entry's own callbacks, with the zoo's semantics (:mod:`sb3_ppodice.experiments.config`).
 
     :param class_name: Dotted algorithm class
     :param env_id: Env id

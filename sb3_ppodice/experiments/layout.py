@@ -290,7 +290,7 @@ def command_line(argv: Sequence[str] | None = None) -> str:
     """
     :param argv: The process's arguments (default: ``sys.argv``)
     :return: The command as a user would type it: ``sb3-ppodice sweep run ...``, also when it ran as
-        ``python -m sb3_ppodice.cli`` (whose ``argv[0]`` is the module's file)
+        ``python -m sb3_ppodice.experiments.cli`` (whose ``argv[0]`` is the module's file)
     """
     argv = list(sys.argv if argv is None else argv) or [""]
     program = Path(argv[0]).name

@@ -18,10 +18,9 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from sb3_ppodice.common import config
+from sb3_ppodice.experiments import config
 from sb3_ppodice.experiments import integration, kinds, spec_checks
 from sb3_ppodice.experiments.spec import (
-    KINDS,
     AlgorithmBlock,
     BootstrapBlock,
     ComparisonsBlock,
@@ -116,19 +115,19 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     """
     spec = spec_checks.as_mapping(data, "<top level>", source)
     spec_checks.check_keys(spec, spec_checks.allowed_keys(()), "", source)
-    kind = spec.get("kind", "sweep")
+    kind, allowed = spec.get("kind", "sweep"), [*kinds.harness_kinds(), *kinds.engine_kinds()]
     if not isinstance(kind, str):
-        raise SpecError("kind", f"{kind!r} is not a string; allowed: {[*KINDS, *kinds.ENGINES]}", source)
-    if kind in kinds.ENGINES:
+        raise SpecError("kind", f"{kind!r} is not a string; allowed: {allowed}", source)
+    if kind in kinds.engine_kinds():
         raise SpecError("kind", f"{kind!r} has its own engine: run the spec with `sb3-ppodice sweep run`", source)
-    if kind not in KINDS:
-        raise SpecError("kind", f"{kind!r}; allowed: {[*KINDS, *kinds.ENGINES]}", source)
+    if kind not in kinds.harness_kinds():
+        raise SpecError("kind", f"{kind!r}; allowed: {allowed}", source)
     plugin = kinds.study(kind)
     study: dict[str, Any] = {}
     if plugin is not None:  # the study block completes the spec (envs, thresholds, ...)
         spec, study = plugin.complete_spec(spec, source)
     elif "study" in spec:
-        raise SpecError("study", f"only allowed with a study kind: {list(kinds.STUDY_KINDS)}", source)
+        raise SpecError("study", f"only allowed with a study kind: {list(kinds.study_kinds())}", source)
     try:
         typed = SweepFile.model_validate(spec)
     except ValidationError as error:

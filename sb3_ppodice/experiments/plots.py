@@ -1,6 +1,6 @@
 """
 Figures for a sweep: each function draws plain data on a matplotlib ``ax`` and returns it (the report makes the
-figures and files). The step-size study's own are in :mod:`sb3_ppodice.experiments.stepsize.study_plots`.
+figures and files). The step-size study's own are in :mod:`sb3_ppodice.stepsize.study_plots`.
 """
 
 from __future__ import annotations

@@ -15,10 +15,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
-from sb3_ppodice.experiments import integration, kinds
+from sb3_ppodice.experiments import integration
 
 __all__ = [
-    "KINDS",
     "AlgorithmBlock",
     "Block",
     "BootstrapBlock",
@@ -34,9 +33,6 @@ __all__ = [
     "safe_name",
     "whole_number",
 ]
-
-#: Spec kinds: a plain grid sweep, or the step-size study (:mod:`sb3_ppodice.experiments.stepsize.study`).
-KINDS = ("sweep", *kinds.STUDY_KINDS)
 
 
 def safe_name(text: str) -> str:
@@ -120,8 +116,8 @@ class SweepFile(Block):
 
     kind: str = Field(
         "sweep",
-        description=f"sweep (algorithms x envs x grid x seeds), a study {list(kinds.STUDY_KINDS)} or an engine's kind "
-        f"{list(kinds.ENGINES)} (see sweep schema --kind)",
+        description="sweep (algorithms x envs x grid x seeds), or a kind an installed plug-in declares: a study on this "
+        "harness or an engine of its own (sb3-ppodice sweep schema --help lists them)",
     )
     study: dict[str, Any] | None = Field(None, description="the study block of a study kind (see its docs)")
     name: str | None = Field(None, description="a short name: letters, digits, '.', '_', '-' (default: the file's stem)")

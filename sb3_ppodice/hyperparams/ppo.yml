@@ -1,7 +1,7 @@
 # PPO hyperparameters, rl-baselines3-zoo format (selection: exact env id, else `atari`, else `default`;
 # no merging; inheritance only through the YAML anchors below).
 # Plain data: classes are dotted names, floats carry a dot and a signed exponent or `!!float`,
-# `lin_<value>` is a linear schedule. Loaded and validated by sb3_ppodice.common.config.
+# `lin_<value>` is a linear schedule. Loaded and validated by sb3_ppodice.experiments.config.
 #
 # rl-zoo3 2.9.2 ships no -v5 MuJoCo entries (`--algo ppo --env Hopper-v5` falls back to its untuned
 # `default:` without VecNormalize). The v5 entries below are the zoo's v4 (or v2) entries translated to v5
