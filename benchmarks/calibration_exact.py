@@ -115,49 +115,6 @@ def summary(rows: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-#: The committed runs (``benchmarks/results/calibration_exact/<name>.csv``) and their labels, in table order
-RUNS = {
-    "target": "0.2 defaults (target lambda 0.1, K 1, budget 0.15)",
-    "monitor": "lambda 0 (PPO), K 1, budget 0.15",
-    "monitor_budget1.5": "lambda 0 (PPO), K 1, budget 1.5",
-    "monitor_budget15": "lambda 0 (PPO), K 1, budget 15",
-    "monitor_budget15_k5": "lambda 0 (PPO), K 5, budget 15",
-}
-
-
-def _pct(values: pd.Series, digits: int = 3) -> str:
-    return f"{values.median():.{digits}f} ({values.quantile(0.1):.{digits}f}-{values.quantile(0.9):.{digits}f})"
-
-
-def settings_table(frames: dict[str, pd.DataFrame]) -> str:
-    """
-    :param frames: Per label, the rows of one run of this script
-    :return: One markdown row per discriminator setting and approximator: the estimand, its offset with no update,
-        the estimate, their ratio and rank correlation, and the same ratio where the estimand is large
-    """
-    lines = [
-        "| discriminator | approximator | updates (infinite estimand) | estimand: median (10th-90th) | offset with no"
-        " update: median | estimate: median (10th-90th) | estimate / estimand, where it is 0.01 or more: median"
-        " (10th-90th) | Spearman rho |"
-        " estimate / estimand where the estimand is above 0.1: median (updates) | held-out estimate: median |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for label, rows in frames.items():
-        for approximator, part in rows.groupby("approximator", sort=False):
-            finite = part[np.isfinite(part["exact_kl"]) & np.isfinite(part["estimate"])]
-            above = finite[finite["exact_kl"] >= 0.01]  # below, the estimator's own spread (about 0.01-0.02) dominates
-            ratio = above["estimate"] / above["exact_kl"]
-            large = finite[finite["exact_kl"] > 0.1]
-            large_ratio = (large["estimate"] / large["exact_kl"]).median() if len(large) else float("nan")
-            rho = stats.spearmanr(finite["estimate"], finite["exact_kl"]).statistic
-            lines.append(
-                f"| {label} | {approximator} | {len(part)} ({len(part) - len(finite)}) | {_pct(finite['exact_kl'])}"
-                f" | {finite['exact_baseline'].median():.4f} | {_pct(finite['estimate'])} | {_pct(ratio, 2)}"
-                f" | {rho:+.2f} | {large_ratio:.2f} ({len(large)}) | {finite['heldout'].median():+.4f} |"
-            )
-    return "\n".join(lines)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--approximators", nargs="+", default=["linear", "mlp"], choices=["linear", "mlp"])

@@ -44,7 +44,7 @@ def _spec_kind(path: str) -> Any:
 
 
 #: The sweep specs shipped with the package (``sb3-ppodice sweep run quick`` runs ``sweeps/quick.yml``)
-SHIPPED_SPECS = Path(__file__).resolve().parent / "sweeps"
+SHIPPED_SPECS = Path(__file__).resolve().parents[1] / "sweeps"
 
 
 def shipped_specs() -> list[str]:

@@ -25,6 +25,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Combine
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
+from sb3_ppodice.common.adam import adam_update_, bias_corrections
 from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads
 
 _FAST_ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.LeakyReLU, nn.ELU)
@@ -259,21 +260,15 @@ def adam_step_(param: th.Tensor, grad: th.Tensor, optimizer: th.optim.Adam) -> N
     :param optimizer: An Adam optimizer holding ``param`` in its single param group
     """
     group = optimizer.param_groups[0]
-    beta1, beta2 = group["betas"]
     state = optimizer.state[param]
     if len(state) == 0:
         state["step"] = th.zeros((), dtype=th.float32)
         state["exp_avg"] = th.zeros_like(param, memory_format=th.preserve_format)
         state["exp_avg_sq"] = th.zeros_like(param, memory_format=th.preserve_format)
     state["step"] += 1
-    step = float(state["step"])
-    exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
-    exp_avg.lerp_(grad, 1.0 - beta1)
-    exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
-    bias_correction1 = 1.0 - beta1**step
-    bias_correction2_sqrt = (1.0 - beta2**step) ** 0.5
-    denom = (exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(group["eps"])
-    param.data.addcdiv_(exp_avg, denom, value=-group["lr"] / bias_correction1)
+    correction1, correction2_sqrt = bias_corrections(float(state["step"]), group["betas"])
+    rate = group["lr"] / correction1
+    adam_update_(param.data, grad, state["exp_avg"], state["exp_avg_sq"], rate, correction2_sqrt, group["betas"], group["eps"])
 
 
 class DiscriminatorTrainer:

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import torch as th
 
+from sb3_ppodice.common.adam import adam_update_, bias_corrections
 from sb3_ppodice.stepsize.batched.policies import Params
 from sb3_ppodice.stepsize.reinforce import STUDY_RMSPROP_BETA
 
@@ -170,21 +171,13 @@ class BatchedOptimizer:
                 square.mul_(alpha).addcmul_(grads[key], grads[key], value=1 - alpha)
                 param.sub_(_per_agent(rate, param) * (grads[key] / square.sqrt().add_(eps)))
             return
-        beta1, beta2 = _BETAS
         eps = OPTIMIZERS["adam"][1]["eps"]
-        if isinstance(steps, int):  # python floats, as torch.optim.Adam
-            correction1: float | th.Tensor = 1 - beta1**steps
-            correction2_sqrt: float | th.Tensor = (1 - beta2**steps) ** 0.5
-        else:
-            correction1 = 1 - th.pow(beta1, steps.to(th.float64))
-            correction2_sqrt = (1 - th.pow(beta2, steps.to(th.float64))).sqrt()
+        correction1, correction2_sqrt = bias_corrections(steps if isinstance(steps, th.Tensor) else float(steps), _BETAS)
         rate = (step_sizes / correction1).to(th.float32)
         for key, param in params.items():
-            average, square = state["avg"][key], state["sq"][key]
-            average.lerp_(grads[key], 1 - beta1)
-            square.mul_(beta2).addcmul_(grads[key], grads[key], value=1 - beta2)
-            if isinstance(correction2_sqrt, th.Tensor):
-                denominator = (square.sqrt() / _per_agent(correction2_sqrt.to(th.float32), square)).add_(eps)
-            else:
-                denominator = (square.sqrt() / correction2_sqrt).add_(eps)
-            param.sub_(_per_agent(rate, param) * (average / denominator))
+            correction = correction2_sqrt
+            if isinstance(correction, th.Tensor):
+                correction = _per_agent(correction.to(th.float32), param)
+            adam_update_(
+                param, grads[key], state["avg"][key], state["sq"][key], _per_agent(rate, param), correction, _BETAS, eps
+            )

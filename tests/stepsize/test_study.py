@@ -16,7 +16,7 @@ from sb3_ppodice.experiments.plan import expand, load_spec, parse_spec
 from sb3_ppodice.experiments.train import train_one
 
 PNG = b"\x89PNG\r\n\x1a\n"
-SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
+SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
 # Tiny on-policy settings: PPO updates every 32 steps, REINFORCE every episode (<= 200 steps)
 TINY_PPO = {"n_steps": 32, "batch_size": 32, "n_epochs": 1}
 

@@ -4,17 +4,21 @@ scripts rebuild from the committed run folders and panels, and each check can fa
 from pathlib import Path
 
 import pytest
-from experiments_helpers import load_script
+from importlib import import_module
 
-REPO = Path(__file__).resolve().parents[1]
-#: script -> the sweep folders it reads
+REPO = Path(__file__).resolve().parents[2]
+#: generator (a module of devtools.docs) -> the sweep folders it reads
 SCRIPTS = {
-    "defaults_report": ["screen_cartpole", "screen_hopper", "defaults_cartpole", "defaults_hopper"],
-    "results_report": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
-    "stepsize_report": ["stepsize_seed"],
-    "spec_keys_doc": [],
-    "stepsize_ppo_report": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
+    "defaults": ["screen_cartpole", "screen_hopper", "defaults_cartpole", "defaults_hopper"],
+    "results": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
+    "stepsize": ["stepsize_seed"],
+    "spec_keys": [],
+    "stepsize_ppo": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
 }
+
+
+def load_script(name: str):
+    return import_module(f"devtools.docs.{name}")
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
@@ -37,17 +41,17 @@ def test_the_check_can_fail(name: str, tmp_path: Path, monkeypatch: pytest.Monke
 
 
 def test_every_finished_mujoco_run_is_counted() -> None:
-    module = load_script("results_report")
+    module = load_script("results")
     finished = sum(
         1
         for path in (REPO / "benchmarks" / "results" / module.SWEEP).rglob("result.json")
         if '"status": "ok"' in path.read_text()
     )
-    assert f"\n{finished} of 30 planned runs finished" in module.generated_block(figures=False)
+    assert f"\n{finished} of 30 planned runs finished" in module.generated_block()
 
 
 def test_every_finished_stepsize_panel_is_counted() -> None:
-    module = load_script("stepsize_report")
+    module = load_script("stepsize")
     finished = len(list((REPO / "benchmarks" / "results" / "stepsize_seed" / "panels").glob("*/panel.json")))
     assert f"\n{finished} of 12 panels finished" in module.generated_block()
 
@@ -63,7 +67,7 @@ def _tables(rows: list[dict], curves: list[tuple]):
 
 def test_td3_section_compares_at_the_td3_budget() -> None:
     """Each PPO-family run is read at its last evaluation at or before TD3's budget, not at its own end."""
-    module = load_script("results_report")
+    module = load_script("results")
     td3 = _tables(
         [{"run_id": f"td3/{s}", "seed": s, "status": "ok", "n_timesteps": 300, "wall_time_s": 600.0} for s in (0, 1)],
         [("td3/0", "Hopper-v5", "eval", 300, 100.0), ("td3/1", "Hopper-v5", "eval", 300, 200.0)],
@@ -85,7 +89,7 @@ def test_td3_section_compares_at_the_td3_budget() -> None:
 def test_bipedal_section_gives_the_100_episode_verdict(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import json
 
-    module = load_script("results_report")
+    module = load_script("results")
     monkeypatch.setattr(module, "REPO", tmp_path)
     run_id = "ppodice/BipedalWalker-v3/abc/seed_0"
     tables = _tables(

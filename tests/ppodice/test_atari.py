@@ -73,7 +73,7 @@ def test_table1_plan_covers_the_papers_games() -> None:
 
     from sb3_ppodice.experiments.plan import load_spec
 
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     with open(repo / "benchmarks" / "data" / "paper_atari_table1.csv") as handle:
         games = [row["game"] for row in csv.DictReader(line for line in handle if not line.startswith("#"))]
     assert len(games) == 19

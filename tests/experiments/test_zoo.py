@@ -21,7 +21,7 @@ from sb3_ppodice import PPODICE  # noqa: E402
 from sb3_ppodice.experiments import zoo  # noqa: E402
 from sb3_ppodice.experiments import config  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 QUIET = ["--verbose", "0", "--num-threads", "1"]
 # A tiny run, should a check that must stop the command before training be missing
 TINY = ["-n", "64", "--eval-freq", "-1", "--save-freq", "-1"]

@@ -130,7 +130,7 @@ def test_the_committed_panels_keep_their_hashes() -> None:
 
     from sb3_ppodice.stepsize.batched.spec import load_batched_spec
 
-    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    results = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
     checked = 0
     for folder in sorted(results.glob("stepsize_*")):
         if not (folder / "panels").is_dir():

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: What the harness needs and the algorithm does not (stable-baselines3 2.9 requires none of them either)
 HARNESS_ONLY = ("scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "tabulate", "mujoco", "Box2D")
 

@@ -233,7 +233,7 @@ def test_a_cut_short_checkpoint_is_not_resumed(runs, tmp_path):
 def test_checkpoint_freq_is_refused_for_a_study(tmp_path):
     import yaml
 
-    spec = yaml.safe_load((Path(__file__).resolve().parents[1] / "sb3_ppodice" / "sweeps" / "stepsize_small.yml").read_text())
+    spec = yaml.safe_load((Path(__file__).resolve().parents[2] / "sb3_ppodice" / "sweeps" / "stepsize_small.yml").read_text())
     path = tmp_path / "study.yml"
     path.write_text(yaml.safe_dump({**spec, "checkpoint_freq": 1000}))
     with pytest.raises(SpecError, match=r"checkpoint_freq.*only for kind 'sweep'.*stepsize_study"):

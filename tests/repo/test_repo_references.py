@@ -7,19 +7,20 @@ git; references to other projects' GitHub issues stay).
 import re
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TEXT_FILES = [
     *sorted((REPO / "sb3_ppodice").rglob("*.py")),
     *sorted((REPO / "sb3_ppodice").rglob("*.yml")),
-    *sorted(path for path in (REPO / "tests").glob("*.py") if path.name != Path(__file__).name),  # not its own examples
+    *sorted(path for path in (REPO / "tests").rglob("*.py") if path.name != Path(__file__).name),  # not its own examples
     *sorted((REPO / "benchmarks").glob("*.py")),
+    *sorted((REPO / "devtools").rglob("*.py")),
     *sorted((REPO / "docs").glob("*.md")),
     REPO / "README.md",
     REPO / "BENCHMARKS.md",
 ]
 #: A path into the repository's own folders, ending in a file name with an extension
 PATH = re.compile(
-    r"(?<![\w./-])((?:docs|benchmarks|tests|hyperparams|sweeps|examples|sb3_ppodice|\.ci)/[\w./-]*\w\.(?:md|py|yml|yaml|csv|png|json|txt|toml|cfg))\b"
+    r"(?<![\w./-])((?:docs|benchmarks|devtools|tests|hyperparams|sweeps|examples|sb3_ppodice|\.ci)/[\w./-]*\w\.(?:md|py|yml|yaml|csv|png|json|txt|toml|cfg))\b"
 )
 #: An upper-case design note named without a folder (ALGORITHM.md, ECOSYSTEM.md, ...)
 NOTE = re.compile(r"\b([A-Z][A-Z_]+\.md)\b")

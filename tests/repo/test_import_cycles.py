@@ -2,13 +2,13 @@
 
 from pathlib import Path
 
-from experiments_helpers import load_script
+from devtools import import_cycles
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _checker():
-    return load_script("import_cycles")
+    return import_cycles
 
 
 def test_no_import_cycle_in_the_package() -> None:

@@ -3,7 +3,7 @@ Report import cycles among the modules of ``sb3_ppodice``: every ``import`` / ``
 at module level or inside a function (a function-level import only postpones a cycle, it does not remove it).
 Also report private names (``_name``) imported from, or read as attributes of, another package module.
 
-    python benchmarks/import_cycles.py     # prints each cycle and private import; exit 1 if there is one
+    python -m devtools.import_cycles     # prints each cycle and private import; exit 1 if there is one
 
 ``tests/test_import_cycles.py`` runs it.
 """

@@ -6,7 +6,7 @@ import pandas as pd
 
 from sb3_ppodice.experiments.collect import _read_diagnostics
 
-RUN = Path(__file__).resolve().parents[1] / "benchmarks/results/mujoco_v5/ppodice/Hopper-v5/b551560b8a/seed_0"
+RUN = Path(__file__).resolve().parents[2] / "benchmarks/results/mujoco_v5/ppodice/Hopper-v5/b551560b8a/seed_0"
 
 
 def test_the_last_update_flushed_after_training_keeps_its_timestep(tmp_path: Path) -> None:

@@ -10,7 +10,7 @@ from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.collect import collect
 from sb3_ppodice.experiments.report import build_report
 
-SWEEP = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "screen_cartpole"
+SWEEP = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "screen_cartpole"
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ from sb3_ppodice.experiments.evaluate import main as evaluate_main
 from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.plan import expand, load_spec
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def zoo_linear(initial_value: float) -> Callable[[float], float]:

@@ -21,7 +21,7 @@ from sb3_ppodice import PPODICE
 from sb3_ppodice.experiments import config
 from sb3_ppodice.experiments.config import ConfigError, LinearSchedule
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # Env used to build the `default` and `atari` entries (continuous, so that TD3 applies too)
 STAND_IN = {"default": "Reacher-v5", "atari": "PongNoFrameskip-v4"}  # envs without an entry of their own
 SLOW_ENVS = {"Humanoid-v5", "BipedalWalker-v3"}  # the largest models / 32 envs

@@ -16,7 +16,7 @@ from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, parse_spec
 from sb3_ppodice.experiments.stats import smallest_p_value
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 BASE = {
     "name": "unit",
