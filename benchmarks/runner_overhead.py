@@ -27,8 +27,8 @@ import time
 from pathlib import Path
 
 from sb3_ppodice.experiments import runner
-from sb3_ppodice.experiments.runner import run_sweep
 from sb3_ppodice.experiments.plan import expand, parse_spec
+from sb3_ppodice.experiments.runner import run_sweep
 
 
 def _sweep(n_runs: int, n_timesteps: int) -> dict:

@@ -2,7 +2,6 @@
 
 import os
 
-from sb3_ppodice.stepsize import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
 from sb3_ppodice.common.callbacks import (
     EntropyCollapseCallback,
     PolicyDiagnosticsCallback,
@@ -10,6 +9,7 @@ from sb3_ppodice.common.callbacks import (
     StopTrainingOnRewardLowerBound,
 )
 from sb3_ppodice.ppodice import PPODICE, DiceDictRolloutBuffer, DiceRolloutBuffer
+from sb3_ppodice.stepsize import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
     __version__ = _file_handler.read().strip()

@@ -10,13 +10,12 @@ import torch as th
 import yaml
 from stable_baselines3.common.logger import configure
 
-from sb3_ppodice.stepsize.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
-from sb3_ppodice.stepsize.batched.optim import OPTIMIZERS, torch_kwargs
-
 from sb3_ppodice.stepsize.batched.checkpoint import PanelState, save_state
 from sb3_ppodice.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds
+from sb3_ppodice.stepsize.batched.optim import OPTIMIZERS, torch_kwargs
 from sb3_ppodice.stepsize.batched.policies import Policy
 from sb3_ppodice.stepsize.batched.spec import BatchedSpec, load_batched_spec
+from sb3_ppodice.stepsize.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
 
 #: A panel hash for files written outside a sweep
 HASH = "0123456789abcdef"

@@ -21,10 +21,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats as scipy_stats
 
+from devtools.docs.blocks import check_or_write
+from devtools.docs.formats import num
 from sb3_ppodice.experiments import plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
-
-from devtools.docs.blocks import check_or_write
 
 REPO = Path(__file__).resolve().parents[2]
 DOC = REPO / "docs" / "defaults.md"
@@ -88,10 +88,6 @@ LABELS = {
 VERSION_01 = {env: (f"defaults_{env.split('-')[0].lower()}", labels) for env, labels in LABELS.items()}
 
 
-def _fmt(x: float, digits: int = 0) -> str:
-    return "n/a" if not np.isfinite(x) else f"{x:,.{digits}f}"
-
-
 def _health(tables: Tables, algo: str, key: str) -> pd.Series:
     frame = tables.diagnostics
     return frame[(frame["algo"] == algo) & (frame["key"] == key)]
@@ -114,8 +110,8 @@ def final_table(tables: Tables, env_id: str, threshold: float | None, labels: di
     for algo in algos:
         group = runs[runs["algo"] == algo]
         values = group["final_eval_return"].to_numpy()
-        row = f"| {labels[algo]} | {' / '.join(_fmt(v) for v in values)} | {_fmt(values.mean())} | {_fmt(stats.iqm(values))}"
-        row += f" | {_fmt(values.min())} |"
+        row = f"| {labels[algo]} | {' / '.join(num(v) for v in values)} | {num(values.mean())} | {num(stats.iqm(values))}"
+        row += f" | {num(values.min())} |"
         if threshold is not None:
             row += f" {int((values >= threshold).sum())}/{values.size} |"
         if algo == BASELINE:

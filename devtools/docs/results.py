@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sb3_ppodice.experiments.evaluate import SOLVED_THRESHOLDS
+from devtools.docs.blocks import check_or_write
+from devtools.docs.formats import num
 from sb3_ppodice.experiments import analysis, plots
 from sb3_ppodice.experiments.collect import Tables, collect
-
-from devtools.docs.blocks import check_or_write
+from sb3_ppodice.experiments.evaluate import SOLVED_THRESHOLDS
 
 REPO = Path(__file__).resolve().parents[2]
 DOC = REPO / "docs" / "results.md"
@@ -67,17 +67,13 @@ HEALTH_AFTER = 100_000
 CONSTANT_D = 1e-6
 
 
-def _fmt(x: float, digits: int = 0) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:,.{digits}f}"
-
-
 def status_table(tables: Tables) -> str:
     runs = tables.runs
     lines = ["| algorithm | env | finished / planned | wall time per run (median) |", "|---|---|---|---|"]
     for (algo, env_id), group in runs.groupby(["algo", "env_id"], sort=True):
         ok = group[group["status"] == "ok"]
         wall = ok["wall_time_s"].median() / 60 if len(ok) else float("nan")
-        shown = f"{_fmt(wall, 1)} min" if np.isfinite(wall) else "-"
+        shown = f"{num(wall, 1)} min" if np.isfinite(wall) else "-"
         lines.append(f"| {LABELS.get(algo, algo)} | {env_id} | {len(ok)} / {len(group)} | {shown} |")
     return "\n".join(lines)
 
@@ -95,11 +91,11 @@ def env_table(groups: pd.DataFrame, runs: pd.DataFrame, env_id: str) -> str:
         if row.empty or ok.empty:
             continue
         r = row.iloc[0]
-        per_seed = " / ".join(f"{int(s)}: {_fmt(v)}" for s, v in zip(ok["seed"], ok["final_eval_return"], strict=True))
+        per_seed = " / ".join(f"{int(s)}: {num(v)}" for s, v in zip(ok["seed"], ok["final_eval_return"], strict=True))
         lines.append(
-            f"| {LABELS[algo]} | {per_seed} | {_fmt(r['eval_iqm'])} [{_fmt(r['eval_iqm_low'])}, {_fmt(r['eval_iqm_high'])}]"
-            f" | {_fmt(r['eval_mean'])} +- {_fmt(r['eval_std'])} | {_fmt(r['eval_cv'], 3)} | {_fmt(r['t80_median'])}"
-            f" | {_fmt(r['smoothness_detrended_mean'], 1)} | {_fmt(r['auc_eval_mean'])} |"
+            f"| {LABELS[algo]} | {per_seed} | {num(r['eval_iqm'])} [{num(r['eval_iqm_low'])}, {num(r['eval_iqm_high'])}]"
+            f" | {num(r['eval_mean'])} +- {num(r['eval_std'])} | {num(r['eval_cv'], 3)} | {num(r['t80_median'])}"
+            f" | {num(r['smoothness_detrended_mean'], 1)} | {num(r['auc_eval_mean'])} |"
         )
     return "\n".join(lines) if len(lines) > 2 else "(no finished run yet)"
 
@@ -113,10 +109,10 @@ def comparison_lines(comparisons: pd.DataFrame, env_id: str) -> str:
     rows = comparisons[comparisons["env_id"] == env_id] if len(comparisons) else comparisons
     for _, c in rows.iterrows():
         lines.append(
-            f"| {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])} | {_fmt(c['difference'])}"
-            f" [{_fmt(c['difference_low'])}, {_fmt(c['difference_high'])}] | {c['probability_of_improvement']:.2f}"
+            f"| {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])} | {num(c['difference'])}"
+            f" [{num(c['difference_low'])}, {num(c['difference_high'])}] | {c['probability_of_improvement']:.2f}"
             f" | {c['mann_whitney_u']:.1f} | {c['mann_whitney_p']:.3f} ({c['mann_whitney_p_holm']:.3f})"
-            f" | {c['smallest_possible_p']:.3f} | {_fmt(c['cohens_d'], 2)} |"
+            f" | {c['smallest_possible_p']:.3f} | {num(c['cohens_d'], 2)} |"
         )
     return "\n".join(lines) if len(lines) > 2 else "(no comparison yet: PPO and a PPODICE entry both need finished seeds)"
 
@@ -199,9 +195,9 @@ def td3_lines(main: Tables, td3: Tables | None) -> str:
         "|---|---|---|---|---|",
     ]
     values = _eval_at(td3.curves, set(ok["run_id"]), budget)
-    per_seed = " / ".join(f"{int(seed)}: {_fmt(values[run])}" for seed, run in zip(ok["seed"], ok["run_id"], strict=True))
+    per_seed = " / ".join(f"{int(seed)}: {num(values[run])}" for seed, run in zip(ok["seed"], ok["run_id"], strict=True))
     lines.append(
-        f"| {TD3_LABEL} | {len(ok)} | {per_seed} | {_fmt(values.mean())} +- {_fmt(values.std(ddof=1))}"
+        f"| {TD3_LABEL} | {len(ok)} | {per_seed} | {num(values.mean())} +- {num(values.std(ddof=1))}"
         f" | {ok['wall_time_s'].median() / 60:.1f} min |"
     )
     for algo, label in LABELS.items():
@@ -209,10 +205,10 @@ def td3_lines(main: Tables, td3: Tables | None) -> str:
         mine = mine.sort_values("seed")
         at = _eval_at(main.curves, set(mine["run_id"]), budget)
         if len(at):
-            per_seed = " / ".join(f"{int(s)}: {_fmt(at[r])}" for s, r in zip(mine["seed"], mine["run_id"], strict=True))
+            per_seed = " / ".join(f"{int(s)}: {num(at[r])}" for s, r in zip(mine["seed"], mine["run_id"], strict=True))
             lines.append(
                 f"| {label} (its 1M-step run, evaluated at {budget:,}) | {len(at)} | {per_seed}"
-                f" | {_fmt(at.mean())} +- {_fmt(at.std(ddof=1))} | - |"
+                f" | {num(at.mean())} +- {num(at.std(ddof=1))} | - |"
             )
     return "\n".join(lines)
 
@@ -240,7 +236,7 @@ def bipedal_lines(tables: Tables | None) -> str:
             hundred = f"{verdict['mean']:.2f} +- {verdict['std']:.2f} (min {verdict['min']:.2f})"
             solved = f"{'solved' if verdict['solved'] else 'not solved'} (the bar: mean > {verdict['threshold']:g})"
         lines.append(
-            f"| `{run['run_id']}` | {int(run['n_timesteps']):,} | {_fmt(run['final_eval_return'], 1)} | {hundred}"
+            f"| `{run['run_id']}` | {int(run['n_timesteps']):,} | {num(run['final_eval_return'], 1)} | {hundred}"
             f" | {solved} | {run['wall_time_s'] / 3600:.1f} h |"
         )
     return "\n".join(lines)
@@ -250,9 +246,9 @@ def published_lines(groups: pd.DataFrame) -> str:
     lines = ["| env | published PPO (SB3 defaults) mean +- sd, CV | our PPO (paper recipe) mean +- sd, CV |", "|---|---|---|"]
     for env_id, (mean, sd, cv) in PUBLISHED_PPO.items():
         row = groups[(groups["env_id"] == env_id) & (groups["algo"] == BASELINE) & (groups["n_ok"] > 0)]
-        ours = "not finished" if row.empty else f"{_fmt(row.iloc[0]['eval_mean'])} +- {_fmt(row.iloc[0]['eval_std'])}"
+        ours = "not finished" if row.empty else f"{num(row.iloc[0]['eval_mean'])} +- {num(row.iloc[0]['eval_std'])}"
         n_ok = 0 if row.empty else int(row.iloc[0]["n_ok"])
-        ours += "" if row.empty else f", {_fmt(row.iloc[0]['eval_cv'], 3)} ({n_ok} seed{'s' if n_ok != 1 else ''})"
+        ours += "" if row.empty else f", {num(row.iloc[0]['eval_cv'], 3)} ({n_ok} seed{'s' if n_ok != 1 else ''})"
         lines.append(f"| {env_id} | {mean:,.1f} +- {sd:,.1f}, {cv:.3f} | {ours} |")
     return "\n".join(lines)
 

@@ -13,12 +13,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from devtools.docs.blocks import check_or_write
 from sb3_ppodice.experiments import kinds
 from sb3_ppodice.experiments.document import markdown_table
 from sb3_ppodice.experiments.spec import SweepFile
 from sb3_ppodice.experiments.spec_checks import schema_rows
-
-from devtools.docs.blocks import check_or_write
 
 REPO = Path(__file__).resolve().parents[2]
 DOC = REPO / "docs" / "experiments.md"

@@ -10,8 +10,8 @@ when that thread ends. (A runner that died before the ``prctl`` call leaves the 
 its pipe from the runner closes.)
 """
 
-import ctypes
 import contextlib
+import ctypes
 import os
 import signal
 import sys

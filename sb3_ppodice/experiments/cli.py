@@ -96,8 +96,8 @@ def _sweep_run(args: argparse.Namespace) -> int:
             return EXIT_USAGE
         return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner
-    from sb3_ppodice.experiments.spec import SpecError
     from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, plan_summary
+    from sb3_ppodice.experiments.spec import SpecError
 
     try:
         spec = load_spec(args.spec)
@@ -188,8 +188,8 @@ def _sweep_run(args: argparse.Namespace) -> int:
 
 
 def _sweep_report(args: argparse.Namespace) -> int:
-    from sb3_ppodice.experiments.report import build_report
     from sb3_ppodice.experiments.layout import read_json
+    from sb3_ppodice.experiments.report import build_report
 
     folder = Path(args.dir)
     engine = kinds.engine(((read_json(folder / "plan.json") or {}).get("sweep") or {}).get("kind"))

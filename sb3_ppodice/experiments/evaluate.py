@@ -24,8 +24,8 @@ import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_ppodice.experiments.arguments import finite_float, non_negative_int, positive_int
 from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip, saved_file
+from sb3_ppodice.experiments.arguments import finite_float, non_negative_int, positive_int
 from sb3_ppodice.experiments.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
 
 # Thresholds that differ from (or are missing in) gymnasium's registry

@@ -18,8 +18,8 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from sb3_ppodice.experiments import config
-from sb3_ppodice.experiments import integration, kinds, spec_checks
+from sb3_ppodice.experiments import config, integration, kinds, spec_checks
+from sb3_ppodice.experiments.document import duration
 from sb3_ppodice.experiments.spec import (
     AlgorithmBlock,
     BootstrapBlock,
@@ -377,7 +377,7 @@ def plan_summary(
     lines.append(
         f"  total {total_steps:,} timesteps, about {total_seconds / 3600:.2f} core-hours "
         f"(rough, per-algorithm rates measured on a 2-core laptop); "
-        f"wall time with {workers} worker(s): about {_duration(wall)}"
+        f"wall time with {workers} worker(s): about {duration(wall)}"
     )
     if finished or failed:
         lines.append(f"  already in the output folder: {finished} finished (skipped), {failed} failed; {to_run} to run")
@@ -394,7 +394,7 @@ def plan_summary(
         n_resumed = sum(run.run_id in resumed for run in left)
         wall_left = max(max(left_seconds), sum(left_seconds) / max(1, workers))
         lines.append(
-            f"  left: {len(left)} runs, about {_duration(wall_left)} with {workers} "
+            f"  left: {len(left)} runs, about {duration(wall_left)} with {workers} "
             f"worker(s) ({n_measured} of them from the wall times of this folder's finished runs of the same "
             "configuration, the rest from the rates above"
             + (f"; {n_resumed} resume from a checkpoint and count only the timesteps after it" if n_resumed else "")
@@ -412,11 +412,3 @@ def plan_summary(
         enough = next(n for n in range(2, 50) if smallest_p_value(n, n) * max(1, n_family) < 0.05)
         lines.append(f"  note: p < 0.05 is unreachable with {n_seeds} seeds; {enough} seeds would make it reachable")
     return "\n".join(lines)
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"

@@ -26,10 +26,21 @@ from typing import Any
 
 from sb3_ppodice.experiments import train
 from sb3_ppodice.experiments.integration import estimate_seconds
+from sb3_ppodice.experiments.layout import (
+    LOCK_NAME,
+    RESULT_NAME,
+    RUN_NAME,
+    FolderInUse,
+    atomic_write_json,
+    classify,
+    empty_run_folder,
+    lock_file,
+    read_json,
+    sweep_lock,
+    write_plan,
+)
 from sb3_ppodice.experiments.progress import Progress
 from sb3_ppodice.experiments.spec import RunSpec
-from sb3_ppodice.experiments.layout import LOCK_NAME, RESULT_NAME, RUN_NAME, FolderInUse, atomic_write_json, classify
-from sb3_ppodice.experiments.layout import empty_run_folder, lock_file, read_json, sweep_lock, write_plan
 from sb3_ppodice.experiments.train import ERROR_TAIL_CHARS
 
 __all__ = ["SweepOutcome", "execute_run", "open_sweep", "prepare_folder", "run_sweep"]

@@ -22,8 +22,17 @@ from typing import Any
 
 import yaml
 
-from sb3_ppodice.experiments.layout import LOCK_NAME, PROGRESS_NAME, RESULT_NAME, RUN_NAME, STATUS_NAME, FolderInUse
-from sb3_ppodice.experiments.layout import atomic_write_json, lock_file, read_json
+from sb3_ppodice.experiments.layout import (
+    LOCK_NAME,
+    PROGRESS_NAME,
+    RESULT_NAME,
+    RUN_NAME,
+    STATUS_NAME,
+    FolderInUse,
+    atomic_write_json,
+    lock_file,
+    read_json,
+)
 from sb3_ppodice.experiments.spec import RunSpec
 
 __all__ = ["main", "package_versions", "train_one"]

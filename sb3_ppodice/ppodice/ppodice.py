@@ -1,8 +1,8 @@
 """PPO-DICE: PPO with an off-policy divergence regulariser on state-action visitation distributions."""
 
 import warnings
-from pathlib import Path
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -21,8 +21,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_ppodice.common.ranges import check_range
 from sb3_ppodice.common.model_zip import check_model_zip, saved_file
+from sb3_ppodice.common.ranges import check_range
 from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer, action_representation
 from sb3_ppodice.ppodice.divergences import adaptive_lambda, swap_coefficients, target_lambda_update
@@ -34,7 +34,6 @@ from sb3_ppodice.ppodice.regularizer import (
     score_function_surrogate,
     uses_score_function,
 )
-
 from sb3_ppodice.ppodice.settings import (
     TARGET_LAMBDA_BOUNDS,
     TARGET_LAMBDA_INIT,

@@ -6,13 +6,13 @@ The per-run step-size study, a plug-in kind of the harness (``kind: stepsize_stu
 from sb3_ppodice.stepsize.study_report import add_report_section, study_findings
 from sb3_ppodice.stepsize.study_spec import (
     OPTIMIZERS,
-    StudyBlock as SCHEMA,
     check_study_algorithms,
     complete_spec,
     expand_study,
     log_uniform_step_sizes,
     study_plan_lines,
 )
+from sb3_ppodice.stepsize.study_spec import StudyBlock as SCHEMA
 from sb3_ppodice.stepsize.study_tables import StudyTables, find_cliffs, outcomes, summarise
 
 __all__ = [

@@ -14,12 +14,11 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BeforeValidator, Field, ValidationError
 
-from sb3_ppodice.experiments import config
-from sb3_ppodice.stepsize.reinforce import study_rmsprop_kwargs
-from sb3_ppodice.experiments import integration
+from sb3_ppodice.experiments import config, integration
 from sb3_ppodice.experiments.plan import configuration_runs
 from sb3_ppodice.experiments.spec import Block, Count, RunSpec, SpecError, SweepSpec, whole_number
 from sb3_ppodice.experiments.spec_checks import as_mapping, check_env, validation_error
+from sb3_ppodice.stepsize.reinforce import study_rmsprop_kwargs
 
 __all__ = [
     "OPTIMIZERS",

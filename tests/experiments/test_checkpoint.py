@@ -2,8 +2,8 @@
 boundary exactly the state of an uninterrupted run, and its files read as one run."""
 
 import shutil
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -14,8 +14,8 @@ from experiments_helpers import write_spec
 from sb3_ppodice import PPODICE
 from sb3_ppodice.experiments import checkpoint
 from sb3_ppodice.experiments.collect import read_eval_curve, read_monitor_curve
-from sb3_ppodice.experiments.layout import CHECKPOINT_POINTER, empty_run_folder, latest_checkpoint
 from sb3_ppodice.experiments.integration import estimate_seconds
+from sb3_ppodice.experiments.layout import CHECKPOINT_POINTER, empty_run_folder, latest_checkpoint
 from sb3_ppodice.experiments.plan import SpecError, expand, load_spec
 from sb3_ppodice.experiments.train import train_one
 

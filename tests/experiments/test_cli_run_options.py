@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from experiments_helpers import write_spec
+
 from sb3_ppodice.experiments import cli
 from sb3_ppodice.experiments.layout import check_out_dir
 

@@ -4,7 +4,6 @@ failed runs are kept unless --retry-failed."""
 import json
 
 import pytest
-
 from experiments_helpers import child_env, write_spec
 
 from sb3_ppodice.experiments import cli

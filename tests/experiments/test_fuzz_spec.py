@@ -2,7 +2,7 @@
 Fuzz the sweep spec: under PPO and PPODICE, every boundary of every range of
 :data:`sb3_ppodice.common.ranges.RANGES` that PPO takes is refused by ``sweep run --dry-run`` (exit 2, the key named,
 "must be"), and seeded draws of the other classes of bad value (non-finite, bools, strings, and the YAML-writable
-values of ``test_fuzz_constructor.BAD`` for the keys PPODICE adds) are refused naming the key, before anything is
+values of ``fuzz_helpers.BAD`` for the keys PPODICE adds) are refused naming the key, before anything is
 written.
 """
 
@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 import yaml
+from fuzz_helpers import BAD
 
-from sb3_ppodice.experiments import cli
 from sb3_ppodice.common.ranges import PPO_RANGES, RANGES, Range
-from test_fuzz_constructor import BAD
+from sb3_ppodice.experiments import cli
 
 NAN, INF = float("nan"), float("inf")
 #: Keys of the range table that are not hyperparameters of PPO / PPODICE (the off-policy algorithms' keys)

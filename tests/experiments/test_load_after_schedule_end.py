@@ -16,8 +16,8 @@ from experiments_helpers import write_spec
 from extras import import_extra
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.experiments.evaluate import main as evaluate_main
 from sb3_ppodice.experiments import cli
+from sb3_ppodice.experiments.evaluate import main as evaluate_main
 from sb3_ppodice.experiments.plan import expand, load_spec
 
 REPO = Path(__file__).resolve().parents[2]

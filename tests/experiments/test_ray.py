@@ -7,8 +7,8 @@ import pytest
 from experiments_helpers import write_spec
 from extras import import_extra
 
-from sb3_ppodice.experiments.report import build_report
 from sb3_ppodice.experiments.plan import expand, load_spec
+from sb3_ppodice.experiments.report import build_report
 
 ray = import_extra("ray", "ray")
 

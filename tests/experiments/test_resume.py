@@ -13,8 +13,8 @@ from pathlib import Path
 from experiments_helpers import write_spec
 
 from sb3_ppodice.experiments import cli
-from sb3_ppodice.experiments.report import build_report
 from sb3_ppodice.experiments.plan import expand, load_spec
+from sb3_ppodice.experiments.report import build_report
 
 
 def _alive(pid: int) -> bool:

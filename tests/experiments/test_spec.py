@@ -10,10 +10,9 @@ import pytest
 import yaml
 from scipy import stats as sp_stats
 
-from sb3_ppodice.experiments import cli
-from sb3_ppodice.experiments import integration
-from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments import cli, integration
 from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, parse_spec
+from sb3_ppodice.experiments.spec import SpecError
 from sb3_ppodice.experiments.stats import smallest_p_value
 
 REPO = Path(__file__).resolve().parents[2]

@@ -18,8 +18,7 @@ import_extra("rl_zoo3.train", "zoo")
 from stable_baselines3 import PPO, TD3  # noqa: E402
 
 from sb3_ppodice import PPODICE  # noqa: E402
-from sb3_ppodice.experiments import zoo  # noqa: E402
-from sb3_ppodice.experiments import config  # noqa: E402
+from sb3_ppodice.experiments import config, zoo  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 QUIET = ["--verbose", "0", "--num-threads", "1"]

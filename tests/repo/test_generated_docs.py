@@ -1,10 +1,10 @@
 """The generated blocks of docs/defaults.md, docs/results.md and docs/stepsize_study.md are exactly what their
 scripts rebuild from the committed run folders and panels, and each check can fail."""
 
+from importlib import import_module
 from pathlib import Path
 
 import pytest
-from importlib import import_module
 
 REPO = Path(__file__).resolve().parents[2]
 #: generator (a module of devtools.docs) -> the sweep folders it reads

@@ -8,9 +8,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stepsize_helpers import study_model
 
-
-from sb3_ppodice.stepsize.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
 from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, init_agents, lower_bound, train_panel
 from sb3_ppodice.stepsize.batched.linear import collect_steps, linear_gradients
 from sb3_ppodice.stepsize.batched.optim import OPTIMIZERS, BatchedOptimizer, torch_kwargs
@@ -18,9 +17,8 @@ from sb3_ppodice.stepsize.batched.policies import Policy
 from sb3_ppodice.stepsize.batched.reinforce import reinforce_gradients
 from sb3_ppodice.stepsize.batched.rollout import Episodes, collect, draw_noise
 from sb3_ppodice.stepsize.batched.world import TileCoder, TwoGoalWorld
-from sb3_ppodice.stepsize.reinforce import REINFORCE
-from sb3_ppodice.stepsize.reinforce import STUDY_RMSPROP_BETA
-from stepsize_helpers import study_model
+from sb3_ppodice.stepsize.envs import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TileCodingWrapper
+from sb3_ppodice.stepsize.reinforce import REINFORCE, STUDY_RMSPROP_BETA
 
 POLICIES = [Policy(kind, approximator) for kind in ("softmax", "squashed_gaussian") for approximator in ("linear", "mlp")]
 

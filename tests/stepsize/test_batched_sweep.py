@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from sb3_ppodice.experiments.cli import main
-from sb3_ppodice.stepsize.batched.report import optimum_table
 from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.stepsize.batched.report import optimum_table
 from sb3_ppodice.stepsize.batched.spec import load_batched_spec, log_uniform, parse_batched_spec
 from sb3_ppodice.stepsize.batched.store import curve_iterations, load_panels
 

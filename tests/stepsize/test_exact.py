@@ -7,7 +7,6 @@ import math
 import pytest
 import torch as th
 
-from sb3_ppodice.stepsize.envs.two_goal import START
 from sb3_ppodice.stepsize.batched.engine import agent_seeds, init_agents
 from sb3_ppodice.stepsize.batched.exact import (
     episode_occupancy,
@@ -18,6 +17,7 @@ from sb3_ppodice.stepsize.batched.exact import (
 )
 from sb3_ppodice.stepsize.batched.policies import Policy, categorical_draw
 from sb3_ppodice.stepsize.batched.world import TwoGoalWorld
+from sb3_ppodice.stepsize.envs.two_goal import START
 
 WORLD = TwoGoalWorld(True)
 STATES = lattice(WORLD)

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-
 from stepsize_helpers import tiny_config, tiny_spec
+
 from sb3_ppodice.stepsize.batched.engine import train_panel
 from sb3_ppodice.stepsize.batched.policies import Policy
 

@@ -7,11 +7,9 @@ import math
 import numpy as np
 import pytest
 import torch as th
-
 from stepsize_helpers import study_model
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.stepsize.envs.two_goal import START
 from sb3_ppodice.stepsize.batched.dice import (
     DiceRegularizer,
     DiceSettings,
@@ -24,6 +22,7 @@ from sb3_ppodice.stepsize.batched.policies import Policy
 from sb3_ppodice.stepsize.batched.ppo import PPOSettings, ppo_update
 from sb3_ppodice.stepsize.batched.rollout import Episodes, collect, draw_noise
 from sb3_ppodice.stepsize.batched.world import TileCoder, TwoGoalWorld
+from sb3_ppodice.stepsize.envs.two_goal import START
 
 
 def _ppodice(policy: Policy, optimizer: str, learning_rate: float, n_steps: int, hidden: tuple[int, ...], **dice):
@@ -257,8 +256,8 @@ def test_next_observations_follow_the_episode_ends():
 
 def test_divergence_estimate_by_hand():
     """The masked estimate equals the Donsker-Varadhan formula on each agent's valid rows, computed directly."""
-    from sb3_ppodice.stepsize.batched.dice import _estimate
     from sb3_ppodice.ppodice.divergences import kl_dv_estimate
+    from sb3_ppodice.stepsize.batched.dice import _estimate
 
     generator = th.Generator().manual_seed(0)
     g0, g, g_next = (th.randn((3, 7), generator=generator) for _ in range(3))

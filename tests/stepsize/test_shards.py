@@ -9,8 +9,9 @@ from stepsize_helpers import CASE_IDS, CASES, HASH, assert_same, case_config, sa
 from sb3_ppodice.experiments.cli import main
 from sb3_ppodice.stepsize.batched.checkpoint import load_state, save_state
 from sb3_ppodice.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds, start_state, train_panel
+from sb3_ppodice.stepsize.batched.plan import shard_plan
 from sb3_ppodice.stepsize.batched.policies import Policy
-from sb3_ppodice.stepsize.batched.run import prepare_shards, run_shard, shard_iterations, shard_plan
+from sb3_ppodice.stepsize.batched.run import prepare_shards, run_shard, shard_iterations
 from sb3_ppodice.stepsize.batched.shards import (
     ShardError,
     load_result,

@@ -10,10 +10,10 @@ import pytest
 import yaml
 
 from sb3_ppodice.experiments import cli
-from sb3_ppodice.stepsize import study
-from sb3_ppodice.experiments.spec import RunSpec, SpecError
 from sb3_ppodice.experiments.plan import expand, load_spec, parse_spec
+from sb3_ppodice.experiments.spec import RunSpec, SpecError
 from sb3_ppodice.experiments.train import train_one
+from sb3_ppodice.stepsize import study
 
 PNG = b"\x89PNG\r\n\x1a\n"
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"

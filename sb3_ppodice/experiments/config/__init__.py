@@ -21,9 +21,17 @@ resolved), :func:`split_hyperparams`, :func:`make_vec_env_from_hyperparams` and 
 model outside the zoo, as the zoo would).
 """
 
+from sb3_ppodice.experiments.config.build import (
+    ZooSettings,
+    action_noise,
+    make_callbacks,
+    make_model,
+    make_vec_env_from_hyperparams,
+    resolve_hyperparams,
+    split_hyperparams,
+)
+from sb3_ppodice.experiments.config.checks import ZOO_KEYS, ZOO_SCHEDULE_KEYS, algorithm_keys, check_value, validate_entry
 from sb3_ppodice.experiments.config.errors import ConfigError
-from sb3_ppodice.experiments.config.schedules import LinearSchedule
-from sb3_ppodice.experiments.config.registry import ALGORITHMS, get_algorithm_class, resolve_dotted_name
 from sb3_ppodice.experiments.config.files import (
     CONF_SETS,
     REQUIRED_KEYS,
@@ -34,16 +42,8 @@ from sb3_ppodice.experiments.config.files import (
     select_entry,
     shipped_files,
 )
-from sb3_ppodice.experiments.config.checks import ZOO_KEYS, ZOO_SCHEDULE_KEYS, algorithm_keys, check_value, validate_entry
-from sb3_ppodice.experiments.config.build import (
-    ZooSettings,
-    action_noise,
-    make_callbacks,
-    make_model,
-    make_vec_env_from_hyperparams,
-    resolve_hyperparams,
-    split_hyperparams,
-)
+from sb3_ppodice.experiments.config.registry import ALGORITHMS, get_algorithm_class, resolve_dotted_name
+from sb3_ppodice.experiments.config.schedules import LinearSchedule
 
 __all__ = [
     "ALGORITHMS",

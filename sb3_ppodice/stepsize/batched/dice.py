@@ -39,11 +39,11 @@ import numpy as np
 import torch as th
 from torch.nn import functional as F
 
-from sb3_ppodice.stepsize.envs.two_goal import START
+from sb3_ppodice.ppodice.settings import DISC_STEP_BUDGET, TARGET_LAMBDA_BOUNDS, TARGET_LAMBDA_INIT
 from sb3_ppodice.stepsize.batched.optim import BatchedOptimizer, clip_grad_norms
 from sb3_ppodice.stepsize.batched.policies import HIDDEN, Params, Policy, TileSum
 from sb3_ppodice.stepsize.batched.rollout import Episodes, take_steps
-from sb3_ppodice.ppodice.settings import DISC_STEP_BUDGET, TARGET_LAMBDA_BOUNDS, TARGET_LAMBDA_INIT
+from sb3_ppodice.stepsize.envs.two_goal import START
 
 __all__ = ["DiceLog", "DiceRegularizer", "DiceSettings", "DiceState", "disc_init", "next_observations"]
 

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import torch as th
 
-from sb3_ppodice.stepsize.envs import TWO_GOAL_MAX_STEPS
-from sb3_ppodice.stepsize.envs.two_goal import START
 from sb3_ppodice.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.stepsize.batched.world import TwoGoalWorld
+from sb3_ppodice.stepsize.envs import TWO_GOAL_MAX_STEPS
+from sb3_ppodice.stepsize.envs.two_goal import START
 
 __all__ = [
     "ExactDivergence",

@@ -23,10 +23,10 @@ import numpy as np
 import pandas as pd
 
 from sb3_ppodice.experiments.document import Document
+from sb3_ppodice.experiments.layout import read_json
 from sb3_ppodice.stepsize.batched.optim import OPTIMIZERS
 from sb3_ppodice.stepsize.batched.policies import Policy
 from sb3_ppodice.stepsize.batched.store import load_panels
-from sb3_ppodice.experiments.layout import read_json
 
 __all__ = ["build_batched_report", "optimum_table", "window_size"]
 

@@ -26,11 +26,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sb3_ppodice.experiments.layout import atomic_write_json, read_json
+from sb3_ppodice.experiments.train import package_versions
 from sb3_ppodice.stepsize.batched.checkpoint import read_iteration
 from sb3_ppodice.stepsize.batched.engine import PanelResult
 from sb3_ppodice.stepsize.batched.spec import BatchedSpec, Panel
-from sb3_ppodice.experiments.layout import atomic_write_json, read_json
-from sb3_ppodice.experiments.train import package_versions
 
 __all__ = [
     "CHECKPOINTS_DIR",

@@ -1,0 +1,26 @@
+"""The number formats the generated tables share ("-" or "n/a" where a value is missing or not finite)."""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["num", "rate", "sig"]
+
+
+def _missing(x: float | None) -> bool:
+    return x is None or not math.isfinite(x)
+
+
+def rate(x: float) -> str:
+    """:return: ``x`` with two decimals (a success rate), or a dash"""
+    return "-" if _missing(x) else f"{x:.2f}"
+
+
+def sig(x: float | None, digits: int = 2) -> str:
+    """:return: ``x`` to ``digits`` significant digits, or a dash"""
+    return "-" if _missing(x) else f"{x:.{digits}g}"
+
+
+def num(x: float | None, digits: int = 0) -> str:
+    """:return: ``x`` with thousands separators and ``digits`` decimals, or n/a"""
+    return "n/a" if _missing(x) else f"{x:,.{digits}f}"
