@@ -1,8 +1,9 @@
 """
-The ranges of the numeric hyperparameters that SB3 lets through unchecked (or checks by ``assert``), in one table
-read by every entry point: the YAML configs and sweep specs (:func:`sb3_ppodice.experiments.config.check_value`) and
-the ``PPODICE`` constructor. A value outside its range is refused by a ``ValueError`` naming the key, the value and
-the range. Types (``nan``, bools, strings) are checked before, by the callers.
+Numeric ranges, and the one way the algorithm's layer checks a number (the harness's layers add their typed models
+on top): :func:`check_number` for the parameters of ``PPODICE`` and of the callbacks, and a table of the ranges of
+the hyperparameters that SB3 lets through unchecked (or checks by ``assert``), read by every entry point (the YAML
+configs and sweep specs through :func:`sb3_ppodice.experiments.config.check_value`, and the ``PPODICE``
+constructor). A value outside its range is refused by a ``ValueError`` naming the key, the value and the range.
 """
 
 import math
@@ -35,6 +36,8 @@ class Range:
     def describe(self) -> str:
         """:return: ``"an integer >= 1"``, ``"a number in [0, 1]"``, ``"a number > 0"``, ..."""
         kind = "an integer" if self.integer else "a number"
+        if self.low is None and self.high is None:
+            return f"{kind} (not NaN)"
         if self.low is not None and self.high is not None:
             return f"{kind} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}{')' if self.high_open else ']'}"
         if self.low is not None:
@@ -44,6 +47,9 @@ class Range:
 
 
 POSITIVE = Range(0.0, low_open=True)
+NON_NEGATIVE = Range(0.0)
+#: Any number but NaN (infinities included)
+REAL = Range(allow_inf=True)
 #: Key -> its range. ``ent_coef`` is left free (SB3 accepts a negative bonus; some studies use one).
 RANGES: dict[str, Range] = {
     "n_envs": Range(1, integer=True),
@@ -99,6 +105,28 @@ def out_of_range(key: str, value: Any, ppo_family: bool = False) -> str | None:
     if number is None or ((math.isfinite(number) or (bounds.allow_inf and number == math.inf)) and bounds.contains(number)):
         return None
     return f"must be {bounds.describe()}"
+
+
+def check_number(name: str, value: Any, bounds: Range, *, allow_none: bool = False, note: str | None = None) -> None:
+    """
+    :param name: The parameter, for the message
+    :param value: Its value: an integer (not a bool) for an integer range, else any real number; finite unless
+        ``bounds.allow_inf`` (then infinities pass, NaN never)
+    :param bounds: Its range
+    :param allow_none: None is allowed too
+    :param note: What the parameter is, appended to the message
+    :raises ValueError: ``"<name>=<value> must be [finite, ]<range>[ or None][ (<note>)]"``
+    """
+    if value is None and allow_none:
+        return
+    is_bool = isinstance(value, (bool, np.bool_))
+    typed = isinstance(value, (numbers.Integral if bounds.integer else numbers.Real)) and not is_bool
+    number = float(value) if typed else math.nan
+    if not math.isnan(number) and (math.isfinite(number) or bounds.allow_inf) and bounds.contains(number):
+        return
+    allowed = bounds.describe() + (" or None" if allow_none else "") + (f" ({note})" if note else "")
+    infinite = math.isinf(number) and not bounds.allow_inf
+    raise ValueError(f"{name}={value!r} must be {'finite, ' if infinite else ''}{allowed}")
 
 
 def check_range(key: str, value: Any, ppo_family: bool = False) -> None:

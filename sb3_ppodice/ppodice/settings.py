@@ -12,6 +12,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.type_aliases import GymEnv
 from torch import nn
 
+from sb3_ppodice.common.ranges import NON_NEGATIVE, POSITIVE, Range, check_number
 from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
 from sb3_ppodice.ppodice.divergences import DIVERGENCES
 
@@ -70,18 +71,11 @@ def per_sample_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_dis
     return PER_SAMPLE_DISC_LR_BUDGET / (initial_learning_rate * n_epochs * n_disc_steps)
 
 
-def _check_float(name: str, value: Any, strictly_positive: bool) -> None:
-    """Raise ``ValueError`` unless ``value`` is a finite number ``> 0`` (``strictly_positive``) or ``>= 0``."""
-    number = not isinstance(value, bool) and isinstance(value, (int, float)) and bool(np.isfinite(value))
-    if not number or not (value > 0 if strictly_positive else value >= 0):
-        raise ValueError(f"{name}={value!r} must be a finite float {'>' if strictly_positive else '>='} 0")
-
-
 def _check_lambda_target_and_recycling(target_divergence: float, disc_recycle_threshold: float | None) -> None:
     """Raise ``ValueError`` for a bad ``target_divergence`` or ``disc_recycle_threshold``."""
-    _check_float("target_divergence", target_divergence, strictly_positive=True)
+    check_number("target_divergence", target_divergence, POSITIVE)
     if disc_recycle_threshold is not None:
-        _check_float("disc_recycle_threshold", disc_recycle_threshold, strictly_positive=False)
+        check_number("disc_recycle_threshold", disc_recycle_threshold, NON_NEGATIVE)
         if not disc_recycle_threshold < 1:
             raise ValueError(
                 f"disc_recycle_threshold={disc_recycle_threshold!r} must be in [0, 1) (a unit's score relative to its "
@@ -200,10 +194,8 @@ def check_dice_params(
     _check_choice("divergence", divergence, DIVERGENCES)
     _check_dice_lambda(dice_lambda)
     _check_lambda_target_and_recycling(target_divergence, disc_recycle_threshold)
-    if isinstance(lambda_quantile, bool) or not isinstance(lambda_quantile, (int, float)) or not 0 < lambda_quantile <= 1:
-        raise ValueError(f"lambda_quantile={lambda_quantile!r} must be a float in (0, 1]")
-    if isinstance(n_disc_steps, bool) or not isinstance(n_disc_steps, (int, np.integer)) or n_disc_steps < 1:
-        raise ValueError(f"n_disc_steps={n_disc_steps!r} must be an integer >= 1 (K discriminator steps per policy step)")
+    check_number("lambda_quantile", lambda_quantile, Range(0.0, 1.0, low_open=True))
+    check_number("n_disc_steps", n_disc_steps, Range(1, integer=True), note="K discriminator steps per policy step")
     _check_disc_lr_factor(disc_lr_factor)
     _check_choice("disc_lr_schedule", disc_lr_schedule, DISC_LR_SCHEDULES)
     if disc_net_arch is not None and (
@@ -214,16 +206,11 @@ def check_dice_params(
             f"disc_net_arch={disc_net_arch!r} must be a list of positive integers (hidden layer widths; [] is a linear "
             "discriminator, which has no units to count or recycle)"
         )
-    _check_float("disc_ortho_coef", disc_ortho_coef, strictly_positive=False)
-    _check_float("disc_max_grad_norm", disc_max_grad_norm, strictly_positive=True)
-    _check_float("disc_weight_decay", disc_weight_decay, strictly_positive=False)
+    check_number("disc_ortho_coef", disc_ortho_coef, NON_NEGATIVE)
+    check_number("disc_max_grad_norm", disc_max_grad_norm, POSITIVE)
+    check_number("disc_weight_decay", disc_weight_decay, NON_NEGATIVE)
     _check_choice("initial_states", initial_states, INITIAL_STATES)
-    if (
-        isinstance(initial_states_capacity, bool)
-        or not isinstance(initial_states_capacity, int)
-        or initial_states_capacity < 1
-    ):
-        raise ValueError(f"initial_states_capacity={initial_states_capacity!r} must be an integer >= 1")
+    check_number("initial_states_capacity", initial_states_capacity, Range(1, integer=True))
     _check_module_class("disc_activation_fn", disc_activation_fn)
     if disc_features_extractor_class is not None:
         _check_module_class("disc_features_extractor_class", disc_features_extractor_class)

@@ -8,6 +8,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
 
 from sb3_ppodice import PPODICE, DiceRolloutBuffer
+from sb3_ppodice.common.ranges import NON_NEGATIVE, POSITIVE, REAL, Range, check_number
 
 
 class _Subclass(DiceRolloutBuffer):
@@ -85,3 +86,27 @@ def test_from_ppo_names_a_missing_file(tmp_path):
     missing = tmp_path / "nope.zip"
     with pytest.raises(ValueError, match=r"nope.zip'.*no such file"):
         PPODICE.from_ppo(str(missing), env="CartPole-v1")
+
+
+@pytest.mark.parametrize(
+    "value, bounds, message",
+    [
+        (0, Range(1, integer=True), "n=0 must be an integer >= 1"),
+        (2.0, Range(1, integer=True), "n=2.0 must be an integer >= 1"),
+        (True, Range(1, integer=True), "n=True must be an integer >= 1"),
+        (float("inf"), POSITIVE, "n=inf must be finite, a number > 0"),
+        (float("nan"), REAL, r"n=nan must be a number \(not NaN\)"),
+        ("1", NON_NEGATIVE, "n='1' must be a number >= 0"),
+        (1.5, Range(0.0, 1.0, low_open=True), r"n=1.5 must be a number in \(0, 1\]"),
+    ],
+)
+def test_check_number_names_the_value_and_the_range(value, bounds, message) -> None:
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        check_number("n", value, bounds)
+
+
+def test_check_number_lets_good_values_through() -> None:
+    check_number("n", np.int64(3), Range(1, integer=True))
+    check_number("n", None, Range(1, integer=True), allow_none=True)
+    check_number("n", -float("inf"), REAL)
+    check_number("n", 1, Range(0.0, 1.0, low_open=True))

@@ -10,7 +10,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_ppodice.common.callbacks.diagnostics import PolicyDiagnosticsCallback
-from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows, check_int, check_real
+from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows
+from sb3_ppodice.common.ranges import REAL, Range, check_number
 
 __all__ = ["EntropyCollapseCallback", "EntropyCollapseDetector", "EntropyCollapseWarning"]
 
@@ -35,11 +36,11 @@ class EntropyCollapseDetector:
     """
 
     def __init__(self, fraction: float, window: int, return_threshold: float = math.inf, initial: float | None = None) -> None:
-        check_real("fraction", fraction)
+        check_number("fraction", fraction, REAL)
         if not 0.0 < fraction < 1.0:
             raise ValueError(f"fraction must be in the open interval (0, 1), got {fraction!r}")
-        check_int("window", window, 1)
-        check_real("return_threshold", return_threshold)
+        check_number("window", window, Range(1, integer=True))
+        check_number("return_threshold", return_threshold, REAL)
         self.fraction = float(fraction)
         self.window = int(window)
         self.return_threshold = float(return_threshold)

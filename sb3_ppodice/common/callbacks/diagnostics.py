@@ -16,7 +16,8 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 
-from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows, check_int
+from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows
+from sb3_ppodice.common.ranges import Range, check_number
 from sb3_ppodice.common.distributions import (
     GaussianParams,
     entropy,
@@ -151,12 +152,12 @@ class PolicyDiagnosticsCallback(EventCallback):
         seed: int = 0,
         verbose: int = 0,
     ) -> None:
-        check_int("n_bins", n_bins, 2)
-        check_int("n_states", n_states, 1, allow_none=True)
-        check_int("n_entropy_states", n_entropy_states, 1, allow_none=True)
-        check_int("update_freq", update_freq, 1, allow_none=True)
-        check_int("n_entropy_samples", n_entropy_samples, 1)
-        check_int("seed", seed, 0)
+        check_number("n_bins", n_bins, Range(2, integer=True))
+        check_number("n_states", n_states, Range(1, integer=True), allow_none=True)
+        check_number("n_entropy_states", n_entropy_states, Range(1, integer=True), allow_none=True)
+        check_number("update_freq", update_freq, Range(1, integer=True), allow_none=True)
+        check_number("n_entropy_samples", n_entropy_samples, Range(1, integer=True))
+        check_number("seed", seed, Range(0, integer=True))
         super().__init__(callback_after_update, verbose=verbose)
         self.n_bins = int(n_bins)
         self.n_states = n_states

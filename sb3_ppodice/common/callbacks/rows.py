@@ -1,34 +1,15 @@
-"""Shared pieces of the callbacks: parameter checks and the CSV rows a harness reads without TensorBoard."""
+"""Shared pieces of the callbacks: the CSV rows a harness reads without TensorBoard."""
 
 import csv
-import math
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
-__all__ = ["AUTO", "CsvPath", "CsvRows", "check_int", "check_real"]
+__all__ = ["AUTO", "CsvPath", "CsvRows"]
 
 CsvPath = str | os.PathLike[str] | None
 # csv_path value meaning "a file in the logger's folder"
 AUTO = "auto"
-
-
-# ------------------------------------------------------------------------------------------------
-# Parameter checks: ValueError at construction, naming the parameter and the allowed values
-# ------------------------------------------------------------------------------------------------
-def check_int(name: str, value: Any, minimum: int, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        allowed = f"an integer >= {minimum}" + (" or None" if allow_none else "")
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
-def check_real(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or math.isnan(value):
-        raise ValueError(f"{name} must be a real number (not NaN), got {value!r}")
 
 
 class CsvRows:

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows, check_int, check_real
+from sb3_ppodice.common.callbacks.rows import CsvPath, CsvRows
+from sb3_ppodice.common.ranges import REAL, Range, check_number
 
 __all__ = ["StopTrainingOnMaxIterations", "StopTrainingOnRewardLowerBound", "reward_lower_bound"]
 
@@ -67,8 +68,8 @@ class StopTrainingOnRewardLowerBound(BaseCallback):
     """
 
     def __init__(self, threshold: float, n_episodes: int = 100, csv_path: CsvPath = None, verbose: int = 0) -> None:
-        check_real("threshold", threshold)
-        check_int("n_episodes", n_episodes, 2)
+        check_number("threshold", threshold, REAL)
+        check_number("n_episodes", n_episodes, Range(2, integer=True))
         super().__init__(verbose=verbose)
         self.threshold = float(threshold)
         self.n_episodes = int(n_episodes)
@@ -161,7 +162,7 @@ class StopTrainingOnMaxIterations(BaseCallback):
     """
 
     def __init__(self, max_iterations: int, verbose: int = 0) -> None:
-        check_int("max_iterations", max_iterations, 1)
+        check_number("max_iterations", max_iterations, Range(1, integer=True))
         super().__init__(verbose=verbose)
         self.max_iterations = int(max_iterations)
         #: Rollouts started and completed so far (completed: the iterations whose update ran or will run)
