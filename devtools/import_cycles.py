@@ -5,7 +5,7 @@ Also report private names (``_name``) imported from, or read as attributes of, a
 
     python -m devtools.import_cycles     # prints each cycle and private import; exit 1 if there is one
 
-``tests/test_import_cycles.py`` runs it.
+``tests/repo/test_import_cycles.py`` runs it.
 """
 
 from __future__ import annotations

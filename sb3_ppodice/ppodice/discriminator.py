@@ -10,7 +10,7 @@ The PPO-DICE discriminator ``g_psi(s, a)`` and the code that trains it.
 
 :class:`DiscriminatorTrainer` takes the discriminator steps. For MLP discriminators on a parameter-free
 features extractor (the common case: flat observations; ReLU, Tanh, LeakyReLU or ELU) it uses a hand-written forward and
-backward pass on one stacked batch, which avoids autograd's per-op overhead; ``tests/test_discriminator.py``
+backward pass on one stacked batch, which avoids autograd's per-op overhead; ``tests/ppodice/test_discriminator.py``
 checks its gradients against autograd. Every other configuration takes the autograd path.
 """
 

@@ -87,7 +87,7 @@ def divergence_with_grads(kind: str, g0: th.Tensor, g: th.Tensor, g_next: th.Ten
 
     Used by the hand-written discriminator step (which back-propagates ``-dD/dg`` through the network)
     and by the policy regulariser (which chains ``dD/dg`` to the sampled actions). Computes the estimate
-    and the weights from the same intermediates; ``tests/test_divergences.py`` checks both against autograd.
+    and the weights from the same intermediates; ``tests/ppodice/test_divergences.py`` checks both against autograd.
 
     :return: :class:`DivergenceGrads`
     """
