@@ -2,6 +2,7 @@
 
 import os
 
+from sb3_ppodice import moved
 from sb3_ppodice.common.callbacks import (
     EntropyCollapseCallback,
     PolicyDiagnosticsCallback,
@@ -9,7 +10,10 @@ from sb3_ppodice.common.callbacks import (
     StopTrainingOnRewardLowerBound,
 )
 from sb3_ppodice.ppodice import PPODICE, DiceDictRolloutBuffer, DiceRolloutBuffer
-from sb3_ppodice.stepsize import envs  # noqa: F401  (registers sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0)
+from sb3_ppodice.registration import register_envs
+
+moved.install()  # the old module names (before the split into three products) still import
+register_envs()  # sb3_ppodice/TwoGoal-v0 and TwoGoalDiscrete-v0, the step-size study's worlds
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
     __version__ = _file_handler.read().strip()

@@ -14,16 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["HEADERS", "Document", "duration", "header", "inline_html", "markdown_table"]
-
-
-def duration(seconds: float) -> str:
-    """:return: ``seconds`` as "42 s", "17 min" or "3.5 h" (minutes from 90 s, hours from 90 min)"""
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
+__all__ = ["HEADERS", "Document", "header", "inline_html", "markdown_table"]
 
 
 def _cell(value: Any) -> str:

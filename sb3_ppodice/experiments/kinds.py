@@ -14,8 +14,9 @@ checked against its protocol when it is loaded, and refused by name when a hook 
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Mapping, Sequence
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
@@ -81,9 +82,15 @@ class EngineKind(Protocol):
         """:return: The exit code of ``sb3-ppodice sweep report`` for such a folder"""
 
 
+@functools.cache
+def _points(group: str) -> tuple[EntryPoint, ...]:
+    """The group's entry points, read from the installed metadata once per process."""
+    return tuple(entry_points(group=group))
+
+
 def study_kinds() -> tuple[str, ...]:
     """:return: The names of the installed study kinds (nothing is imported)"""
-    return tuple(sorted(entry_points(group=STUDY_GROUP).names))
+    return tuple(sorted(point.name for point in _points(STUDY_GROUP)))
 
 
 def harness_kinds() -> tuple[str, ...]:
@@ -93,13 +100,13 @@ def harness_kinds() -> tuple[str, ...]:
 
 def engine_kinds() -> tuple[str, ...]:
     """:return: The names of the installed kinds with an engine of their own (nothing is imported)"""
-    return tuple(sorted(entry_points(group=ENGINE_GROUP).names))
+    return tuple(sorted(point.name for point in _points(ENGINE_GROUP)))
 
 
 def _load(group: str, kind: object, protocol: type) -> Any:
     if not isinstance(kind, str):
         return None
-    points = list(entry_points(group=group, name=kind))
+    points = [point for point in _points(group) if point.name == kind]
     if not points:
         return None
     plugin = points[0].load()

@@ -19,7 +19,7 @@ import yaml
 from pydantic import ValidationError
 
 from sb3_ppodice.experiments import config, integration, kinds, spec_checks
-from sb3_ppodice.experiments.document import duration
+from sb3_ppodice.experiments.progress import duration
 from sb3_ppodice.experiments.spec import (
     AlgorithmBlock,
     BootstrapBlock,

@@ -11,7 +11,7 @@ from sb3_ppodice.experiments.integration import estimate_seconds
 from sb3_ppodice.experiments.layout import PROGRESS_NAME, read_json
 from sb3_ppodice.experiments.spec import RunSpec
 
-__all__ = ["Progress", "short_duration"]
+__all__ = ["Progress", "duration", "short_duration"]
 
 
 class Progress:
@@ -80,6 +80,15 @@ class Progress:
         if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()
+
+
+def duration(seconds: float) -> str:
+    """:return: ``seconds`` as "42 s", "17 min" or "3.5 h" (minutes from 90 s, hours from 90 min): the dry runs' format"""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def short_duration(seconds: float) -> str:

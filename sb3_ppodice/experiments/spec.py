@@ -263,6 +263,16 @@ class RunSpec:
         return cls(**{**data, "evaluation": EvalSpec(**data["evaluation"])})
 
 
+#: Dotted names of classes that moved (the study's own REINFORCE and policy), hashed as they were spelt before: a run
+#: folder made before the move keeps its id, so its sweep resumes
+HASHED_AS: dict[str, str] = {
+    "sb3_ppodice.stepsize.reinforce:REINFORCE": "sb3_ppodice.reinforce:REINFORCE",
+    "sb3_ppodice.stepsize.policies.SquashedGaussianActorCriticPolicy": (
+        "sb3_ppodice.common.policies.SquashedGaussianActorCriticPolicy"
+    ),
+}
+
+
 def config_hash(run: Mapping[str, Any]) -> str:
     """
     :param run: A run's fields (``RunSpec.to_dict()``)
@@ -272,4 +282,6 @@ def config_hash(run: Mapping[str, Any]) -> str:
     if not payload.get("stopping"):
         payload.pop("stopping", None)  # plain sweeps: the same ids as before the field existed
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    for now, before in HASHED_AS.items():  # classes that moved keep the ids their runs had
+        canonical = canonical.replace(f'"{now}"', f'"{before}"')
     return hashlib.sha256(canonical.encode()).hexdigest()[:10]

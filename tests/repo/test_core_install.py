@@ -27,14 +27,18 @@ def test_install_requires_is_the_algorithm_only() -> None:
 
 
 def test_training_ppodice_imports_no_harness_package() -> None:
+    """Neither the harness's packages nor the harness or the study themselves (the study's env ids are strings)."""
     code = (
         "import sys\n"
         "from sb3_ppodice import PPODICE\n"
         "PPODICE('MlpPolicy', 'CartPole-v1', n_steps=64, batch_size=64, n_epochs=1, seed=0).learn(64)\n"
         f"print(sorted(name for name in {HARNESS_ONLY!r} if name in sys.modules))\n"
+        "print(sorted(name for name in sys.modules if name.startswith(('sb3_ppodice.experiments', 'sb3_ppodice.stepsize'))))\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
-    assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout + result.stderr
+    packages, rooms = result.stdout.strip().splitlines()[-2:]
+    assert packages == "[]", result.stdout + result.stderr
+    assert rooms == "[]", "training PPODICE imported the harness or the study: " + rooms
 
 
 def test_the_command_line_names_the_missing_extra() -> None:

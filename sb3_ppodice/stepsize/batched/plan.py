@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_ppodice.experiments.document import duration
+from sb3_ppodice.experiments.progress import duration
 from sb3_ppodice.experiments.layout import (
     read_json,
 )

@@ -21,7 +21,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from sb3_ppodice.experiments.document import duration
+from sb3_ppodice.experiments.progress import duration
 from sb3_ppodice.experiments.layout import (
     SweepBusy,
     atomic_write_json,
