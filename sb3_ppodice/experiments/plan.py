@@ -18,10 +18,9 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from sb3_ppodice.common import config
-from sb3_ppodice.experiments import integration, kinds, spec_checks
+from sb3_ppodice.experiments import config, integration, kinds, spec_checks
+from sb3_ppodice.experiments.progress import duration
 from sb3_ppodice.experiments.spec import (
-    KINDS,
     AlgorithmBlock,
     BootstrapBlock,
     ComparisonsBlock,
@@ -116,19 +115,19 @@ def parse_spec(data: Any, source: str | None = None) -> SweepSpec:
     """
     spec = spec_checks.as_mapping(data, "<top level>", source)
     spec_checks.check_keys(spec, spec_checks.allowed_keys(()), "", source)
-    kind = spec.get("kind", "sweep")
+    kind, allowed = spec.get("kind", "sweep"), [*kinds.harness_kinds(), *kinds.engine_kinds()]
     if not isinstance(kind, str):
-        raise SpecError("kind", f"{kind!r} is not a string; allowed: {[*KINDS, *kinds.ENGINES]}", source)
-    if kind in kinds.ENGINES:
+        raise SpecError("kind", f"{kind!r} is not a string; allowed: {allowed}", source)
+    if kind in kinds.engine_kinds():
         raise SpecError("kind", f"{kind!r} has its own engine: run the spec with `sb3-ppodice sweep run`", source)
-    if kind not in KINDS:
-        raise SpecError("kind", f"{kind!r}; allowed: {[*KINDS, *kinds.ENGINES]}", source)
+    if kind not in kinds.harness_kinds():
+        raise SpecError("kind", f"{kind!r}; allowed: {allowed}", source)
     plugin = kinds.study(kind)
     study: dict[str, Any] = {}
     if plugin is not None:  # the study block completes the spec (envs, thresholds, ...)
         spec, study = plugin.complete_spec(spec, source)
     elif "study" in spec:
-        raise SpecError("study", f"only allowed with a study kind: {list(kinds.STUDY_KINDS)}", source)
+        raise SpecError("study", f"only allowed with a study kind: {list(kinds.study_kinds())}", source)
     try:
         typed = SweepFile.model_validate(spec)
     except ValidationError as error:
@@ -378,7 +377,7 @@ def plan_summary(
     lines.append(
         f"  total {total_steps:,} timesteps, about {total_seconds / 3600:.2f} core-hours "
         f"(rough, per-algorithm rates measured on a 2-core laptop); "
-        f"wall time with {workers} worker(s): about {_duration(wall)}"
+        f"wall time with {workers} worker(s): about {duration(wall)}"
     )
     if finished or failed:
         lines.append(f"  already in the output folder: {finished} finished (skipped), {failed} failed; {to_run} to run")
@@ -395,7 +394,7 @@ def plan_summary(
         n_resumed = sum(run.run_id in resumed for run in left)
         wall_left = max(max(left_seconds), sum(left_seconds) / max(1, workers))
         lines.append(
-            f"  left: {len(left)} runs, about {_duration(wall_left)} with {workers} "
+            f"  left: {len(left)} runs, about {duration(wall_left)} with {workers} "
             f"worker(s) ({n_measured} of them from the wall times of this folder's finished runs of the same "
             "configuration, the rest from the rates above"
             + (f"; {n_resumed} resume from a checkpoint and count only the timesteps after it" if n_resumed else "")
@@ -413,11 +412,3 @@ def plan_summary(
         enough = next(n for n in range(2, 50) if smallest_p_value(n, n) * max(1, n_family) < 0.05)
         lines.append(f"  note: p < 0.05 is unreachable with {n_seeds} seeds; {enough} seeds would make it reachable")
     return "\n".join(lines)
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"

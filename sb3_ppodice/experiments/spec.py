@@ -15,10 +15,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
-from sb3_ppodice.experiments import integration, kinds
+from sb3_ppodice.experiments import integration
 
 __all__ = [
-    "KINDS",
     "AlgorithmBlock",
     "Block",
     "BootstrapBlock",
@@ -34,9 +33,6 @@ __all__ = [
     "safe_name",
     "whole_number",
 ]
-
-#: Spec kinds: a plain grid sweep, or the step-size study (:mod:`sb3_ppodice.experiments.stepsize.study`).
-KINDS = ("sweep", *kinds.STUDY_KINDS)
 
 
 def safe_name(text: str) -> str:
@@ -120,8 +116,8 @@ class SweepFile(Block):
 
     kind: str = Field(
         "sweep",
-        description=f"sweep (algorithms x envs x grid x seeds), a study {list(kinds.STUDY_KINDS)} or an engine's kind "
-        f"{list(kinds.ENGINES)} (see sweep schema --kind)",
+        description="sweep (algorithms x envs x grid x seeds), or a kind an installed plug-in declares: a study on this "
+        "harness or an engine of its own (sb3-ppodice sweep schema --help lists them)",
     )
     study: dict[str, Any] | None = Field(None, description="the study block of a study kind (see its docs)")
     name: str | None = Field(None, description="a short name: letters, digits, '.', '_', '-' (default: the file's stem)")
@@ -267,6 +263,16 @@ class RunSpec:
         return cls(**{**data, "evaluation": EvalSpec(**data["evaluation"])})
 
 
+#: Dotted names of classes that moved (the study's own REINFORCE and policy), hashed as they were spelt before: a run
+#: folder made before the move keeps its id, so its sweep resumes
+HASHED_AS: dict[str, str] = {
+    "sb3_ppodice.stepsize.reinforce:REINFORCE": "sb3_ppodice.reinforce:REINFORCE",
+    "sb3_ppodice.stepsize.policies.SquashedGaussianActorCriticPolicy": (
+        "sb3_ppodice.common.policies.SquashedGaussianActorCriticPolicy"
+    ),
+}
+
+
 def config_hash(run: Mapping[str, Any]) -> str:
     """
     :param run: A run's fields (``RunSpec.to_dict()``)
@@ -276,4 +282,6 @@ def config_hash(run: Mapping[str, Any]) -> str:
     if not payload.get("stopping"):
         payload.pop("stopping", None)  # plain sweeps: the same ids as before the field existed
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    for now, before in HASHED_AS.items():  # classes that moved keep the ids their runs had
+        canonical = canonical.replace(f'"{now}"', f'"{before}"')
     return hashlib.sha256(canonical.encode()).hexdigest()[:10]
