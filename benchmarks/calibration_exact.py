@@ -126,6 +126,9 @@ def main() -> None:
     parser.add_argument("--dice-lambda", default="target", help="'target' or a fixed float >= 0")
     parser.add_argument("--step-budget", type=float, default=None, help="the discriminator's budget (default PPODICE's)")
     parser.add_argument("--n-disc-steps", type=int, default=1, help="K")
+    parser.add_argument(
+        "--disc-gamma", type=float, default=None, help="the divergence's discount, for the estimate and the exact estimand"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="CSV of the rows")
     args = parser.parse_args()
@@ -133,8 +136,10 @@ def main() -> None:
         parser.error(f"--out {args.out} is a folder: give a CSV file")
     lam = args.dice_lambda if args.dice_lambda == "target" else float(args.dice_lambda)
     th.set_num_threads(1)
-    budget = {} if args.step_budget is None else {"step_budget": args.step_budget}
-    settings = DiceSettings(dice_lambda=lam, n_disc_steps=args.n_disc_steps, **budget)
+    overrides: dict = {} if args.step_budget is None else {"step_budget": args.step_budget}
+    if args.disc_gamma is not None:
+        overrides["gamma"] = args.disc_gamma
+    settings = DiceSettings(dice_lambda=lam, n_disc_steps=args.n_disc_steps, **overrides)
     started = time.perf_counter()
     frames = [
         run(approximator, args.optimizer, args.step_sizes, args.seeds, args.iterations, args.n_episodes, settings, args.seed)
