@@ -273,6 +273,7 @@ RUNS = {
     "monitor_budget15": "lambda 0 (PPO), K 1, budget 15",
     "monitor_budget15_k5": "lambda 0 (PPO), K 5, budget 15",
     "monitor_gamma0.9": "lambda 0 (PPO), K 1, budget 0.15, divergence discount 0.9 (the estimand's too)",
+    "monitor_gamma0.9_budget1.5": "lambda 0 (PPO), K 1, budget 1.5, divergence discount 0.9 (the estimand's too)",
 }
 
 
