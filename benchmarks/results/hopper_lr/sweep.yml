@@ -14,6 +14,8 @@ envs: [Hopper-v5]
 seeds: [0, 1, 2, 3, 4]
 evaluation: {freq: 10000, n_episodes: 10, deterministic: true}
 diagnostics: true
+# a run stopped mid-way (a session ends) resumes from its last checkpoint; not part of the run ids
+checkpoint_freq: 100000
 algorithms:
   ppo:
     hyperparams_file: ../hyperparams/paper/ppo.yml

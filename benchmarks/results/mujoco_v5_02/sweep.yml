@@ -1,6 +1,6 @@
 # The published comparison again: PPODICE at version 0.2's defaults on sweeps/mujoco_v5.yml's envs, seeds
 # and protocol (paper recipe, 5 seeds, 1M steps), 10 runs. They stand beside that sweep's committed PPO, version 0.1
-# defaults and authors' runs of the same seeds (benchmarks/results/mujoco_v5; benchmarks/results_report.py reads both
+# defaults and authors' runs of the same seeds (benchmarks/results/mujoco_v5; devtools/docs/results.py reads both
 # folders). The defaults: dice_lambda target (0.1), K 1, disc_lr_factor auto (0.15 Adam movement per update),
 # recycling of dormant discriminator units (0.025); they are pinned here, so the runs mean the same if defaults move.
 #   sb3-ppodice sweep run sweeps/mujoco_v5_02.yml --out benchmarks/results/mujoco_v5_02 --workers 1 --order seed
@@ -11,6 +11,8 @@ envs: [Hopper-v5, HalfCheetah-v5]
 seeds: [0, 1, 2, 3, 4]
 evaluation: {freq: 10000, n_episodes: 10, deterministic: true}
 diagnostics: true
+# a run stopped mid-way (a session ends) resumes from its last checkpoint; not part of the run ids
+checkpoint_freq: 100000
 algorithms:
   ppodice:
     class: sb3_ppodice.PPODICE
