@@ -19,6 +19,7 @@ import pandas as pd
 
 from devtools.docs.blocks import check_or_write
 from devtools.docs.formats import rate, sig
+from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS
 from sb3_ppodice.stepsize.batched.report import optimum_table, window_size
 from sb3_ppodice.stepsize.batched.store import load_panels
 
@@ -32,6 +33,8 @@ _ALGORITHMS = {"reinforce": "REINFORCE", "ppo": "PPO", "ppodice": "PPODICE"}
 _REQUIRED = {(algorithm, optimizer) for algorithm in ("reinforce", "ppo") for optimizer in ("sgd", "adam")}
 _APPROXIMATORS = {"linear": "Linear softmax (tile coding)", "mlp": "Softmax on the 2 x 32 ReLU network"}
 _OPTIMIZERS = {"sgd": "SGD", "rmsprop": "RMSprop", "adam": "Adam"}
+#: the target mode's lower bound on lambda (curves store it as float32, hence the tolerance where it is compared)
+LAMBDA_FLOOR = TARGET_LAMBDA_BOUNDS[0]
 
 
 def _panels() -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -62,14 +65,15 @@ def _paired_lines(part: pd.DataFrame, curves: pd.DataFrame, optimizer: str) -> l
     near = dice.loc[(dice["step_size"] >= 1e-2) & (dice["step_size"] < 1), "agent"]
     curve = curves[(curves["panel"] == panel) & curves["agent"].isin(near)]
     early, late = curve[curve["iteration"] < 5], curve[curve["iteration"] >= 5]
+    at_floor = (late["dice_lambda"] <= LAMBDA_FLOOR * (1 + 1e-6)).mean()
     both = pairs[pairs["success_ppo"] & pairs["success_dice"] & (pairs["step_size_ppo"] < 1e-3)]
     return [
         f"* {_OPTIMIZERS[optimizer]}, {n} agents paired (same step size and seed): PPO alone succeeds on {ppo_only}, PPODICE"
         f" alone on {dice_only}; PPODICE minus PPO in success rate {difference:+.2f} (95 % interval"
         f" {difference - half_width:+.2f} to {difference + half_width:+.2f}, paired Wald). Near the cliff (step sizes"
         f" 1e-2 to 1, {len(near)} agents): the divergence estimate has a median of {early['divergence'].median():.3f}"
-        f" in the first 5 iterations and {late['divergence'].median():.3f} after, lambda is at its floor (0.01) in"
-        f" {(late['dice_lambda'] <= 0.0100001).mean():.0%} of the iterations after the fifth, and the entropy's median"
+        f" in the first 5 iterations and {late['divergence'].median():.3f} after, lambda is at its floor ({LAMBDA_FLOOR:g}) in"
+        f" {at_floor:.0%} of the iterations after the fifth, and the entropy's median"
         f" after the fifth is {late['entropy'].median():.2g}. Below 1e-3, where both succeed ({len(both)} agents),"
         f" the median iterations to success are {both['iterations_ppo'].median():g} (PPO) and"
         f" {both['iterations_dice'].median():g} (PPODICE).",

@@ -4,8 +4,6 @@ from sb3_ppodice.registration import TWO_GOAL_DISCRETE_ID, TWO_GOAL_ID, TWO_GOAL
 from sb3_ppodice.stepsize.envs.tile_coding import TileCodingWrapper
 from sb3_ppodice.stepsize.envs.two_goal import TwoGoalDiscreteEnv, TwoGoalEnv
 
-register_envs()
-
 __all__ = [
     "TWO_GOAL_DISCRETE_ID",
     "TWO_GOAL_ID",
