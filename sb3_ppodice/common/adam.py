@@ -1,6 +1,6 @@
 """
 Adam's update as tensor operations: the one implementation behind the discriminator's fast path
-(:func:`sb3_ppodice.ppodice.discriminator.adam_step_`) and the step-size study's optimiser batched over agents
+(:func:`sb3_ppodice.ppodice.disc_trainer.adam_step_`) and the step-size study's optimiser batched over agents
 (:class:`sb3_ppodice.stepsize.batched.optim.BatchedOptimizer`). It is ``torch.optim.Adam``'s single-tensor update
 without weight decay or amsgrad, bit for bit (both callers' tests compare against ``torch.optim.Adam``).
 """

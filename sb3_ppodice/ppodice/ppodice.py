@@ -1,7 +1,5 @@
 """PPO-DICE: PPO with an off-policy divergence regulariser on state-action visitation distributions."""
 
-import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -12,67 +10,37 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel, BasePolicy
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.save_util import load_from_zip_file
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
-from stable_baselines3.common.utils import explained_variance, obs_as_tensor
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
-from torch.nn import functional as F
 
 from sb3_ppodice.common.model_zip import check_model_zip, saved_file
 from sb3_ppodice.common.ranges import check_range
 from sb3_ppodice.ppodice.buffers import DiceDictRolloutBuffer, DiceRolloutBuffer
-from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer, action_representation
-from sb3_ppodice.ppodice.divergences import adaptive_lambda, swap_coefficients, target_lambda_update
-from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
-from sb3_ppodice.ppodice.regularizer import (
-    PolicySample,
-    pathwise_surrogate,
-    sample_representation,
-    score_function_surrogate,
-    uses_score_function,
+from sb3_ppodice.ppodice.update import DiceUpdate
+from sb3_ppodice.ppodice.discriminator import Discriminator
+from sb3_ppodice.ppodice.persistence import (
+    check_ppodice_data,
+    legacy_load_kwargs,
+    load_ppo,
+    ppo_params,
+    restore_legacy_settings,
 )
+from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from sb3_ppodice.ppodice.settings import (
-    TARGET_LAMBDA_BOUNDS,
     TARGET_LAMBDA_INIT,
-    auto_disc_lr_factor,
     check_dice_params,
     check_spaces,
-    per_sample_disc_lr_factor,
     resolve_disc_input,
 )
 
 SelfPPODICE = TypeVar("SelfPPODICE", bound="PPODICE")
 
-#: disc_input="policy_features": the standardised features' variance floor and clip (as VecNormalize's)
-DISC_FEATURE_EPS = 1e-8
-DISC_FEATURE_CLIP = 10.0
-#: ... and the number of rollouts that the running statistics' older part weighs at most
-DISC_FEATURE_WINDOW = 100
 
-# Saved hyperparameters that mark a PPODICE zip (a PPO zip has none of them)
-_DICE_ATTRIBUTES = ("divergence", "dice_lambda", "n_disc_steps", "disc_lr_factor")
-
-
-@dataclass
-class _DiceLogs:
-    """Per-minibatch values of one update, averaged into ``train/*``."""
-
-    disc_losses: list[float] = field(default_factory=list)
-    minibatch_divergences: list[float] = field(default_factory=list)
-    lambdas: list[float] = field(default_factory=list)
-    regularizer_losses: list[float] = field(default_factory=list)
-
-
-def _cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
-    if isinstance(blocks[0], dict):
-        return {key: th.cat([b[key] for b in blocks], dim=0) for key in blocks[0]}  # type: ignore[index]
-    return th.cat(blocks, dim=0)  # type: ignore[arg-type]
-
-
-class PPODICE(PPO):
+class PPODICE(DiceUpdate, PPO):
     """
     PPO-DICE: Proximal Policy Optimization with an off-policy, adversarially learned divergence between the
     discounted state-action visitation distributions of the new and the old policy.
@@ -308,142 +276,7 @@ class PPODICE(PPO):
         if self.disc_input == "policy_features" and self.disc_feature_rms is None:  # a loaded model keeps its own
             self.disc_feature_rms = RunningMeanStd(shape=(int(self.policy.pi_features_extractor.features_dim),))
 
-        # Private random streams: the global torch stream drives PPO's sampling and the global numpy stream
-        # its minibatch permutation; neither may move because of the regulariser (lambda = 0 equals PPO).
-        seed = self.seed if self.seed is not None else int(np.random.SeedSequence().entropy % (2**63))  # type: ignore[operator]
-        self._dice_generator = th.Generator(device=self.device)
-        self._dice_generator.manual_seed(seed)
-        # The health check draws its a0 and a' from a stream of its own, so that measuring changes no update.
-        self._health_generator = th.Generator(device=self.device)
-        self._health_generator.manual_seed(seed + 1)
-        # and the recycling of dormant units its own, for the same reason
-        self._recycle_generator = th.Generator(device=self.device)
-        self._recycle_generator.manual_seed(seed + 2)
-        self._dice_np_rng = np.random.default_rng(seed)
-        fork_devices = [self.device.index or 0] if self.device.type == "cuda" else []
-        with th.random.fork_rng(devices=fork_devices):
-            th.manual_seed(seed)
-            self.discriminator = Discriminator(
-                self._disc_observation_space(),
-                self.action_space,
-                net_arch=self.disc_net_arch,
-                activation_fn=self.disc_activation_fn,
-                features_extractor_class=self.disc_features_extractor_class,  # type: ignore[arg-type]
-                features_extractor_kwargs=self.disc_features_extractor_kwargs,
-                normalize_images=self.policy.normalize_images,
-            ).to(self.device)
-        self.disc_trainer = DiscriminatorTrainer(
-            self.discriminator,
-            learning_rate=self._disc_learning_rate(),
-            divergence=self.divergence,
-            gamma=self.dice_gamma,
-            ortho_coef=self.disc_ortho_coef,
-            max_grad_norm=self.disc_max_grad_norm,
-            weight_decay=self.disc_weight_decay,
-        )
-        self.disc_optimizer = self.disc_trainer.optimizer
-        self._warned_dead_discriminator = False
-
-    def _disc_observation_space(self) -> spaces.Space:
-        """What the discriminator reads: the observations, or the policy's (actor) features as a flat Box."""
-        if self.disc_input == "observation":
-            return self.observation_space
-        features_dim = int(self.policy.pi_features_extractor.features_dim)
-        return spaces.Box(-np.inf, np.inf, (features_dim,), np.float32)
-
-    def _disc_obs(self, obs: PyTorchObs) -> PyTorchObs:
-        """
-        The discriminator's input for ``obs``: the observations themselves, or the policy's actor features of them,
-        detached (``disc_input="policy_features"``: the discriminator is then an MLP on those features and its steps
-        no longer pass through a trunk of its own).
-        """
-        if self.disc_input == "observation":
-            return obs
-        with th.no_grad():
-            return BaseModel.extract_features(self.policy, obs, self.policy.pi_features_extractor)
-
-    def _disc_inputs(self, obs: PyTorchObs, known: PyTorchObs | None, update_stats: bool = False) -> PyTorchObs:
-        """
-        The discriminator's input for ``obs`` (``known``: what a forward pass of the policy already gave for it).
-
-        The policy's features are standardised by :attr:`disc_feature_rms`, running statistics of the rollouts'
-        features, updated first when ``update_stats`` (once per update, by the health check: fixed within an update;
-        the older rollouts weigh as ``DISC_FEATURE_WINDOW`` rollouts at most) and clipped to +-10. A CNN's features
-        are non-negative after its last ReLU and much alike from frame to frame, so a unit on the raw features is on
-        for every state of a rollout or for none; on the standardised ones its pre-activation changes sign across
-        states.
-        """
-        inputs = self._disc_obs(obs) if known is None else known
-        rms = self.disc_feature_rms
-        if rms is None:
-            return inputs
-        assert isinstance(inputs, th.Tensor)
-        if update_stats:  # a window of about the last DISC_FEATURE_WINDOW rollouts: the features move as the policy learns
-            rms.count = min(rms.count, DISC_FEATURE_WINDOW * inputs.shape[0])
-            rms.update(inputs.detach().cpu().double().numpy())
-        mean = th.as_tensor(rms.mean, dtype=inputs.dtype, device=inputs.device)
-        std = th.as_tensor(np.sqrt(rms.var + DISC_FEATURE_EPS), dtype=inputs.dtype, device=inputs.device)
-        return th.clamp((inputs - mean) / std, -DISC_FEATURE_CLIP, DISC_FEATURE_CLIP)
-
-    def _disc_blocks(
-        self,
-        obs_0: PyTorchObs,
-        obs: PyTorchObs,
-        next_obs: PyTorchObs,
-        sample_0: PolicySample,
-        sample_next: PolicySample,
-        update_stats: bool = False,
-    ) -> tuple[PyTorchObs, PyTorchObs, PyTorchObs]:
-        """
-        The discriminator's inputs for the blocks s0, s and s', from the policy passes that drew ``a0`` and ``a'``
-        where they give them (those of ``s`` serve ``s0`` when the initial states are the rollout states).
-        """
-        inputs = self._disc_inputs(obs, sample_0.features if obs_0 is obs else None, update_stats)
-        inputs_0 = inputs if obs_0 is obs else self._disc_inputs(obs_0, sample_0.features)
-        return inputs_0, inputs, self._disc_inputs(next_obs, sample_next.features)
-
-    def _disc_learning_rate(self) -> float:
-        """
-        c times the policy's learning rate at the current progress (``"follow"``) or at the start (``"constant"``).
-
-        SB3's ``_current_progress_remaining`` ends slightly below 0 whenever the total number of steps is not a
-        multiple of the rollout size, and a ``lin_`` schedule is then negative: gradient ascent for the
-        discriminator's last update, and ``th.optim.Adam`` refuses it when ``load()`` rebuilds the trainer.
-        Progress is therefore clamped to ``[0, 1]`` here (PPO's own optimizer keeps SB3's behaviour).
-        """
-        progress = min(max(self._current_progress_remaining, 0.0), 1.0) if self.disc_lr_schedule == "follow" else 1.0
-        return self.disc_lr_factor_value * float(self.lr_schedule(progress))
-
-    @property
-    def dice_gamma(self) -> float:
-        """The discount of the visitation distributions the divergence compares: ``disc_gamma``, else ``gamma``."""
-        return float(self.gamma) if getattr(self, "disc_gamma", None) is None else float(self.disc_gamma)  # type: ignore[arg-type]
-
-    @property
-    def n_minibatches(self) -> int:
-        """Minibatches per epoch: ``ceil(n_steps * n_envs / batch_size)`` (SB3's last minibatch may be smaller)."""
-        return -(-self.n_steps * self.n_envs // self.batch_size)
-
-    @property
-    def disc_steps_per_update(self) -> int:
-        """Discriminator Adam steps per update: ``n_epochs * n_minibatches * n_disc_steps`` (without early stopping)."""
-        return self.n_epochs * self.n_minibatches * self.n_disc_steps
-
-    @property
-    def disc_lr_factor_value(self) -> float:
-        """
-        c as used: ``disc_lr_factor``; for ``"auto"`` ``DISC_STEP_BUDGET / (lr(1) * n_epochs * n_minibatches * K)``,
-        for ``"per_sample"`` ``PER_SAMPLE_DISC_LR_BUDGET / (lr(1) * n_epochs * K)``.
-        """
-        if isinstance(self.disc_lr_factor, str):
-            initial = float(self.lr_schedule(1.0))
-            if not initial > 0:
-                # a zero schedule (rl-zoo3's enjoy loads with lr_schedule = 0): the discriminator does not move either
-                return 0.0
-            if self.disc_lr_factor == "per_sample":
-                return per_sample_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps)
-            return auto_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps, self.n_minibatches)
-        return float(self.disc_lr_factor)
+        self._setup_regularizer()
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -486,22 +319,10 @@ class PPODICE(PPO):
         if zip_file is not None:
             check_model_zip(zip_file)  # a damaged member is named
         data, _, _ = load_from_zip_file(path, device=device, custom_objects=custom_objects)
-        missing = [name for name in _DICE_ATTRIBUTES if data is None or name not in data]
-        if missing:
-            raise ValueError(
-                f"{path!r} is not a PPODICE model (it has no {', '.join(missing)}): it was probably saved by PPO. "
-                "Use PPODICE.from_ppo(path, env, **ppodice_kwargs) to start PPODICE from its policy, "
-                "with a fresh discriminator."
-            )
-        if "disc_input" not in data:  # type: ignore[operator]
-            kwargs.setdefault("disc_input", "observation")  # applied before _setup_model builds the discriminator
+        data = check_ppodice_data(path, data)
+        kwargs = {**legacy_load_kwargs(data), **kwargs}  # applied before _setup_model builds the discriminator
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        if "disc_feature_rms" not in data:  # type: ignore[operator]
-            model.disc_feature_rms = None
-        if "disc_recycle_threshold" not in data:  # type: ignore[operator]
-            model.disc_recycle_threshold = None
-            if model.disc_lr_factor == "auto":
-                model.disc_lr_factor = "per_sample"
+        restore_legacy_settings(model, data)
         return model
 
     @classmethod
@@ -515,39 +336,9 @@ class PPODICE(PPO):
         :param ppodice_kwargs: PPODICE's own parameters (and PPO overrides)
         :return: The new model
         """
-        if not isinstance(ppo, PPO):
-            zip_file = saved_file(ppo)  # SB3's resolution: the path, else the path + ".zip"
-            if zip_file is None:
-                raise ValueError(f"ppo={str(ppo)!r} is neither a PPO model nor the path of a saved one (no such file)")
-            check_model_zip(zip_file)
-            ppo = PPO.load(ppo, env=env)
+        ppo = ppo if isinstance(ppo, PPO) else load_ppo(ppo, env)
         env = env if env is not None else ppo.get_env()
-        params: dict[str, Any] = {
-            name: getattr(ppo, name)
-            for name in (
-                "n_steps",
-                "batch_size",
-                "n_epochs",
-                "gamma",
-                "gae_lambda",
-                "clip_range",
-                "clip_range_vf",
-                "normalize_advantage",
-                "ent_coef",
-                "vf_coef",
-                "max_grad_norm",
-                "use_sde",
-                "sde_sample_freq",
-                "target_kl",
-                "policy_kwargs",
-                "verbose",
-                "seed",
-            )
-        }
-        params["learning_rate"] = ppo.learning_rate
-        params["device"] = ppo.device
-        params.update(ppodice_kwargs)
-        model = cls(type(ppo.policy), env, **params)  # type: ignore[arg-type]
+        model = cls(type(ppo.policy), env, **{**ppo_params(ppo), **ppodice_kwargs})  # type: ignore[arg-type]
         model.policy.load_state_dict(ppo.policy.state_dict())
         model.policy.optimizer.load_state_dict(ppo.policy.optimizer.state_dict())
         model.num_timesteps = ppo.num_timesteps
@@ -578,327 +369,6 @@ class PPODICE(PPO):
         # PPODICE: s' of the last row is the observation after the rollout.
         rollout_buffer.set_last_observation(self._last_obs)  # type: ignore[attr-defined]
         return continue_training
-
-    # ------------------------------------------------------------------------------------------------
-    # Training
-    # ------------------------------------------------------------------------------------------------
-    def _evaluate_with_distribution(
-        self, obs: PyTorchObs, actions: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, PolicySample | None]:
-        """
-        ``policy.evaluate_actions`` plus a sample from the same distribution, so that in
-        ``initial_states="rollout"`` mode ``a0`` costs no extra forward pass. Only for policies that keep
-        SB3's ``evaluate_actions``; the same operations in the same order, so the PPO terms are unchanged.
-        """
-        policy = self.policy
-        if type(policy).evaluate_actions is not ActorCriticPolicy.evaluate_actions or self.initial_states != "rollout":
-            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-            return values, log_prob, entropy, None
-        features = policy.extract_features(obs)
-        if policy.share_features_extractor:
-            latent_pi, latent_vf = policy.mlp_extractor(features)
-        else:
-            pi_features, vf_features = features
-            latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-            latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-        distribution = policy._get_action_dist_from_latent(latent_pi)
-        log_prob = distribution.log_prob(actions)
-        values = policy.value_net(latent_vf)
-        entropy = distribution.entropy()
-        sample = sample_representation(distribution, self._dice_generator)
-        if self.disc_input == "policy_features":  # the discriminator reads these features, detached: no second pass
-            actor_features: th.Tensor = features if policy.share_features_extractor else pi_features  # type: ignore[assignment]
-            sample = sample._replace(features=actor_features.detach())
-        return values, log_prob, entropy, sample
-
-    def _sample(self, obs: PyTorchObs, generator: th.Generator | None = None) -> PolicySample:
-        """
-        A draw from ``pi_theta(.|obs)``; with ``disc_input="policy_features"`` the same forward pass also gives the
-        discriminator's input for ``obs`` (the actor features, detached: the numbers :meth:`_disc_obs` computes),
-        for policies that keep SB3's ``get_distribution``.
-        """
-        generator = self._dice_generator if generator is None else generator
-        policy = self.policy
-        if self.disc_input != "policy_features" or type(policy).get_distribution is not ActorCriticPolicy.get_distribution:
-            return sample_representation(policy.get_distribution(obs), generator)
-        features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
-        distribution = policy._get_action_dist_from_latent(policy.mlp_extractor.forward_actor(features))
-        return sample_representation(distribution, generator)._replace(features=features.detach())
-
-    def _initial_observations(self, rollout_obs: PyTorchObs, n: int) -> PyTorchObs:
-        if self.initial_states == "rollout" or self.rollout_buffer.n_initial_states == 0:
-            return rollout_obs
-        return self.rollout_buffer.sample_initial_states(self._dice_np_rng, n)
-
-    def _rollout_batch(self, generator: th.Generator | None = None, update_stats: bool = False) -> DiscBatch:
-        """
-        The whole rollout as one discriminator batch, with ``a0`` and ``a'`` drawn from the current policy.
-
-        :param generator: The noise for the draws (default: the regulariser's stream)
-        :param update_stats: Update the policy features' running statistics with the rollout's states first
-        """
-        buf = self.rollout_buffer
-        with th.no_grad():
-            obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
-            next_obs = obs_as_tensor(buf.next_observations, self.device)  # type: ignore[arg-type]
-            rep = action_representation(self.action_space, th.as_tensor(buf.actions, device=self.device))
-            if self.initial_states == "episode_starts" and buf.n_initial_states > 0:
-                obs0 = buf.all_initial_states()
-            else:
-                obs0 = obs
-            sample_0 = self._sample(obs0, generator)
-            sample_next = self._sample(next_obs, generator)
-            blocks = _cat_obs(list(self._disc_blocks(obs0, obs, next_obs, sample_0, sample_next, update_stats)))
-            n0 = sample_0.rep.shape[0]
-            return DiscBatch(blocks, th.cat([sample_0.rep, rep, sample_next.rep]), n0, rep.shape[0])
-
-    def _rollout_divergence(self) -> float:
-        """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
-        return float(self.disc_trainer.estimate(self._rollout_batch(), need_rep_grad=False).estimate)
-
-    def _check_discriminator_health(self) -> None:
-        """
-        Before the update, on the fresh rollout (``theta = theta_old``, true divergence 0): the held-out
-        estimate, the active units, and one warning when the discriminator is dead.
-        """
-        self.rollout_buffer.prepare()
-        health = self.disc_trainer.health(self._rollout_batch(self._health_generator, update_stats=True))
-        self.logger.record("train/divergence_heldout", health.estimate)
-        self.logger.record("train/disc_active_fraction", health.active_fraction)
-        if self.disc_recycle_threshold is not None:
-            recycled = self.disc_trainer.recycle_(health.unit_scores, self.disc_recycle_threshold, self._recycle_generator)
-            self.logger.record("train/disc_recycled", recycled)
-        if health.dead and not self._warned_dead_discriminator:
-            self._warned_dead_discriminator = True
-            why = f"{health.dead_layers} hidden layer(s) without an active unit" if health.dead_layers else "a constant output"
-            warnings.warn(
-                f"PPODICE: the discriminator is dead at timestep {self.num_timesteps} ({why} on the rollout): the "
-                "divergence estimate is constant and the regulariser no longer acts. Watch train/disc_active_fraction "
-                "and train/divergence_heldout; a smaller disc_lr_factor or n_disc_steps, or another disc_activation_fn, "
-                "may keep it alive.",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-
-    def train(self) -> None:
-        """
-        Update policy using the currently gathered rollout buffer.
-
-        Copied once from :meth:`stable_baselines3.PPO.train`; every change is marked ``# PPODICE:`` (the
-        ``dice_lambda=0.0`` bit-identity test guards against drift).
-        """
-        # Switch to train mode (this affects batch norm / dropout)
-        self.policy.set_training_mode(True)
-        # Update optimizer learning rate
-        self._update_learning_rate(self.policy.optimizer)
-        # PPODICE: the discriminator's rate is c times the policy's (current or initial) rate.
-        disc_lr = self._disc_learning_rate()
-        self.disc_trainer.set_learning_rate(disc_lr)
-        score_function = uses_score_function(self.action_space)
-        # PPODICE: the discriminator's health on the fresh rollout, before any step on it
-        self._check_discriminator_health()
-        fixed_lambda = self._update_lambda()
-        # Compute current clip range
-        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
-        # Optional: clip range for the value function
-        if self.clip_range_vf is not None:
-            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
-
-        entropy_losses = []
-        pg_losses, value_losses = [], []
-        clip_fractions = []
-        # PPODICE: our logs
-        dice_logs = _DiceLogs()
-
-        continue_training = True
-        # train for n_epochs epochs
-        for epoch in range(self.n_epochs):
-            approx_kl_divs = []
-            # Do a complete pass on the rollout buffer
-            for rollout_data in self.rollout_buffer.get(self.batch_size):
-                actions = rollout_data.actions
-                if isinstance(self.action_space, spaces.Discrete):
-                    # Convert discrete action from float to long
-                    actions = rollout_data.actions.long().flatten()
-
-                # PPODICE: evaluate_actions that also hands back a0 ~ pi_theta(.|s) in "rollout" mode
-                values, log_prob, entropy, sample_0 = self._evaluate_with_distribution(rollout_data.observations, actions)
-                values = values.flatten()
-                # Normalize advantage
-                advantages = rollout_data.advantages
-                # Normalization does not make sense if mini batchsize == 1, see GH issue #325
-                if self.normalize_advantage and len(advantages) > 1:
-                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-
-                # ratio between old and new policy, should be one at the first iteration
-                ratio = th.exp(log_prob - rollout_data.old_log_prob)
-
-                # clipped surrogate loss
-                policy_loss_1 = advantages * ratio
-                policy_loss_2 = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
-                policy_loss = -th.min(policy_loss_1, policy_loss_2).mean()
-
-                # Logging
-                pg_losses.append(policy_loss.item())
-                clip_fraction = th.mean((th.abs(ratio - 1) > clip_range).float()).item()
-                clip_fractions.append(clip_fraction)
-
-                if self.clip_range_vf is None:
-                    # No clipping
-                    values_pred = values
-                else:
-                    # Clip the difference between old and new value
-                    # NOTE: this depends on the reward scaling
-                    values_pred = rollout_data.old_values + th.clamp(
-                        values - rollout_data.old_values, -clip_range_vf, clip_range_vf
-                    )
-                # Value loss using the TD(gae_lambda) target
-                value_loss = F.mse_loss(rollout_data.returns, values_pred)
-                value_losses.append(value_loss.item())
-
-                # Entropy loss favor exploration
-                if entropy is None:
-                    # Approximate entropy when no analytical form
-                    entropy_loss = -th.mean(-log_prob)
-                else:
-                    entropy_loss = -th.mean(entropy)
-
-                entropy_losses.append(entropy_loss.item())
-
-                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
-
-                # PPODICE: K discriminator steps on the detached samples, then lambda * D_hat(theta; psi fixed)
-                regularizer = self._regularizer_step(
-                    rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs
-                )
-                if regularizer is not None:
-                    loss = loss + regularizer
-
-                # Calculate approximate form of reverse KL Divergence for early stopping
-                # see issue #417: https://github.com/DLR-RM/stable-baselines3/issues/417
-                # and discussion in PR #419: https://github.com/DLR-RM/stable-baselines3/pull/419
-                # and Schulman blog: http://joschu.net/blog/kl-approx.html
-                with th.no_grad():
-                    log_ratio = log_prob - rollout_data.old_log_prob
-                    approx_kl_div = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
-                    approx_kl_divs.append(approx_kl_div)
-
-                if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
-                    continue_training = False
-                    if self.verbose >= 1:
-                        print(f"Early stopping at step {epoch} due to reaching max kl: {approx_kl_div:.2f}")
-                    break
-
-                # Optimization step
-                self.policy.optimizer.zero_grad()
-                loss.backward()
-                # Clip grad norm
-                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-                self.policy.optimizer.step()
-
-            self._n_updates += 1
-            if not continue_training:
-                break
-
-        explained_var = explained_variance(self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten())
-
-        # Logs
-        self.logger.record("train/entropy_loss", np.mean(entropy_losses))
-        self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
-        self.logger.record("train/value_loss", np.mean(value_losses))
-        self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
-        self.logger.record("train/clip_fraction", np.mean(clip_fractions))
-        self.logger.record("train/loss", loss.item())
-        self.logger.record("train/explained_variance", explained_var)
-        if hasattr(self.policy, "log_std"):
-            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
-
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/clip_range", clip_range)
-        if self.clip_range_vf is not None:
-            self.logger.record("train/clip_range_vf", clip_range_vf)
-        # PPODICE: the divergence over the whole rollout after the update, and the per-minibatch values
-        divergence = self._rollout_divergence()
-        self.logger.record("train/divergence", divergence)
-        if self.dice_lambda == "target":
-            self.target_lambda = target_lambda_update(
-                self.target_lambda, divergence, self.target_divergence, TARGET_LAMBDA_BOUNDS
-            )
-        self.logger.record("train/divergence_minibatch", float(np.mean(dice_logs.minibatch_divergences)))
-        self.logger.record("train/dice_lambda", float(np.mean(dice_logs.lambdas)))
-        self.logger.record("train/discriminator_loss", float(np.mean(dice_logs.disc_losses)))
-        self.logger.record("train/regularizer_loss", float(np.mean(dice_logs.regularizer_losses)))
-        self.logger.record("train/disc_learning_rate", disc_lr)
-
-    def _update_lambda(self) -> float | None:
-        """This update's lambda: ``None`` for the per-minibatch ``"adaptive"`` one, else a fixed or the target-mode value."""
-        if self.dice_lambda == "adaptive":
-            return None
-        if self.dice_lambda == "target":
-            return float(self.target_lambda)
-        return float(self.dice_lambda)
-
-    def _regularizer_step(
-        self,
-        rollout_data: Any,
-        sample_0: PolicySample | None,
-        advantages: th.Tensor,
-        fixed_lambda: float | None,
-        score_function: bool,
-        logs: "_DiceLogs",
-    ) -> th.Tensor | None:
-        """
-        Train the discriminator on this minibatch and return a policy-loss term whose gradient is
-        ``lambda * dD_hat/dtheta``, flowing only through the sampled ``a0`` and ``a'`` (``None`` when lambda
-        is fixed at 0, so the PPO loss is untouched).
-        """
-        obs = rollout_data.observations
-        n = rollout_data.advantages.shape[0]
-        if sample_0 is None:
-            obs_0 = self._initial_observations(obs, n)
-            sample_0 = self._sample(obs_0)
-        else:
-            obs_0 = obs
-        sample_next = self._sample(rollout_data.next_observations)
-        rep = action_representation(self.action_space, rollout_data.actions)
-        n0 = sample_0.rep.shape[0]
-        inputs_0, inputs, inputs_next = self._disc_blocks(obs_0, obs, rollout_data.next_observations, sample_0, sample_next)
-        batch = DiscBatch(
-            _cat_obs([inputs_0, inputs, inputs_next]),
-            th.cat([sample_0.rep.detach(), rep, sample_next.rep.detach()]),
-            n0,
-            n,
-        )
-        logs.disc_losses.append(self.disc_trainer.train_steps(batch, self.n_disc_steps))
-
-        lam = adaptive_lambda(advantages, self.lambda_quantile) if fixed_lambda is None else fixed_lambda
-        need_grad = fixed_lambda != 0.0
-        est = self.disc_trainer.estimate(batch, need_rep_grad=need_grad and not score_function)
-        divergence = float(est.estimate)
-        logs.minibatch_divergences.append(divergence)
-        logs.lambdas.append(float(lam))
-        logs.regularizer_losses.append(float(lam) * divergence)
-        if not need_grad:
-            return None
-        if score_function:
-            # Multi*: score function with the swap baseline (each row's action replaced by its redraw)
-            assert sample_0.redraw is not None and sample_next.redraw is not None
-            coefs = swap_coefficients(
-                self.divergence,
-                est.g[:n0],
-                est.g[n0 : n0 + n],
-                est.g[n0 + n :],
-                self.disc_trainer.outputs(inputs_0, sample_0.redraw),
-                self.disc_trainer.outputs(inputs_next, sample_next.redraw),
-                self.dice_gamma,
-            )
-            surrogate = score_function_surrogate(sample_0, coefs.coef0) + score_function_surrogate(
-                sample_next, coefs.coef_next
-            )
-        else:
-            assert est.d_rep is not None
-            surrogate = pathwise_surrogate(sample_0, est.d_rep[:n0]) + pathwise_surrogate(sample_next, est.d_rep[n0 + n :])
-        return lam * surrogate
 
     def learn(
         self: SelfPPODICE,

@@ -207,7 +207,7 @@ def test_a_policy_features_model_saved_without_statistics_reads_raw_features(tmp
 
 
 def test_the_statistics_weigh_the_old_rollouts_as_a_window() -> None:
-    from sb3_ppodice.ppodice.ppodice import DISC_FEATURE_WINDOW
+    from sb3_ppodice.ppodice.disc_inputs import DISC_FEATURE_WINDOW
 
     model = PPODICE("MlpPolicy", "CartPole-v1", disc_input="policy_features", **SMALL)
     rms = model.disc_feature_rms

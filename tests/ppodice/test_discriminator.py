@@ -8,13 +8,8 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
-from sb3_ppodice.ppodice.discriminator import (
-    DiscBatch,
-    Discriminator,
-    DiscriminatorTrainer,
-    action_representation,
-    adam_step_,
-)
+from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer, adam_step_
+from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, action_representation
 from sb3_ppodice.ppodice.divergences import divergence_estimate
 
 OBS = spaces.Box(-np.inf, np.inf, (5,), np.float32)

@@ -11,7 +11,8 @@ from stable_baselines3.common.logger import configure
 from torch import nn
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer
+from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
+from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator
 
 OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
 SMALL = dict(n_steps=64, batch_size=64, n_epochs=1, seed=0)

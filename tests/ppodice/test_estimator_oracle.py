@@ -10,7 +10,8 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer
+from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
+from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator
 from sb3_ppodice.ppodice.divergences import divergence_estimate
 
 OBS = spaces.Box(-np.inf, np.inf, (1,), np.float32)

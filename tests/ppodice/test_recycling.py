@@ -6,7 +6,8 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_ppodice import PPODICE
-from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, DiscriminatorTrainer
+from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
+from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator
 
 OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
 
