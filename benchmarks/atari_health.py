@@ -8,7 +8,7 @@ Atari settings (8 envs x 128 steps, 4 epochs, minibatch 256, lr 2.5e-4, clip 0.1
         --out benchmarks/results/atari_health/own_cnn.csv
 
 Writes one row per update (the health keys, the divergence, lambda, PPO's approx_kl and entropy) and prints the
-summary the issue's targets read: the median active fraction over the last 10 updates, the share of updates whose
+summary the image default's targets read: the median active fraction over the last 10 updates, the share of updates whose
 held-out estimate is constant (|D| <= 1e-6), and the steps per second.
 """
 

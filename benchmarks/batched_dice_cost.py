@@ -44,11 +44,8 @@ def rate(algorithm: str, approximator: str, n_agents: int, iterations: int) -> f
 
 
 def _measure(algorithm: str, approximator: str, n_agents: int, iterations: int) -> float:
-    code = (
-        "import json, sys; sys.path.insert(0, 'benchmarks'); from batched_dice_cost import rate; "
-        f"print(json.dumps(rate({algorithm!r}, {approximator!r}, {n_agents}, {iterations})))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=None).stdout
+    command = [sys.executable, __file__, "--one", algorithm, approximator, str(n_agents), str(iterations)]
+    out = subprocess.run(command, check=True, capture_output=True, text=True, env=None).stdout
     return float(json.loads(out.strip().splitlines()[-1]))
 
 
@@ -58,7 +55,13 @@ def main() -> None:
     parser.add_argument("--agents", type=int, default=32)
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--approximators", nargs="+", default=["linear", "mlp"], choices=["linear", "mlp"])
+    one = ("ALGORITHM", "APPROXIMATOR", "AGENTS", "ITERATIONS")
+    parser.add_argument("--one", nargs=4, metavar=one, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.one:  # one measurement, in the subprocess of _measure
+        algorithm, approximator, n_agents, iterations = args.one
+        print(json.dumps(rate(algorithm, approximator, int(n_agents), int(iterations))))
+        return
     header = "| approximator | PPO agent-steps/s (median) | PPODICE agent-steps/s (median) | PPODICE / PPO time: median"
     print(header + " | min | max |")
     print("|---|---|---|---|---|---|")

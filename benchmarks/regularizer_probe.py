@@ -30,8 +30,6 @@ import numpy as np
 import torch as th
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 RECIPES = ("cartpole", "hopper", "halfcheetah", "identity", "identity_multidiscrete", "identity_multibinary")
 _ENV_IDS = {"cartpole": "CartPole-v1", "hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}
 #: The training budget each recipe's schedules are laid out over (the probe stops after its updates): the zoo's

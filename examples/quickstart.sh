@@ -15,7 +15,7 @@ fi
 # shellcheck disable=SC1091
 . "$VENV/bin/activate"
 # installed, with this checkout's entry points (an install made before a layout change lacks them)
-if ! python -c "import sb3_ppodice.experiments.plan, scipy, pyarrow, mujoco; from importlib.metadata import entry_points;
+if ! python -c "import sb3_ppodice.experiments.plan, scipy, pyarrow; from importlib.metadata import entry_points;
 assert entry_points(group='sb3_ppodice.study_kinds')" 2>/dev/null; then
   python -m pip install -q --upgrade pip
   python -m pip install -q torch==2.13.0          # before anything that depends on torch

@@ -19,8 +19,7 @@ import pandas as pd
 
 from devtools.docs.blocks import check_or_write
 from devtools.docs.formats import rate, sig
-from sb3_ppodice.stepsize.batched.policies import Policy
-from sb3_ppodice.stepsize.batched.report import optimum_table, window_size
+from sb3_ppodice.stepsize.batched.report import optimum_table, panel_max_entropy, window_size
 from sb3_ppodice.stepsize.batched.spec import load_batched_spec
 from sb3_ppodice.stepsize.batched.store import load_panels
 
@@ -41,11 +40,6 @@ def _short(panel: str) -> str:
     return f"{_POLICIES[policy]} {approximator} {_OPTIMIZERS[optimizer]}"
 
 
-def _max_entropy(panel: str) -> float:
-    _, policy, approximator, _ = panel.split("-")
-    return Policy(policy, approximator).max_entropy
-
-
 def _decades(agents: pd.DataFrame, panels: list[str], value: str) -> list[str]:
     """One row per decade of step size, one column per panel: the success rate, or the median final entropy / max."""
     spec = load_batched_spec(SPEC)
@@ -60,7 +54,7 @@ def _decades(agents: pd.DataFrame, panels: list[str], value: str) -> list[str]:
                 cells.append(f"{part['success'].mean():.2f}")
             else:
                 finite = part.loc[~part["diverged"], "final_entropy"]
-                cells.append(f"{float(np.median(finite)) / _max_entropy(panel):.2f}" if len(finite) else "-")
+                cells.append(f"{float(np.median(finite)) / panel_max_entropy(panel):.2f}" if len(finite) else "-")
         lines.append(f"| [1e{decade}, 1e{decade + 1}) | " + " | ".join(cells) + " |")
     return lines
 

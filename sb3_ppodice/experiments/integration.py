@@ -27,6 +27,7 @@ __all__ = [
     "estimate_seconds",
     "incompatibility",
     "load_entry",
+    "missing_env_dependency",
     "package_version",
     "registered_envs",
     "validate_hyperparams",
@@ -104,6 +105,31 @@ def registered_envs(env_id: str) -> set[str]:
     else:
         config.is_atari(name)  # registers ale-py's Atari ids (when installed) if the id is not known yet
     return set(gym.registry)
+
+
+#: The extra that brings what an env's module needs (gymnasium raises ``DependencyNotInstalled`` without it)
+ENV_EXTRAS = {"gymnasium.envs.mujoco": "mujoco", "gymnasium.envs.box2d": "box2d", "ale_py": "atari"}
+
+
+@functools.cache
+def missing_env_dependency(env_id: str) -> str | None:
+    """
+    Whether the module behind a registered env imports here; without building the env.
+
+    :param env_id: A registered env id, possibly ``module:Env-v0``
+    :return: Why it cannot be built here, naming the extra to install (``ENV_EXTRAS``), or None
+    """
+    spec = gym.spec(env_id.split(":")[-1])
+    if not isinstance(spec.entry_point, str):
+        return None
+    module = spec.entry_point.split(":")[0]
+    try:
+        importlib.import_module(module)
+    except (ImportError, gym.error.DependencyNotInstalled) as error:
+        extra = next((name for prefix, name in ENV_EXTRAS.items() if module.startswith(prefix)), None)
+        install = f"pip install 'sb3-ppodice[{extra}]'" if extra else f"install what {module} imports"
+        return f"{env_id} cannot be built here ({type(error).__name__}: {error}): {install}"
+    return None
 
 
 @functools.cache

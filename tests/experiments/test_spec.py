@@ -5,6 +5,7 @@ import json
 import math
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
@@ -302,3 +303,30 @@ def test_the_wall_time_of_a_dry_run_is_at_least_its_longest_run(tmp_path, capsys
     core_hours = float(line.split("about ")[1].split(" core-hours")[0])
     wall = line.split("wall time with 2 worker(s): about ")[1]
     assert wall.endswith(" h") and abs(float(wall[:-2]) - core_hours) < 0.06  # one run: no speed-up from 2 workers
+
+
+@pytest.mark.parametrize(
+    "module, extra",
+    [("gymnasium.envs.mujoco.sb3_ppodice_absent", "mujoco"), ("gymnasium.envs.box2d.sb3_ppodice_absent", "box2d")],
+)
+def test_an_env_whose_package_is_missing_is_refused_with_its_extra(module, extra, tmp_path, capsys):
+    # an env registered, as gymnasium registers MuJoCo's without mujoco installed, whose module cannot be imported
+    env_id = f"Sb3PpodiceAbsent{extra.capitalize()}-v0"
+    gym.register(env_id, entry_point=f"{module}:Env")
+    try:
+        path = tmp_path / "spec.yml"
+        path.write_text(yaml.safe_dump(spec(envs=[env_id])))
+        out = tmp_path / "out"
+        assert cli.main(["sweep", "run", str(path), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "'envs[0]'" in err or "envs[0]" in err
+        assert f"pip install 'sb3-ppodice[{extra}]'" in err and env_id in err
+        assert not out.exists()
+    finally:
+        del gym.registry[env_id]
+        integration.missing_env_dependency.cache_clear()
+
+
+def test_an_installed_env_passes_the_dependency_check():
+    assert integration.missing_env_dependency("CartPole-v1") is None
+    assert integration.missing_env_dependency("Hopper-v5") is None  # the mujoco extra is installed here and in CI

@@ -44,7 +44,7 @@ def _in_tmp_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def ppodice_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The issue's command, run as a user would (a subprocess)."""
+    """The zoo's training command with PPODICE, run as a user would (a subprocess)."""
     log_folder = tmp_path_factory.mktemp("logs")
     command = [
         sys.executable,

@@ -119,7 +119,8 @@ def _grid(panels: list[str]) -> tuple[plt.Figure, dict[str, plt.Axes]]:
     return fig, mapping
 
 
-def _max_entropy(panel: str) -> float:
+def panel_max_entropy(panel: str) -> float:
+    """:return: The largest entropy the policy of a panel (``<env>-<policy>-<approximator>-<optimizer>``) can have"""
     _, policy, approximator, _ = panel.split("-")
     return Policy(policy, approximator).max_entropy
 
@@ -128,7 +129,7 @@ def _scatter_figure(agents: pd.DataFrame, column: str, label: str, path: Path, l
     fig, axes = _grid(sorted(agents["panel"].unique()))
     for panel, ax in axes.items():
         group = agents[agents["panel"] == panel]
-        values = group[column] / (_max_entropy(panel) if column == "final_entropy" else 1.0)
+        values = group[column] / (panel_max_entropy(panel) if column == "final_entropy" else 1.0)
         for mask, color, name in (
             (group["success"] & ~group["diverged"], "tab:blue", "success"),  # final return: a success may diverge later
             (~group["success"] & ~group["diverged"], "tab:red", "failure"),
@@ -155,7 +156,7 @@ def _curve_figure(agents: pd.DataFrame, curves: pd.DataFrame, optimum: pd.DataFr
     for panel, ax in axes.items():
         group = agents[agents["panel"] == panel]
         best = float(optimum.loc[optimum["panel"] == panel, "optimal_step_size"].iloc[0])
-        scale = _max_entropy(panel) if column == "entropy" else 1.0
+        scale = panel_max_entropy(panel) if column == "entropy" else 1.0
         for factor, color in zip(factors, colors, strict=True):
             agent = int(group.iloc[int(np.argmin(np.abs(np.log(group["step_size"] / (best * factor)))))]["agent"])
             trace = curves[(curves["panel"] == panel) & (curves["agent"] == agent)]
