@@ -55,3 +55,25 @@ def test_no_issue_numbers() -> None:
         if ISSUE.search(line) and "github.com" not in line and "GH issue" not in line
     ]
     assert not found, "\n".join(found)
+
+
+#: A markdown link's target, ``[text](target)`` (not a web address or an anchor in the same page)
+LINK = re.compile(r"\]\((?!https?://|mailto:|#)([^)\s]+)\)")
+
+
+def test_every_markdown_link_resolves() -> None:
+    broken, checked = [], 0
+    for source in [path for path in TEXT_FILES if path.suffix == ".md"]:
+        for number, line in enumerate(source.read_text().splitlines(), 1):
+            for target in LINK.findall(line):
+                checked += 1
+                path = target.split("#", 1)[0]
+                if path and not (source.parent / path).exists():
+                    broken.append(f"{source.relative_to(REPO)}:{number}: {target}")
+    assert checked > 20 and not broken, "\n".join(broken)
+
+
+def test_the_link_check_finds_a_broken_link() -> None:
+    assert LINK.findall("see [the doc](missing.md#part) and [SB3](https://example.org) and [here](#top)") == [
+        "missing.md#part"
+    ]
