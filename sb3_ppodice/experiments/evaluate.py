@@ -27,6 +27,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip, saved_file
 from sb3_ppodice.experiments.arguments import finite_float, non_negative_int, positive_int
 from sb3_ppodice.experiments.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
+from sb3_ppodice.experiments.integration import missing_env_dependency
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
 SOLVED_THRESHOLDS: dict[str, float] = {
@@ -218,6 +219,9 @@ def evaluate(
         gym.spec(env_id)
     except gym.error.Error as exc:
         raise ValueError(f"Unknown env {env_id!r}: {exc}") from exc
+    missing = missing_env_dependency(env_id)
+    if missing:
+        raise ValueError(missing)
     saved = check_model_zip(path)  # a damaged member is named before anything else is built
     if saved.saved_by_ppodice and not issubclass(algo_class, get_algorithm_class("ppodice")):
         raise ValueError(

@@ -22,8 +22,22 @@ def test_install_requires_is_the_algorithm_only() -> None:
     for name in (*HARNESS_ONLY, "[mujoco", "box2d]"):
         assert name.lower() not in requirements, name
     experiments = " ".join(_requirements("options.extras_require", "experiments")).lower()
-    for name in ("scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "tabulate", "gymnasium[mujoco,box2d]"):
+    for name in ("scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "tabulate"):
         assert name in experiments, name
+    assert "gymnasium[mujoco]" in " ".join(_requirements("options.extras_require", "mujoco"))
+    assert "gymnasium[box2d]" in " ".join(_requirements("options.extras_require", "box2d"))
+
+
+def test_all_is_every_other_extra() -> None:
+    parser = configparser.ConfigParser()
+    parser.read(REPO / "setup.cfg")
+    extras = set(parser["options.extras_require"]) - {"all", "tests", "parquet", "plots"}
+    assert extras == {"experiments", "mujoco", "box2d", "zoo", "ray", "atari"}
+    everything = " ".join(_requirements("options.extras_require", "all")).replace("gymnasium[mujoco,box2d]", "")
+    for extra in extras:
+        for requirement in _requirements("options.extras_require", extra):
+            name = requirement.replace("gymnasium[mujoco]", "").replace("gymnasium[box2d]", "")
+            assert name in everything, (extra, requirement)
 
 
 def test_training_ppodice_imports_no_harness_package() -> None:
