@@ -31,7 +31,7 @@ default: &dice-paper
   target_divergence: 0.1
   lambda_quantile: 0.9  # the paper's per-minibatch lambda (dice_lambda: adaptive) only
   n_disc_steps: 1  # K, the authors' as-run value (the paper's: 5)
-  disc_lr_factor: auto  # c * lr * (Adam steps per update: n_epochs * minibatches * K) = 0.15 (docs/defaults.md)
+  disc_lr_factor: auto  # c * lr * (Adam steps per update: n_epochs * minibatches * K) = 0.15, times 64 / fan_in past 64 inputs (docs/defaults.md)
   disc_lr_schedule: follow  # c * the policy's current learning rate (the authors kept it constant)
   disc_net_arch: [64, 64]
   disc_activation_fn: torch.nn.ReLU

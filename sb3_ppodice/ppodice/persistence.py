@@ -76,12 +76,16 @@ def restore_legacy_settings(model: Any, data: dict[str, Any]) -> None:
       discriminator was trained on them.
     * Saved by version 0.1 (no ``disc_recycle_threshold``): no recycling, and its ``disc_lr_factor="auto"`` is
       today's ``"per_sample"``.
+    * Saved before the fan-in rule of ``disc_lr_factor="auto"`` (no ``disc_fan_in_reference``): c is not scaled
+      by the discriminator's widest fan-in, as it was trained.
 
     :param model: The loaded PPODICE model
     :param data: The zip's saved attributes
     """
     if "disc_feature_rms" not in data:
         model.disc_feature_rms = None
+    if "disc_fan_in_reference" not in data:
+        model.disc_fan_in_reference = None
     if "disc_recycle_threshold" not in data:
         model.disc_recycle_threshold = None
         if model.disc_lr_factor == "auto":

@@ -32,6 +32,7 @@ from sb3_ppodice.ppodice.persistence import (
 from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from sb3_ppodice.ppodice.settings import (
     TARGET_LAMBDA_INIT,
+    DISC_FAN_IN_REFERENCE,
     check_dice_params,
     check_spaces,
     resolve_disc_input,
@@ -74,8 +75,10 @@ class PPODICE(DiceUpdate, PPO):
         ``"auto"``: the c for which the discriminator's Adam steps of one update move it by the same amount on every
         recipe, ``c = 0.15 / (lr(1) * n_epochs * n_minibatches * n_disc_steps)`` (Adam moves each weight by about
         its learning rate per step, whatever the batch: 1.5625 / K on the paper's MuJoCo recipe, 1.5 on the zoo's
-        CartPole at K = 5), or ``"per_sample"``: version 0.1's "auto", ``c = 0.15 / (lr(1) * n_epochs * K)``
-        (the paper's 10 on its MuJoCo recipe)
+        CartPole at K = 5), times ``min(1, 64 / disc_fan_in)`` where the discriminator's widest linear layer reads more
+        than 64 inputs (4.69 instead of 37.5 on the paper's Atari recipe with ``disc_input="policy_features"``), or
+        ``"per_sample"``: version 0.1's "auto", ``c = 0.15 / (lr(1) * n_epochs * K)`` (the paper's 10 on its MuJoCo
+        recipe)
     :param disc_lr_schedule: ``"follow"`` the policy's schedule or keep c * the initial rate ``"constant"``
         (what the authors ran)
     :param disc_net_arch: Hidden layers of the discriminator MLP (default ``[64, 64]``; ``[]`` is linear in the
@@ -256,6 +259,8 @@ class PPODICE(DiceUpdate, PPO):
         self.disc_feature_rms: RunningMeanStd | None = None
         # dice_lambda="target": the lambda of the next update (saved with the model)
         self.target_lambda = TARGET_LAMBDA_INIT
+        # disc_lr_factor="auto": the fan-in beyond which c shrinks (saved; None in zips saved before the rule)
+        self.disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE
 
         if _init_setup_model:
             self._setup_model()

@@ -38,20 +38,48 @@ DISC_STEP_BUDGET = 0.15
 PER_SAMPLE_DISC_LR_BUDGET = 0.15
 
 
-def auto_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int, n_minibatches: int) -> float:
+#: ``disc_lr_factor="auto"`` on wide layers: the widest fan-in the budget was measured at (the ``[64, 64]``
+#: discriminators of CartPole, MuJoCo and the probes, whose inputs are 4 to 23 wide, so that their widest layers read
+#: 64 inputs). Adam moves every incoming weight of a unit by about its learning rate, and the moves share the sign of
+#: the inputs they multiply (a weight's gradient is the unit's output gradient times its input), so the unit's
+#: pre-activation moves about ``fan_in`` times as far as one weight: the maximal-update rule for Adam (learning rate
+#: proportional to 1 / fan_in). A discriminator whose widest linear layer reads more inputs gets c scaled by
+#: ``DISC_FAN_IN_REFERENCE / fan_in`` (docs/defaults.md, "Image observations").
+DISC_FAN_IN_REFERENCE = 64
+
+
+def fan_in_scale(fan_in: int, reference: int | None = DISC_FAN_IN_REFERENCE) -> float:
+    """
+    :param fan_in: The widest fan-in of the discriminator's linear layers
+    :param reference: :data:`DISC_FAN_IN_REFERENCE`, or None for no scaling (zips saved before the rule)
+    :return: ``min(1, reference / fan_in)``: 1 up to the reference width, smaller beyond it
+    """
+    if reference is None:
+        return 1.0
+    if not isinstance(fan_in, int) or fan_in < 1:
+        raise ValueError(f"fan_in={fan_in!r} must be a positive integer (the widest linear layer's inputs)")
+    return min(1.0, reference / fan_in)
+
+
+def auto_disc_lr_factor(
+    initial_learning_rate: float, n_epochs: int, n_disc_steps: int, n_minibatches: int, fan_in: int | None = None
+) -> float:
     """
     ``disc_lr_factor="auto"``: the c for which the discriminator's Adam steps of one update move it by
-    :data:`DISC_STEP_BUDGET` (``c * lr(1) * n_epochs * n_minibatches * n_disc_steps``).
+    :data:`DISC_STEP_BUDGET` (``c * lr(1) * n_epochs * n_minibatches * n_disc_steps``), scaled by
+    :func:`fan_in_scale` when its widest linear layer reads more than :data:`DISC_FAN_IN_REFERENCE` inputs.
 
     :param initial_learning_rate: The policy's learning rate at the start of training
     :param n_epochs: PPO epochs per update
     :param n_disc_steps: K
     :param n_minibatches: Minibatches per epoch (``ceil(n_steps * n_envs / batch_size)``)
+    :param fan_in: The widest fan-in of the discriminator's linear layers (None: no scaling)
     :return: c
     """
     if not initial_learning_rate > 0 or not np.isfinite(initial_learning_rate):
         raise ValueError(f"disc_lr_factor='auto' needs a positive finite initial learning rate, got {initial_learning_rate!r}")
-    return DISC_STEP_BUDGET / (initial_learning_rate * n_epochs * n_minibatches * n_disc_steps)
+    scale = 1.0 if fan_in is None else fan_in_scale(fan_in)
+    return scale * DISC_STEP_BUDGET / (initial_learning_rate * n_epochs * n_minibatches * n_disc_steps)
 
 
 def per_sample_disc_lr_factor(initial_learning_rate: float, n_epochs: int, n_disc_steps: int) -> float:

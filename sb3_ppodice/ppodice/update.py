@@ -23,7 +23,7 @@ from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, action_representation
 from sb3_ppodice.ppodice.divergences import adaptive_lambda, swap_coefficients, target_lambda_update
 from sb3_ppodice.ppodice.regularizer import PolicySample, pathwise_surrogate, score_function_surrogate, uses_score_function
-from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS, auto_disc_lr_factor, per_sample_disc_lr_factor
+from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS, auto_disc_lr_factor, fan_in_scale, per_sample_disc_lr_factor
 
 
 @dataclass
@@ -49,6 +49,7 @@ class DiceUpdate(DiscInputs):
     disc_recycle_threshold: float | None
     target_lambda: float
     target_divergence: float
+    disc_fan_in_reference: int | None
     disc_net_arch: list[int]
     disc_activation_fn: type[nn.Module]
     disc_ortho_coef: float
@@ -129,10 +130,16 @@ class DiceUpdate(DiscInputs):
         return self.n_epochs * self.n_minibatches * self.n_disc_steps
 
     @property
+    def disc_fan_in(self) -> int:
+        """The widest fan-in of the discriminator's linear layers (its MLP's input, or a hidden width)."""
+        return max(lin.in_features for lin in self.discriminator.linears)
+
+    @property
     def disc_lr_factor_value(self) -> float:
         """
-        c as used: ``disc_lr_factor``; for ``"auto"`` ``DISC_STEP_BUDGET / (lr(1) * n_epochs * n_minibatches * K)``,
-        for ``"per_sample"`` ``PER_SAMPLE_DISC_LR_BUDGET / (lr(1) * n_epochs * K)``.
+        c as used: ``disc_lr_factor``; for ``"auto"`` ``DISC_STEP_BUDGET / (lr(1) * n_epochs * n_minibatches * K)``
+        times ``min(1, 64 / disc_fan_in)``, for ``"per_sample"`` ``PER_SAMPLE_DISC_LR_BUDGET / (lr(1) * n_epochs *
+        K)``.
         """
         if isinstance(self.disc_lr_factor, str):
             initial = float(self.lr_schedule(1.0))
@@ -141,7 +148,8 @@ class DiceUpdate(DiscInputs):
                 return 0.0
             if self.disc_lr_factor == "per_sample":
                 return per_sample_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps)
-            return auto_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps, self.n_minibatches)
+            c = auto_disc_lr_factor(initial, self.n_epochs, self.n_disc_steps, self.n_minibatches)
+            return c * fan_in_scale(self.disc_fan_in, self.disc_fan_in_reference)
         return float(self.disc_lr_factor)
 
     def _rollout_divergence(self) -> float:

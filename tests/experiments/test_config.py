@@ -15,6 +15,7 @@ import pytest
 import torch as th
 import yaml
 from extras import skip_unless
+from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize, is_vecenv_wrapped
 
 from sb3_ppodice import PPODICE
@@ -42,7 +43,7 @@ DICE_KEYS = (
 )
 #: Every parameter PPODICE adds to PPO's (what the paper files may differ in)
 ALL_DICE_PARAMS = frozenset(inspect.signature(PPODICE.__init__).parameters) - frozenset(
-    inspect.signature(PPODICE.__mro__[1].__init__).parameters
+    inspect.signature(PPO.__init__).parameters
 )
 REQUIRED_ENVS = {
     "HalfCheetah-v5",

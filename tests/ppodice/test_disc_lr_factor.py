@@ -1,16 +1,25 @@
 """
-disc_lr_factor: "auto" holds the discriminator's Adam movement per update at DISC_STEP_BUDGET across recipes;
-"per_sample" is version 0.1's rule (the paper's c = 10 on its MuJoCo recipe).
+disc_lr_factor: "auto" holds the discriminator's Adam movement per update at DISC_STEP_BUDGET across recipes, scaled
+down where its widest linear layer reads more than 64 inputs; "per_sample" is version 0.1's rule (the paper's c = 10
+on its MuJoCo recipe).
 """
 
+import json
+import zipfile
+
+import gymnasium as gym
+import numpy as np
 import pytest
+from gymnasium import spaces
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.experiments import config
 from sb3_ppodice.ppodice.settings import (
+    DISC_FAN_IN_REFERENCE,
     DISC_STEP_BUDGET,
     PER_SAMPLE_DISC_LR_BUDGET,
     auto_disc_lr_factor,
+    fan_in_scale,
     per_sample_disc_lr_factor,
 )
 
@@ -56,3 +65,75 @@ def test_a_float_is_used_as_given_and_logged_rate_follows() -> None:
     model.learn(32)
     assert model.disc_lr_factor_value == 2.5
     assert model.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(2.5 * 3e-4)
+
+
+def test_fan_in_scale_is_one_up_to_the_reference_and_its_ratio_beyond() -> None:
+    assert DISC_FAN_IN_REFERENCE == 64
+    assert fan_in_scale(4) == fan_in_scale(64) == 1.0
+    assert fan_in_scale(512) == 0.125 and fan_in_scale(256) == 0.25
+    assert fan_in_scale(365) == pytest.approx(64 / 365, rel=1e-15)  # Humanoid-v5: 348 observations + 17 actions
+    assert fan_in_scale(10_000, reference=None) == 1.0
+    # Breakout with the paper's Atari recipe (4 epochs x 4 minibatches x K 1 at lr 2.5e-4) on the Nature CNN's 512
+    assert auto_disc_lr_factor(2.5e-4, 4, 1, 4) == pytest.approx(37.5, rel=1e-12)
+    assert auto_disc_lr_factor(2.5e-4, 4, 1, 4, fan_in=512) == pytest.approx(4.6875, rel=1e-12)
+    assert auto_disc_lr_factor(2.5e-4, 4, 1, 4, fan_in=64) == auto_disc_lr_factor(2.5e-4, 4, 1, 4)
+    with pytest.raises(ValueError, match="fan_in=0"):
+        fan_in_scale(0)
+
+
+@pytest.mark.parametrize(
+    "env_id, net_arch, fan_in",
+    [
+        ("CartPole-v1", None, 64),  # Discrete: the Q-style head reads the 4 observations; the hidden layers read 64
+        ("Hopper-v5", None, 64),  # 11 observations + 3 actions
+        ("Pendulum-v1", [256, 256], 256),  # a wider hidden layer than the reference
+        ("Pendulum-v1", [], 4),  # linear: 3 observations + 1 action
+    ],
+)
+def test_the_fan_in_of_mlp_discriminators(env_id: str, net_arch: list[int] | None, fan_in: int) -> None:
+    model = PPODICE("MlpPolicy", env_id, n_steps=64, batch_size=64, n_epochs=1, disc_net_arch=net_arch, device="cpu")
+    assert model.disc_fan_in == fan_in
+    budget = model.disc_lr_factor_value * model.lr_schedule(1.0) * model.disc_steps_per_update
+    assert budget == pytest.approx(DISC_STEP_BUDGET * min(1.0, 64 / fan_in), rel=1e-9)
+
+
+class _Frames(gym.Env):
+    """Random 36 x 36 RGB frames, four actions, episodes of 16 steps."""
+
+    observation_space = spaces.Box(0, 255, (36, 36, 3), np.uint8)
+    action_space = spaces.Discrete(4)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.t = 0
+        return self.observation_space.sample(), {}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.t += 1
+        return self.observation_space.sample(), 0.0, False, self.t >= 16, {}
+
+
+def test_the_policys_cnn_features_scale_c_down_and_old_zips_keep_theirs(tmp_path) -> None:
+    # the Nature CNN's 512 features: c is auto's times 64 / 512 (37.5 -> 4.69 on Breakout's recipe)
+    kwargs = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "seed": 0, "device": "cpu"}
+    model = PPODICE("CnnPolicy", _Frames(), **kwargs)
+    assert model.disc_input == "policy_features" and model.disc_fan_in == 512
+    unscaled = auto_disc_lr_factor(model.lr_schedule(1.0), 1, 1, 1)
+    assert model.disc_lr_factor_value == pytest.approx(unscaled / 8, rel=1e-12)
+    model.learn(32)
+    assert model.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(model.disc_lr_factor_value * 3e-4)
+    model.save(tmp_path / "new.zip")
+    assert PPODICE.load(tmp_path / "new.zip", device="cpu").disc_lr_factor_value == model.disc_lr_factor_value
+    # a zip saved before the rule trains on with the c it was saved with
+    with zipfile.ZipFile(tmp_path / "new.zip") as source, zipfile.ZipFile(tmp_path / "old.zip", "w") as target:
+        for item in source.infolist():
+            payload = source.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(payload)
+                del data["disc_fan_in_reference"]
+                payload = json.dumps(data).encode()
+            target.writestr(item, payload)
+    old = PPODICE.load(tmp_path / "old.zip", env=_Frames(), device="cpu")
+    assert old.disc_fan_in_reference is None and old.disc_lr_factor_value == pytest.approx(unscaled, rel=1e-12)
+    old.learn(32)
+    assert old.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(unscaled * 3e-4)
