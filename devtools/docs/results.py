@@ -46,9 +46,13 @@ BASELINE = "ppo"
 N_RESAMPLES, SEED = 2000, 0
 LABELS = {
     "ppo": "PPO (paper recipe)",
-    "ppodice": "PPODICE, our defaults",
+    "ppodice": "PPODICE, version 0.1's defaults",
+    "ppodice_02": "PPODICE, version 0.2's defaults",
     "ppodice_authors": "PPODICE, authors' code as run",
 }
+#: The 1M runs at version 0.2's defaults (``sweeps/mujoco_v5_02.yml``: PPODICE only, the same envs, seeds and recipe;
+#: its PPO is this page's), shown as ``ppodice_02``; their comparisons with PPO are a family of their own
+SWEEP_02, ALGO_02 = "mujoco_v5_02", "ppodice_02"
 #: PPO on v5 with SB3 defaults, 5 seeds, 1M steps, from the stability study we build on (mean +- sd, CV)
 PUBLISHED_PPO = {"Hopper-v5": (1292.5, 446.5, 0.345), "HalfCheetah-v5": (960.4, 216.7, 0.226)}
 #: (figure row label, diagnostics key or None for the evaluation curve)
@@ -123,7 +127,7 @@ def cost_lines(runs: pd.DataFrame) -> str:
     lines = ["| env | algorithm | pairs | wall-time ratio vs PPO: median [min, max] |", "|---|---|---|---|"]
     for env_id in sorted(ok["env_id"].unique()):
         base = ok[(ok["env_id"] == env_id) & (ok["algo"] == BASELINE)].set_index("seed")["wall_time_s"]
-        for algo in [a for a in LABELS if a != BASELINE]:
+        for algo in [a for a in LABELS if a not in (BASELINE, ALGO_02)]:  # the 0.2 runs ran at another time and load
             other = ok[(ok["env_id"] == env_id) & (ok["algo"] == algo)].set_index("seed")["wall_time_s"]
             ratios = (other / base).dropna()
             if len(ratios):
@@ -174,6 +178,34 @@ def _finished_tables(sweep: str) -> Tables | None:
         return None
     tables = collect(folder)
     return tables if (tables.runs["status"] == "ok").any() else None
+
+
+def _with_02(tables: Tables) -> Tables:
+    """The main sweep's tables with the 0.2 runs (``SWEEP_02``) added as :data:`ALGO_02`, where they exist."""
+    folder = REPO / "benchmarks" / "results" / SWEEP_02
+    if not (folder / "plan.json").is_file():
+        return tables
+    extra = collect(folder)
+    renamed = [
+        frame.assign(algo=frame["algo"].replace({"ppodice": ALGO_02}))
+        for frame in (extra.runs, extra.curves, extra.diagnostics)
+    ]
+    runs, curves, diagnostics = (
+        pd.concat([a, b], ignore_index=True)
+        for a, b in zip((tables.runs, tables.curves, tables.diagnostics), renamed, strict=True)
+    )
+    return Tables(runs=runs, curves=curves, diagnostics=diagnostics, settings=tables.settings)
+
+
+def _comparisons(runs: pd.DataFrame, groups: pd.DataFrame) -> pd.DataFrame:
+    """The main sweep's pre-declared family, and the 0.2 runs against the same PPO runs as a family of their own."""
+    main, new = runs[runs["algo"] != ALGO_02], runs[runs["algo"].isin([BASELINE, ALGO_02])]
+    families = []
+    for subset in (main, new):
+        chosen = analysis.best_configs(groups[groups["algo"].isin(subset["algo"].unique())], "final_eval_return")
+        if subset["algo"].nunique() > 1:
+            families.append(analysis.comparison_table(subset, chosen, BASELINE, "final_eval_return", N_RESAMPLES, SEED))
+    return pd.concat(families, ignore_index=True) if families else pd.DataFrame()
 
 
 def _eval_at(curves: pd.DataFrame, run_ids: set[str], timestep: int) -> pd.Series:
@@ -330,7 +362,7 @@ def _env_figure(env_id: str) -> str:
 
 def draw_figures() -> None:
     """Draw the block's figures: one per MuJoCo env (``docs/figures/results_<env>.png``) and BipedalWalker's."""
-    tables, td3 = collect(REPO / "benchmarks" / "results" / SWEEP), _finished_tables(TD3_SWEEP)
+    tables, td3 = _with_02(collect(REPO / "benchmarks" / "results" / SWEEP)), _finished_tables(TD3_SWEEP)
     for env_id in ENVS:
         curves_figure(tables, env_id, REPO / "docs" / "figures" / _env_figure(env_id), td3)
     bipedal = _finished_tables(BIPEDAL_SWEEP)
@@ -340,14 +372,21 @@ def draw_figures() -> None:
 
 def generated_block() -> str:
     folder = REPO / "benchmarks" / "results" / SWEEP
-    tables = collect(folder)
+    tables = _with_02(collect(folder))
     runs = tables.runs
     groups = analysis.group_table(runs, N_RESAMPLES, SEED)
-    best = analysis.best_configs(groups, "final_eval_return")
-    comparisons = analysis.comparison_table(runs, best, BASELINE, "final_eval_return", N_RESAMPLES, SEED)
-    n_ok = int((runs["status"] == "ok").sum())
+    comparisons = _comparisons(runs, groups)
+    main, new = runs[runs["algo"] != ALGO_02], runs[runs["algo"] == ALGO_02]
+    n_ok, n_new = int((main["status"] == "ok").sum()), int((new["status"] == "ok").sum())
     td3 = _finished_tables(TD3_SWEEP)
-    parts = [BEGIN, f"\n{n_ok} of {len(runs)} planned runs finished (`benchmarks/results/{SWEEP}`).\n", status_table(tables)]
+    parts = [
+        BEGIN,
+        f"\n{n_ok} of {len(main)} planned runs finished (`benchmarks/results/{SWEEP}`), and {n_new} of {len(new)} at"
+        f" version 0.2's defaults (`benchmarks/results/{SWEEP_02}`).\n",
+        status_table(tables),
+        "\nVersion 0.2's runs shared the 2-core machine with a second 1M sweep and test runs throughout, so their wall"
+        " times are not cost measurements and they are left out of the cost table below.",
+    ]
     for env_id in ENVS:
         parts.append(f"\n### {env_id}\n")
         parts.append(env_table(groups, runs, env_id))

@@ -11,7 +11,7 @@ The PPO-DICE discriminator ``g_psi(s, a)``, the action representations it reads,
 The steps that train it are in :mod:`sb3_ppodice.ppodice.disc_trainer`.
 """
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -20,6 +20,8 @@ from stable_baselines3.common.preprocessing import is_image_space, preprocess_ob
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
+
+from sb3_ppodice.ppodice.moved_names import moved_attribute
 
 _FAST_ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.LeakyReLU, nn.ELU)
 
@@ -200,3 +202,8 @@ class DiscHealth(NamedTuple):
     def dead(self) -> bool:
         """Whether the discriminator can no longer tell anything apart (the regulariser is off)."""
         return self.dead_layers > 0 or self.constant
+
+
+def __getattr__(name: str) -> Any:
+    """Names that moved to another module of the algorithm still import, with a warning."""
+    return moved_attribute(__name__, name)

@@ -29,6 +29,7 @@ from sb3_ppodice.ppodice.persistence import (
     ppo_params,
     restore_legacy_settings,
 )
+from sb3_ppodice.ppodice.moved_names import moved_attribute
 from sb3_ppodice.ppodice.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from sb3_ppodice.ppodice.settings import (
     TARGET_LAMBDA_INIT,
@@ -392,3 +393,8 @@ class PPODICE(DiceUpdate, PPO):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+
+def __getattr__(name: str) -> Any:
+    """Names that moved to another module of the algorithm still import, with a warning."""
+    return moved_attribute(__name__, name)

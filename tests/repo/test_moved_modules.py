@@ -46,3 +46,21 @@ def test_the_moved_study_classes_keep_their_run_ids() -> None:
     ids = {run.run_id for run in expand(load_spec(REPO / "sb3_ppodice" / "sweeps" / "stepsize_full.yml"))}
     assert "reinforce/sb3_ppodice_TwoGoalDiscrete-v0/63b6f23f93/seed_0" in ids
     assert "ppo/sb3_ppodice_TwoGoal-v0/1beafcf48b/seed_0" in ids
+
+
+@pytest.mark.parametrize(
+    "old, name, new",
+    [
+        ("sb3_ppodice.ppodice.discriminator", "DiscriminatorTrainer", "sb3_ppodice.ppodice.disc_trainer"),
+        ("sb3_ppodice.ppodice.discriminator", "adam_step_", "sb3_ppodice.ppodice.disc_trainer"),
+        ("sb3_ppodice.ppodice.ppodice", "DISC_FEATURE_WINDOW", "sb3_ppodice.ppodice.disc_inputs"),
+    ],
+)
+def test_names_split_out_of_a_module_still_import_with_a_warning(old: str, name: str, new: str) -> None:
+    import importlib
+
+    with pytest.warns(DeprecationWarning, match=f"{old}.{name} moved to {new}.{name}"):
+        value = getattr(importlib.import_module(old), name)
+    assert value is getattr(importlib.import_module(new), name)
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        importlib.import_module(old).not_a_name  # noqa: B018
