@@ -62,7 +62,9 @@ class DiceSettings:
     :param n_disc_steps: K, discriminator steps per minibatch
     :param dice_lambda: ``"target"`` or a fixed float >= 0
     :param target_divergence: The divergence per update that the target mode holds
-    :param step_budget: ``disc_lr_factor="auto"``'s movement budget per update
+    :param step_budget: ``disc_lr_factor="auto"``'s movement budget per update, without PPODICE's fan-in rule: the
+        linear discriminator reads the tile coding, whose rows have only ``n_tilings`` of its features on, and the
+        2 x 32 one the 2 coordinates, so no unit sums more than 64 non-zero inputs
     :param ortho_coef: Weight of the orthogonality penalty on the discriminator's weights
     :param max_grad_norm: The discriminator's gradient-norm clip
     :param recycle_threshold: ReDo's threshold (None: no recycling)
