@@ -579,3 +579,26 @@ def test_lin_schedules_resolve_for_every_algorithm(algo):
     resolved = config.resolve_hyperparams(algo, {"learning_rate": "lin_1.0e-3"})
     assert callable(resolved["learning_rate"])
     assert resolved["learning_rate"](0.5) == pytest.approx(5e-4)
+
+
+def test_image_envs_are_channels_first_for_training_and_evaluation() -> None:
+    """As rl-zoo3: both envs wrapped in VecTransposeImage, so SB3 adds nothing and EvalCallback sees one type."""
+    import warnings
+
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.vec_env import VecTransposeImage
+
+    skip_unless("atari", "ale_py", "cv2")
+    entry = config.load_hyperparams("ppodice", "BreakoutNoFrameskip-v4")
+    kwargs, settings = config.split_hyperparams(config.resolve_hyperparams("ppodice", entry))
+    env = config.make_vec_env_from_hyperparams("BreakoutNoFrameskip-v4", settings, n_envs=1, seed=0)
+    eval_env = config.make_vec_env_from_hyperparams("BreakoutNoFrameskip-v4", settings, n_envs=1, seed=1, eval_env=True)
+    assert isinstance(env, VecTransposeImage) and isinstance(eval_env, VecTransposeImage)
+    assert env.observation_space.shape == (4, 84, 84)  # 4 stacked frames, channels first
+    model = PPODICE(env=env, seed=0, device="cpu", **{**kwargs, "n_steps": 16, "batch_size": 16})
+    assert model.get_env() is env  # SB3 did not wrap it again
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.learn(16, callback=EvalCallback(eval_env, eval_freq=16, n_eval_episodes=1, verbose=0))
+    env.close()
+    eval_env.close()

@@ -11,7 +11,8 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecFrameStack, VecNormalize
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecFrameStack, VecNormalize, VecTransposeImage
 
 from sb3_ppodice.experiments.config.checks import (
     ZOO_KEYS,
@@ -178,6 +179,11 @@ def make_vec_env_from_hyperparams(
         env = VecNormalize(env, **normalize_kwargs)
     if settings.frame_stack is not None:
         env = VecFrameStack(env, settings.frame_stack)
+    space = env.observation_space
+    if isinstance(space, gym.spaces.Box) and is_image_space(space) and not is_image_space_channels_first(space):
+        # channels first, as rl-zoo3 does for both envs: SB3 would wrap the training env itself, and the evaluation
+        # env would then be of another type (EvalCallback warns)
+        env = VecTransposeImage(env)
     return env
 
 
