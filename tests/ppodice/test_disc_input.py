@@ -1,7 +1,6 @@
 """disc_input: the discriminator reads the observations, the policy's detached actor features, or ("auto") the
 features where the observations hold an image."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -10,6 +9,8 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 
 from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice.settings import resolve_disc_input
+
+from image_helpers import IMAGE, ImageEnv
 
 SMALL = dict(n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu")
 
@@ -59,7 +60,6 @@ def test_bad_values(kwargs: dict, match: str) -> None:
         PPODICE("MlpPolicy", "Pendulum-v1", **kwargs)
 
 
-IMAGE = spaces.Box(0, 255, (36, 36, 3), np.uint8)
 FLAT = spaces.Box(-1, 1, (3,), np.float32)
 
 
@@ -82,26 +82,8 @@ def test_auto_reads_the_policys_features_only_on_images(space: spaces.Space, ext
         assert resolve_disc_input(mode, space, None) == mode
 
 
-class _ImageEnv(gym.Env):
-    """Random 36 x 36 RGB frames, two actions (or ``action_space``), episodes of 16 steps."""
-
-    observation_space = IMAGE
-
-    def __init__(self, action_space: spaces.Space | None = None) -> None:
-        self.action_space = action_space if action_space is not None else spaces.Discrete(2)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        super().reset(seed=seed)
-        self.t = 0
-        return self.observation_space.sample(), {}
-
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
-        self.t += 1
-        return self.observation_space.sample(), float(np.sum(action)), False, self.t >= 16, {}
-
-
 def test_the_default_on_images_is_an_mlp_on_the_policys_cnn_features() -> None:
-    model = PPODICE("CnnPolicy", _ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
+    model = PPODICE("CnnPolicy", ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
                     policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}})  # fmt: skip
     assert model.disc_input == "policy_features" and model.disc_trainer.fast
     assert model.discriminator.features_extractor.features_dim == 16  # the policy's features, flat
@@ -116,7 +98,7 @@ def test_the_default_on_flat_observations_is_the_observation_discriminator() -> 
 
 
 def test_the_resolved_value_is_saved(tmp_path) -> None:
-    model = PPODICE("CnnPolicy", _ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
+    model = PPODICE("CnnPolicy", ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
                     policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}})  # fmt: skip
     model.learn(32)
     model.save(tmp_path / "model.zip")
@@ -152,7 +134,7 @@ class _TwoPasses(PPODICE):
 def test_features_taken_from_the_policys_pass_change_nothing(action_space: spaces.Space, initial_states: str) -> None:
     models = []
     for cls in (PPODICE, _TwoPasses):
-        env = _ImageEnv(action_space)
+        env = ImageEnv(action_space)
         env.observation_space.seed(0)
         model = cls("CnnPolicy", env, n_steps=32, batch_size=16, n_epochs=2, seed=0, device="cpu", dice_lambda=0.5,
                     initial_states=initial_states,
@@ -183,11 +165,11 @@ def _without(zip_in, zip_out, keys: tuple[str, ...]) -> None:
 
 
 def test_an_image_model_saved_before_auto_keeps_its_own_cnn(tmp_path) -> None:
-    model = PPODICE("CnnPolicy", _ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
+    model = PPODICE("CnnPolicy", ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
                     disc_input="observation")  # fmt: skip
     model.save(tmp_path / "new.zip")
     _without(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_input", "disc_feature_rms"))
-    old = PPODICE.load(tmp_path / "old.zip", env=_ImageEnv(), device="cpu")
+    old = PPODICE.load(tmp_path / "old.zip", env=ImageEnv(), device="cpu")
     assert old.disc_input == "observation" and old.disc_feature_rms is None
     for a, b in zip(model.discriminator.parameters(), old.discriminator.parameters()):
         assert th.equal(a, b)
@@ -195,11 +177,11 @@ def test_an_image_model_saved_before_auto_keeps_its_own_cnn(tmp_path) -> None:
 
 
 def test_a_policy_features_model_saved_without_statistics_reads_raw_features(tmp_path) -> None:
-    model = PPODICE("CnnPolicy", _ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
+    model = PPODICE("CnnPolicy", ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
                     policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}})  # fmt: skip
     model.save(tmp_path / "new.zip")
     _without(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_feature_rms",))
-    old = PPODICE.load(tmp_path / "old.zip", env=_ImageEnv(), device="cpu")
+    old = PPODICE.load(tmp_path / "old.zip", env=ImageEnv(), device="cpu")
     assert old.disc_input == "policy_features" and old.disc_feature_rms is None
     features = th.rand(3, 16) * 50  # a fresh standardisation would clip these at 10
     assert th.equal(old._disc_inputs(th.zeros(3, 36, 36, 3), features), features)

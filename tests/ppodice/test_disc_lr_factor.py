@@ -7,8 +7,6 @@ on its MuJoCo recipe).
 import json
 import zipfile
 
-import gymnasium as gym
-import numpy as np
 import pytest
 from gymnasium import spaces
 
@@ -22,6 +20,8 @@ from sb3_ppodice.ppodice.settings import (
     fan_in_scale,
     per_sample_disc_lr_factor,
 )
+
+from image_helpers import ImageEnv
 
 
 def test_auto_counts_every_adam_step() -> None:
@@ -97,26 +97,10 @@ def test_the_fan_in_of_mlp_discriminators(env_id: str, net_arch: list[int] | Non
     assert budget == pytest.approx(DISC_STEP_BUDGET * min(1.0, 64 / fan_in), rel=1e-9)
 
 
-class _Frames(gym.Env):
-    """Random 36 x 36 RGB frames, four actions, episodes of 16 steps."""
-
-    observation_space = spaces.Box(0, 255, (36, 36, 3), np.uint8)
-    action_space = spaces.Discrete(4)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        super().reset(seed=seed)
-        self.t = 0
-        return self.observation_space.sample(), {}
-
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
-        self.t += 1
-        return self.observation_space.sample(), 0.0, False, self.t >= 16, {}
-
-
 def test_the_policys_cnn_features_scale_c_down_and_old_zips_keep_theirs(tmp_path) -> None:
     # the Nature CNN's 512 features: c is auto's times 64 / 512 (37.5 -> 4.69 on Breakout's recipe)
     kwargs = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "seed": 0, "device": "cpu"}
-    model = PPODICE("CnnPolicy", _Frames(), **kwargs)
+    model = PPODICE("CnnPolicy", ImageEnv(spaces.Discrete(4)), **kwargs)
     assert model.disc_input == "policy_features" and model.disc_fan_in == 512
     unscaled = auto_disc_lr_factor(model.lr_schedule(1.0), 1, 1, 1)
     assert model.disc_lr_factor_value == pytest.approx(unscaled / 8, rel=1e-12)
@@ -133,7 +117,7 @@ def test_the_policys_cnn_features_scale_c_down_and_old_zips_keep_theirs(tmp_path
                 del data["disc_fan_in_reference"]
                 payload = json.dumps(data).encode()
             target.writestr(item, payload)
-    old = PPODICE.load(tmp_path / "old.zip", env=_Frames(), device="cpu")
+    old = PPODICE.load(tmp_path / "old.zip", env=ImageEnv(spaces.Discrete(4)), device="cpu")
     assert old.disc_fan_in_reference is None and old.disc_lr_factor_value == pytest.approx(unscaled, rel=1e-12)
     old.learn(32)
     assert old.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(unscaled * 3e-4)
