@@ -25,4 +25,5 @@ BAD: dict[str, list[object]] = {
     "gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
     "disc_input": ["features", "", None, 1, ["observation"]],
     "disc_gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
+    "disc_fan_in_reference": [0, -64, 64.5, NAN, INF, True, "64"],
 }

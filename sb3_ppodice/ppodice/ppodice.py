@@ -76,7 +76,7 @@ class PPODICE(DiceUpdate, PPO):
         ``"auto"``: the c for which the discriminator's Adam steps of one update move it by the same amount on every
         recipe, ``c = 0.15 / (lr(1) * n_epochs * n_minibatches * n_disc_steps)`` (Adam moves each weight by about
         its learning rate per step, whatever the batch: 1.5625 / K on the paper's MuJoCo recipe, 1.5 on the zoo's
-        CartPole at K = 5), times ``min(1, 64 / disc_fan_in)`` where the discriminator's widest linear layer reads more
+        CartPole at K = 5), times ``min(1, 64 / disc_fan_in)`` where the discriminator's widest MLP layer reads more
         than 64 inputs (4.69 instead of 37.5 on the paper's Atari recipe with ``disc_input="policy_features"``), or
         ``"per_sample"``: version 0.1's "auto", ``c = 0.15 / (lr(1) * n_epochs * K)`` (the paper's 10 on its MuJoCo
         recipe)
@@ -108,6 +108,9 @@ class PPODICE(DiceUpdate, PPO):
     :param disc_gamma: The discount of the visitation distributions the divergence compares, in ``[0, 1)``; ``None``
         (default) uses ``gamma``, as the paper does. Set it to train PPO with undiscounted returns (``gamma=1``) and a
         discounted divergence
+    :param disc_fan_in_reference: With ``disc_lr_factor="auto"``, the widest fan-in of the discriminator's MLP layers
+        at which c is unscaled (default 64, the width the budget was measured at); a wider layer scales c by
+        ``reference / fan_in``. ``None`` turns the rule off (what zips saved before it get)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -165,6 +168,7 @@ class PPODICE(DiceUpdate, PPO):
         disc_recycle_threshold: float | None = 0.025,
         disc_input: str = "auto",
         disc_gamma: float | None = None,
+        disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE,
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -189,6 +193,7 @@ class PPODICE(DiceUpdate, PPO):
             disc_input=disc_input,
             gamma=gamma,
             disc_gamma=disc_gamma,
+            disc_fan_in_reference=disc_fan_in_reference,
         )
         # PPO's numbers that SB3 lets through (or only asserts) but the updates cannot use
         for name, value in (
@@ -261,7 +266,7 @@ class PPODICE(DiceUpdate, PPO):
         # dice_lambda="target": the lambda of the next update (saved with the model)
         self.target_lambda = TARGET_LAMBDA_INIT
         # disc_lr_factor="auto": the fan-in beyond which c shrinks (saved; None in zips saved before the rule)
-        self.disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE
+        self.disc_fan_in_reference = None if disc_fan_in_reference is None else int(disc_fan_in_reference)
 
         if _init_setup_model:
             self._setup_model()

@@ -43,14 +43,14 @@ PER_SAMPLE_DISC_LR_BUDGET = 0.15
 #: 64 inputs). Adam moves every incoming weight of a unit by about its learning rate, and the moves share the sign of
 #: the inputs they multiply (a weight's gradient is the unit's output gradient times its input), so the unit's
 #: pre-activation moves about ``fan_in`` times as far as one weight: the maximal-update rule for Adam (learning rate
-#: proportional to 1 / fan_in). A discriminator whose widest linear layer reads more inputs gets c scaled by
+#: proportional to 1 / fan_in). A discriminator whose widest MLP layer reads more inputs gets c scaled by
 #: ``DISC_FAN_IN_REFERENCE / fan_in`` (docs/defaults.md, "Image observations").
 DISC_FAN_IN_REFERENCE = 64
 
 
 def fan_in_scale(fan_in: int, reference: int | None = DISC_FAN_IN_REFERENCE) -> float:
     """
-    :param fan_in: The widest fan-in of the discriminator's linear layers
+    :param fan_in: The widest fan-in of the discriminator's MLP layers
     :param reference: :data:`DISC_FAN_IN_REFERENCE`, or None for no scaling (zips saved before the rule)
     :return: ``min(1, reference / fan_in)``: 1 up to the reference width, smaller beyond it
     """
@@ -67,13 +67,13 @@ def auto_disc_lr_factor(
     """
     ``disc_lr_factor="auto"``: the c for which the discriminator's Adam steps of one update move it by
     :data:`DISC_STEP_BUDGET` (``c * lr(1) * n_epochs * n_minibatches * n_disc_steps``), scaled by
-    :func:`fan_in_scale` when its widest linear layer reads more than :data:`DISC_FAN_IN_REFERENCE` inputs.
+    :func:`fan_in_scale` when its widest MLP layer reads more than :data:`DISC_FAN_IN_REFERENCE` inputs.
 
     :param initial_learning_rate: The policy's learning rate at the start of training
     :param n_epochs: PPO epochs per update
     :param n_disc_steps: K
     :param n_minibatches: Minibatches per epoch (``ceil(n_steps * n_envs / batch_size)``)
-    :param fan_in: The widest fan-in of the discriminator's linear layers (None: no scaling)
+    :param fan_in: The widest fan-in of the discriminator's MLP layers (None: no scaling)
     :return: c
     """
     if not initial_learning_rate > 0 or not np.isfinite(initial_learning_rate):
@@ -242,6 +242,7 @@ def check_dice_params(
     gamma: Any,
     disc_input: str = "auto",
     disc_gamma: Any = None,
+    disc_fan_in_reference: Any = DISC_FAN_IN_REFERENCE,
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
@@ -275,6 +276,8 @@ def check_dice_params(
             f"disc_features_extractor_kwargs={disc_features_extractor_kwargs!r} must be a dict of keyword arguments or None"
         )
     _check_gamma(gamma, disc_gamma)
+    if disc_fan_in_reference is not None:
+        check_number("disc_fan_in_reference", disc_fan_in_reference, Range(1, integer=True), note="None turns the rule off")
     _check_choice("disc_input", disc_input, DISC_INPUTS)
     if disc_input == "policy_features":  # with "auto" they make it read observations
         for name, value in (

@@ -131,7 +131,7 @@ class DiceUpdate(DiscInputs):
 
     @property
     def disc_fan_in(self) -> int:
-        """The widest fan-in of the discriminator's linear layers (its MLP's input, or a hidden width)."""
+        """The widest fan-in of the discriminator's MLP layers (its input, or a hidden width; a CNN trunk is not counted)."""
         return max(lin.in_features for lin in self.discriminator.linears)
 
     @property

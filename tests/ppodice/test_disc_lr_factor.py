@@ -121,3 +121,13 @@ def test_the_policys_cnn_features_scale_c_down_and_old_zips_keep_theirs(tmp_path
     assert old.disc_fan_in_reference is None and old.disc_lr_factor_value == pytest.approx(unscaled, rel=1e-12)
     old.learn(32)
     assert old.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(unscaled * 3e-4)
+
+
+def test_the_rule_can_be_turned_off_or_moved() -> None:
+    kwargs = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "seed": 0, "device": "cpu"}
+    unscaled = PPODICE("CnnPolicy", ImageEnv(spaces.Discrete(4)), disc_fan_in_reference=None, **kwargs)
+    wider = PPODICE("CnnPolicy", ImageEnv(spaces.Discrete(4)), disc_fan_in_reference=256, **kwargs)
+    assert unscaled.disc_fan_in == wider.disc_fan_in == 512
+    assert wider.disc_lr_factor_value == pytest.approx(unscaled.disc_lr_factor_value / 2, rel=1e-12)
+    with pytest.raises(ValueError, match=r"disc_fan_in_reference=0"):
+        PPODICE("MlpPolicy", "CartPole-v1", disc_fan_in_reference=0)

@@ -26,12 +26,10 @@ from sb3_ppodice.stepsize.envs.two_goal import START
 
 
 def _ppodice(policy: Policy, optimizer: str, learning_rate: float, n_steps: int, hidden: tuple[int, ...], **dice):
-    arch = list(hidden)
-    model = study_model(PPODICE, policy, optimizer, learning_rate, n_steps, disc_gamma=0.99, disc_net_arch=arch, **dice)
     # The engine's budget has no fan-in rule: its linear discriminator reads a tile coding with n_tilings of its features
     # on, which the rule (it counts a layer's inputs) would take for a dense input of full width; see DiceSettings.
-    model.disc_fan_in_reference = None
-    return model
+    arch, rule = list(hidden), {"disc_fan_in_reference": None}
+    return study_model(PPODICE, policy, optimizer, learning_rate, n_steps, disc_gamma=0.99, disc_net_arch=arch, **rule, **dice)
 
 
 def _policy_params(model, policy: Policy) -> dict[str, th.Tensor]:
