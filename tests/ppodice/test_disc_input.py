@@ -11,6 +11,7 @@ from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice.settings import resolve_disc_input
 
 from image_helpers import IMAGE, ImageEnv
+from model_zip_helpers import saved_before
 
 SMALL = dict(n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu")
 
@@ -148,27 +149,11 @@ def test_features_taken_from_the_policys_pass_change_nothing(action_space: space
     assert [models[0].logger.name_to_value[k] for k in keys] == [models[1].logger.name_to_value[k] for k in keys]
 
 
-def _without(zip_in, zip_out, keys: tuple[str, ...]) -> None:
-    """Copy a model zip without the saved attributes ``keys`` (as a zip saved before they existed)."""
-    import json
-    import zipfile
-
-    with zipfile.ZipFile(zip_in) as source, zipfile.ZipFile(zip_out, "w") as target:
-        for item in source.infolist():
-            payload = source.read(item.filename)
-            if item.filename == "data":
-                data = json.loads(payload)
-                for key in keys:
-                    del data[key]
-                payload = json.dumps(data).encode()
-            target.writestr(item, payload)
-
-
 def test_an_image_model_saved_before_auto_keeps_its_own_cnn(tmp_path) -> None:
     model = PPODICE("CnnPolicy", ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
                     disc_input="observation")  # fmt: skip
     model.save(tmp_path / "new.zip")
-    _without(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_input", "disc_feature_rms"))
+    saved_before(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_input", "disc_feature_rms"))
     old = PPODICE.load(tmp_path / "old.zip", env=ImageEnv(), device="cpu")
     assert old.disc_input == "observation" and old.disc_feature_rms is None
     for a, b in zip(model.discriminator.parameters(), old.discriminator.parameters()):
@@ -180,7 +165,7 @@ def test_a_policy_features_model_saved_without_statistics_reads_raw_features(tmp
     model = PPODICE("CnnPolicy", ImageEnv(), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu",
                     policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}})  # fmt: skip
     model.save(tmp_path / "new.zip")
-    _without(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_feature_rms",))
+    saved_before(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_feature_rms",))
     old = PPODICE.load(tmp_path / "old.zip", env=ImageEnv(), device="cpu")
     assert old.disc_input == "policy_features" and old.disc_feature_rms is None
     features = th.rand(3, 16) * 50  # a fresh standardisation would clip these at 10

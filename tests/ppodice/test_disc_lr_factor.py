@@ -4,9 +4,6 @@ down where its widest linear layer reads more than 64 inputs; "per_sample" is ve
 on its MuJoCo recipe).
 """
 
-import json
-import zipfile
-
 import pytest
 from gymnasium import spaces
 
@@ -22,6 +19,7 @@ from sb3_ppodice.ppodice.settings import (
 )
 
 from image_helpers import ImageEnv
+from model_zip_helpers import saved_before
 
 
 def test_auto_counts_every_adam_step() -> None:
@@ -109,14 +107,7 @@ def test_the_policys_cnn_features_scale_c_down_and_old_zips_keep_theirs(tmp_path
     model.save(tmp_path / "new.zip")
     assert PPODICE.load(tmp_path / "new.zip", device="cpu").disc_lr_factor_value == model.disc_lr_factor_value
     # a zip saved before the rule trains on with the c it was saved with
-    with zipfile.ZipFile(tmp_path / "new.zip") as source, zipfile.ZipFile(tmp_path / "old.zip", "w") as target:
-        for item in source.infolist():
-            payload = source.read(item.filename)
-            if item.filename == "data":
-                data = json.loads(payload)
-                del data["disc_fan_in_reference"]
-                payload = json.dumps(data).encode()
-            target.writestr(item, payload)
+    saved_before(tmp_path / "new.zip", tmp_path / "old.zip", ("disc_fan_in_reference",))
     old = PPODICE.load(tmp_path / "old.zip", env=ImageEnv(spaces.Discrete(4)), device="cpu")
     assert old.disc_fan_in_reference is None and old.disc_lr_factor_value == pytest.approx(unscaled, rel=1e-12)
     old.learn(32)

@@ -7,6 +7,8 @@ from stable_baselines3 import PPO
 
 from sb3_ppodice import PPODICE
 
+from model_zip_helpers import saved_before
+
 KWARGS = dict(
     n_steps=64,
     batch_size=32,
@@ -76,21 +78,10 @@ def test_ppo_zip_is_refused_with_a_pointer_to_from_ppo(tmp_path):
 
 def test_a_version_0_1_zip_trains_on_as_it_did(tmp_path):
     """0.1 zips have no recycling keys and their "auto" was today's "per_sample": loading keeps that behaviour."""
-    import json
-    import zipfile
-
     model = PPODICE("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32, n_epochs=1, seed=0)
     model.save(tmp_path / "new.zip")
-    with zipfile.ZipFile(tmp_path / "new.zip") as source, zipfile.ZipFile(tmp_path / "old.zip", "w") as target:
-        for item in source.infolist():
-            payload = source.read(item.filename)
-            if item.filename == "data":
-                data = json.loads(payload)
-                for key in ("disc_recycle_threshold", "target_divergence", "target_lambda"):
-                    del data[key]
-                data["dice_lambda"] = "adaptive"
-                payload = json.dumps(data).encode()
-            target.writestr(item, payload)
+    without = ("disc_recycle_threshold", "target_divergence", "target_lambda")
+    saved_before(tmp_path / "new.zip", tmp_path / "old.zip", without, changed={"dice_lambda": "adaptive"})
     old = PPODICE.load(tmp_path / "old.zip")
     assert old.disc_recycle_threshold is None and old.disc_lr_factor == "per_sample" and old.dice_lambda == "adaptive"
     new = PPODICE.load(tmp_path / "new.zip")
