@@ -48,8 +48,9 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.logger import CSVOutputFormat
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
+from sb3_ppodice.experiments.config import load_normalization
 from sb3_ppodice.experiments.layout import CHECKPOINT_POINTER as POINTER_NAME
 from sb3_ppodice.experiments.layout import CHECKPOINT_PREFIX as PREFIX
 from sb3_ppodice.experiments.layout import Checkpoint, atomic_write_json
@@ -335,8 +336,8 @@ def resume(model_class: type[BaseAlgorithm], checkpoint: Checkpoint, env: VecEnv
     :return: ``(model, env)``: the loaded model and the training env it runs on
     """
     path = checkpoint.path
-    if isinstance(env, VecNormalize) and (path / "vecnormalize.pkl").is_file():
-        env = VecNormalize.load(str(path / "vecnormalize.pkl"), env.venv)
+    if unwrap_vec_normalize(env) is not None and (path / "vecnormalize.pkl").is_file():
+        env, _ = load_normalization(env, path / "vecnormalize.pkl")  # anywhere in the chain (frame stack above it)
     model = model_class.load(path / "model.zip", env=env, device="cpu")
     if (path / "replay_buffer.pkl").is_file():
         model.load_replay_buffer(path / "replay_buffer.pkl")  # type: ignore[attr-defined]

@@ -6,7 +6,9 @@ Deterministic evaluation of a saved model, with the "solved" verdict the field u
 
 SB3 zips record the policy class, not the algorithm, so the algorithm (and the env) come from the run folder when
 there is one: an rl-zoo3 run (``<Env>/args.yml``) or a sweep run of this package (``config.yml`` / ``config.json``
-with ``algo`` and ``env``), else from ``--algo`` / ``--env``. The run's ``vecnormalize.pkl`` is loaded with
+with ``algo`` and ``env``), else from ``--algo`` / ``--env``. The env is built as the run built it, from the entry
+the run folder records (the sweep's ``config.yml``, rl-zoo3's ``<Env>/config.yml``): wrappers such as Atari's,
+frame stacking, channels-first images and ``VecNormalize``, whose saved ``vecnormalize.pkl`` is loaded with
 ``training=False, norm_reward=False``. The threshold comes from ``--threshold``, else from
 ``sb3_ppodice.experiments.evaluate.SOLVED_THRESHOLDS``, else from gymnasium's ``reward_threshold`` of the env
 (BipedalWalker-v3: 300, over 100 consecutive episodes).
@@ -23,10 +25,20 @@ import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_ppodice.common.model_zip import PPODICE_MEMBERS, check_model_zip, saved_file
 from sb3_ppodice.experiments.arguments import finite_float, non_negative_int, positive_int
-from sb3_ppodice.experiments.config import ALGORITHMS, get_algorithm_class, resolve_dotted_name
+from sb3_ppodice.experiments.config import (
+    ALGORITHMS,
+    ZOO_KEYS,
+    get_algorithm_class,
+    is_atari,
+    load_normalization,
+    make_vec_env_from_hyperparams,
+    resolve_dotted_name,
+    split_hyperparams,
+)
 from sb3_ppodice.experiments.integration import missing_env_dependency
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
@@ -104,24 +116,32 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     What the run folder around ``model_path`` says: ``algo``, ``env`` and the ``vecnormalize`` path, where known.
 
     :param model_path: Path of the model zip
-    :return: A dict with any of the keys ``algo``, ``env``, ``vecnormalize``, ``source``, and ``damaged`` (what
-        is wrong with each run file that did not parse: it matters only when ``--algo`` or ``--env`` is missing)
+    :return: A dict with any of the keys ``algo``, ``env``, ``vecnormalize``, ``source``, ``hyperparams`` (the
+        run's entry, which says how its env was built: wrappers, frame stack, normalisation), ``hyperparams_source``,
+        and ``damaged`` (what is wrong with each run file that did not parse: it matters only when ``--algo`` or
+        ``--env`` is missing)
     """
     info: dict[str, Any] = {}
     damaged: list[str] = []
     folder = model_path.parent
     for candidate in [folder, *[p for p in folder.iterdir() if p.is_dir()]]:
         args_file = candidate / "args.yml"
-        if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml
+        if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml, its hyperparameters in config.yml beside it
             args = _read_or_note(args_file, damaged)
             if args.get("algo") is not None:  # a damaged or foreign args.yml leaves what was found elsewhere
                 info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
+                zoo_config = candidate / "config.yml"
+                if zoo_config.is_file():
+                    info["hyperparams"] = _read_or_note(zoo_config, damaged) or None
+                    info["hyperparams_source"] = str(zoo_config)
         for name in ("config.json", "config.yml"):
             cfg_file = candidate / name
             if "algo" not in info and cfg_file.is_file():
                 cfg = _read_or_note(cfg_file, damaged)
-                if "algo" in cfg:
+                if "algo" in cfg:  # a sweep run of this package
                     info.update(algo=cfg["algo"], env=cfg.get("env", cfg.get("env_id")), source=str(cfg_file))
+                    if isinstance(cfg.get("hyperparams"), dict):
+                        info.update(hyperparams=cfg["hyperparams"], hyperparams_source=str(cfg_file))
         vec_file = candidate / "vecnormalize.pkl"
         if vec_file.is_file():
             info["vecnormalize"] = vec_file
@@ -168,6 +188,44 @@ def solved_threshold(env_id: str) -> float | None:
         return None
 
 
+def _evaluation_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
+    """
+    One env built as the run built its training env: from the run's entry when the run folder has one (Atari's
+    wrapper and frame stack, channels first, ``VecNormalize``), else ``make_vec_env`` alone. The run's
+    ``vecnormalize.pkl`` replaces the fresh statistics, frozen (``training=False, norm_reward=False``).
+    """
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    hyperparams = run.get("hyperparams")
+    if hyperparams is None:
+        env: VecEnv = make_vec_env(env_id, n_envs=1, seed=seed)
+        if "vecnormalize" not in run:
+            return env
+        vec_normalize = VecNormalize.load(str(run["vecnormalize"]), env)
+        env = vec_normalize
+    else:
+        entry = {key: value for key, value in hyperparams.items() if key in ZOO_KEYS}
+        entry.setdefault("n_timesteps", 0)  # not used here; split_hyperparams wants it
+        if entry.get("normalize") and "vecnormalize" not in run:
+            raise ValueError(
+                f"the run normalised its observations ('normalize' in {run['hyperparams_source']!r}), but there is no "
+                "vecnormalize.pkl beside the model: its statistics are needed to evaluate it"
+            )
+        entry["normalize"] = "vecnormalize" in run  # the statistics are the saved ones, whatever their kwargs were
+        try:
+            _, settings = split_hyperparams(entry)
+            env = make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=seed, eval_env=True)
+        except (TypeError, ValueError, ImportError, AttributeError) as exc:
+            raise ValueError(f"the env of {run['hyperparams_source']!r} cannot be built: {exc}") from exc
+        if "vecnormalize" not in run:
+            return env
+        env, vec_normalize = load_normalization(env, run["vecnormalize"])
+    vec_normalize.training = False
+    vec_normalize.norm_reward = False
+    return env
+
+
 def evaluate(
     model_path: str | Path,
     algo: str | None = None,
@@ -188,9 +246,7 @@ def evaluate(
     :param seed: Seed of the evaluation env
     :param deterministic: Deterministic actions
     """
-    from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.vec_env import VecNormalize
 
     import sb3_ppodice  # noqa: F401  (registers our envs)
 
@@ -215,10 +271,13 @@ def evaluate(
     if env_id is None:
         raise ValueError(f"The env of {str(path)!r} is unknown: pass --env")
     algo_class = resolve_algorithm(algo)
+    is_atari(env_id)  # registers ale-py's ids (when installed) before the lookup
     try:
         gym.spec(env_id)
     except gym.error.Error as exc:
-        raise ValueError(f"Unknown env {env_id!r}: {exc}") from exc
+        atari = "NoFrameskip" in env_id or env_id.startswith("ALE/")
+        hint = " (Atari ids are registered by ale-py: pip install 'sb3-ppodice[atari]')" if atari else ""
+        raise ValueError(f"Unknown env {env_id!r}: {exc}{hint}") from exc
     missing = missing_env_dependency(env_id)
     if missing:
         raise ValueError(missing)
@@ -229,11 +288,7 @@ def evaluate(
             "evaluate it with --algo ppodice"
         )
 
-    env = make_vec_env(env_id, n_envs=1, seed=seed)
-    if "vecnormalize" in run:
-        env = VecNormalize.load(str(run["vecnormalize"]), env)
-        env.training = False
-        env.norm_reward = False
+    env = _evaluation_env(env_id, run, seed)
     try:
         model = algo_class.load(path, env=env, device="cpu")
     except ValueError as exc:

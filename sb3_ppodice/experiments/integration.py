@@ -238,7 +238,10 @@ def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            env = config.make_vec_env_from_hyperparams(env_id, settings, seed=0)
+            # one env stands for the entry's n_envs: the constructor reads spaces and counts, it does not step
+            env = config.SpacesOnlyVecEnv(
+                config.make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=0), settings.n_envs
+            )
             cls(env=env, seed=0, verbose=0, device="cpu", _init_setup_model=False, **kwargs)
     except (ValueError, AssertionError, TypeError, KeyError, ImportError) as error:
         raise ValueError(f"{type(error).__name__}: {error}") from None

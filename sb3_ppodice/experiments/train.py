@@ -90,6 +90,7 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
     import torch as th
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import unwrap_vec_normalize
 
     from sb3_ppodice.experiments import checkpoint, integration
 
@@ -160,8 +161,9 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
             "timesteps": int(model.num_timesteps),
         }
     model.save(folder / "model.zip")
-    if hasattr(env, "save") and run.hyperparams.get("normalize"):
-        env.save(str(folder / "vecnormalize.pkl"))
+    vec_normalize = unwrap_vec_normalize(env)  # below the frame stack, where there is one
+    if vec_normalize is not None:
+        vec_normalize.save(str(folder / "vecnormalize.pkl"))
     env.close()
     eval_env.close()
     checkpoint.remove(folder)  # the run is complete: its checkpoints (model zips) are not results

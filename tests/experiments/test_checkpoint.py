@@ -30,7 +30,8 @@ def _spec(tmp_path, **changes):
         "evaluation": {"freq": 512, "n_episodes": 2},
         "diagnostics": True,
         "checkpoint_freq": FREQ,
-        "algorithms": {"ppodice": {"hyperparams": {"normalize": True}}},
+        # frame stacking puts VecNormalize below the outermost wrapper: its statistics must still be restored
+        "algorithms": {"ppodice": {"hyperparams": {"normalize": True, "frame_stack": 2}}},
     }
     return write_spec(tmp_path, **{**settings, **changes})
 

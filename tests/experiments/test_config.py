@@ -602,3 +602,25 @@ def test_image_envs_are_channels_first_for_training_and_evaluation() -> None:
         model.learn(16, callback=EvalCallback(eval_env, eval_freq=16, n_eval_episodes=1, verbose=0))
     env.close()
     eval_env.close()
+
+
+def test_images_inside_a_dict_are_channels_first_too() -> None:
+    """rl-zoo3's Dict branch: one image among the keys is enough to wrap the env in VecTransposeImage."""
+    from gymnasium import spaces
+    from image_helpers import IMAGE, ImageEnv
+    from stable_baselines3.common.vec_env import VecTransposeImage
+
+    class DictImageEnv(gym.ObservationWrapper):
+        def __init__(self) -> None:
+            super().__init__(ImageEnv())
+            self.observation_space = spaces.Dict({"frame": IMAGE, "state": spaces.Box(-1, 1, (3,))})
+
+        def observation(self, observation: Any) -> dict[str, Any]:
+            return {"frame": observation, "state": self.observation_space["state"].sample()}
+
+    settings = config.split_hyperparams({"n_timesteps": 16, "policy": "MultiInputPolicy"})[1]
+    for eval_env in (False, True):
+        env = config.make_vec_env_from_hyperparams(DictImageEnv, settings, n_envs=1, seed=0, eval_env=eval_env)
+        assert isinstance(env, VecTransposeImage)
+        assert env.observation_space["frame"].shape == (3, 36, 36) and env.observation_space["state"].shape == (3,)
+        env.close()

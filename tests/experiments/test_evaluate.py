@@ -61,9 +61,15 @@ def test_zoo_args_yml_is_read_safely(tmp_path):
     (env_dir / "args.yml").write_text(
         "!!python/object/apply:collections.OrderedDict\n- - - algo\n    - ppodice\n  - - env\n    - CartPole-v1\n"
     )
+    # rl-zoo3 writes the entry it trained with beside args.yml, in the same form
+    (env_dir / "config.yml").write_text(
+        "!!python/object/apply:collections.OrderedDict\n- - - frame_stack\n    - 4\n  - - normalize\n    - true\n"
+    )
     (tmp_path / "CartPole-v1.zip").write_bytes(b"")
     info = find_run_info(tmp_path / "CartPole-v1.zip")
     assert info["algo"] == "ppodice" and info["env"] == "CartPole-v1"
+    assert info["hyperparams"] == {"frame_stack": 4, "normalize": True}
+    assert info["hyperparams_source"] == str(env_dir / "config.yml")
 
 
 def test_clear_errors(tiny_model, tmp_path, capsys):
@@ -109,3 +115,52 @@ def test_a_non_finite_threshold_is_refused_by_name(tmp_path, capsys, value):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert f"argument --threshold: '{value}'" in err and ("finite" in err or "not a number" in err)
+
+
+def _run_folder_with_stacked_normalised_frames(folder):
+    """A sweep run whose entry stacks frames above VecNormalize, saved as a sweep saves it."""
+    from stable_baselines3.common.vec_env import unwrap_vec_normalize
+
+    from sb3_ppodice.experiments.config import make_vec_env_from_hyperparams, split_hyperparams
+
+    hyperparams = {"normalize": True, "frame_stack": 2, "n_envs": 2, "n_timesteps": 128, "policy": "MlpPolicy"}
+    env = make_vec_env_from_hyperparams("CartPole-v1", split_hyperparams(hyperparams)[1], seed=0)
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0).learn(128).save(folder / "model.zip")
+    unwrap_vec_normalize(env).save(str(folder / "vecnormalize.pkl"))
+    config = {"algo": "ppo", "env_id": "CartPole-v1", "hyperparams": hyperparams}
+    (folder / "config.yml").write_text(yaml.safe_dump(config))
+    return folder / "model.zip"
+
+
+def test_the_env_is_built_as_the_run_built_it(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
+
+    path = _run_folder_with_stacked_normalised_frames(tmp_path)
+    ours = evaluate(path, n_episodes=3, seed=5)
+    # by hand: the saved statistics, frozen, under a stack of 2 frames
+    normalised = VecNormalize.load(str(tmp_path / "vecnormalize.pkl"), make_vec_env("CartPole-v1", n_envs=1, seed=5))
+    normalised.training, normalised.norm_reward = False, False
+    env = VecFrameStack(normalised, 2)
+    model = PPO.load(path, device="cpu")
+    env.seed(5)
+    returns, _ = evaluate_policy(model, env, 3, deterministic=True, return_episode_rewards=True)
+    assert ours.mean == pytest.approx(np.mean(returns)) and ours.std == pytest.approx(np.std(returns))
+
+
+def test_a_normalised_run_without_its_statistics_is_refused(tmp_path, capsys):
+    path = _run_folder_with_stacked_normalised_frames(tmp_path)
+    (tmp_path / "vecnormalize.pkl").unlink()
+    assert main([str(path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "no vecnormalize.pkl beside the model" in err and "config.yml" in err
+
+
+def test_an_unbuildable_env_entry_is_named(tmp_path, capsys):
+    path = _run_folder_with_stacked_normalised_frames(tmp_path)
+    config = yaml.safe_load((tmp_path / "config.yml").read_text())
+    config["hyperparams"]["env_wrapper"] = "no_such_module.Wrapper"
+    (tmp_path / "config.yml").write_text(yaml.safe_dump(config))
+    assert main([str(path), "--episodes", "1"]) == 2
+    assert "cannot be built" in capsys.readouterr().err

@@ -330,3 +330,37 @@ def test_an_env_whose_package_is_missing_is_refused_with_its_extra(module, extra
 def test_an_installed_env_passes_the_dependency_check():
     assert integration.missing_env_dependency("CartPole-v1") is None
     assert integration.missing_env_dependency("Hopper-v5") is None  # the mujoco extra is installed here and in CI
+
+
+def test_the_plan_time_check_sees_the_entrys_n_envs_from_one_built_env(monkeypatch):
+    from sb3_ppodice.experiments import config, integration
+
+    built = []
+    original = config.make_vec_env_from_hyperparams
+
+    def counting(*args, **kwargs):
+        env = original(*args, **kwargs)
+        built.append(env.num_envs)
+        return env
+
+    monkeypatch.setattr(config, "make_vec_env_from_hyperparams", counting)
+    entry = {"policy": "MlpPolicy", "n_timesteps": 64, "n_steps": 1, "batch_size": 2}
+    # PPO refuses a rollout of one sample (n_steps x n_envs = 1) with normalised advantages, and takes two
+    with pytest.raises(ValueError, match="n_steps"):
+        integration.check_values("stable_baselines3.PPO", "CartPole-v1", {**entry, "n_envs": 1})
+    integration.check_values("stable_baselines3.PPO", "CartPole-v1", {**entry, "n_envs": 2})
+    assert built == [1, 1]  # one env stands for the entry's n_envs
+
+
+def test_the_spaces_only_env_repeats_its_one_env_and_cannot_step():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_ppodice.experiments.config import SpacesOnlyVecEnv
+
+    env = SpacesOnlyVecEnv(make_vec_env("CartPole-v1", n_envs=1), 8)
+    assert env.num_envs == 8 and env.observation_space.shape == (4,)
+    assert env.get_attr("spec")[0].id == "CartPole-v1" and len(env.get_attr("spec")) == 8
+    assert len(env.get_attr("spec", [2, 3])) == 2
+    with pytest.raises(RuntimeError, match="cannot step"):
+        env.step_async(np.zeros(8, dtype=int))
+    env.close()

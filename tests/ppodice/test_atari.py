@@ -89,3 +89,28 @@ def test_table1_plan_covers_the_papers_games() -> None:
     assert spec.reference["source"].startswith("Touati et al. (UAI 2020), Table 1")
     assert len(spec.reference["values"]) == 38
     assert spec.reference["values"][0] == {"env": "AirRaidNoFrameskip-v4", "algorithm": "ppo", "mean": 4305.0, "se": 638.15}
+
+
+def test_evaluate_builds_the_runs_atari_env(trained: PPODICE, tmp_path: Path) -> None:
+    """``sb3-ppodice evaluate`` on a sweep's run folder: AtariWrapper, 4 frames and channels first, as in training."""
+    import yaml
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecTransposeImage
+
+    from sb3_ppodice.experiments.evaluate import evaluate
+
+    trained.save(tmp_path / "model.zip")
+    hyperparams = {
+        "policy": "CnnPolicy",
+        "n_envs": 2,
+        "n_timesteps": 256,
+        "env_wrapper": ["stable_baselines3.common.atari_wrappers.AtariWrapper"],
+        "frame_stack": 4,
+    }
+    config = {"algo": "ppodice", "env_id": ENV_ID, "hyperparams": hyperparams}
+    (tmp_path / "config.yml").write_text(yaml.safe_dump(config))
+    ours = evaluate(tmp_path / "model.zip", n_episodes=1, seed=3)
+    env = VecTransposeImage(VecFrameStack(make_atari_env(ENV_ID, n_envs=1, seed=3), n_stack=4))
+    env.seed(3)
+    returns, _ = evaluate_policy(trained, env, 1, deterministic=True, return_episode_rewards=True)
+    assert ours.env_id == ENV_ID and ours.mean == returns[0]  # a whole game of Pong: -21 to 21

@@ -22,10 +22,12 @@ model outside the zoo, as the zoo would).
 """
 
 from sb3_ppodice.experiments.config.build import (
+    SpacesOnlyVecEnv,
     ZooSettings,
     action_noise,
     make_callbacks,
     make_model,
+    load_normalization,
     make_vec_env_from_hyperparams,
     resolve_hyperparams,
     split_hyperparams,
@@ -53,6 +55,7 @@ __all__ = [
     "ZOO_SCHEDULE_KEYS",
     "ConfigError",
     "LinearSchedule",
+    "SpacesOnlyVecEnv",
     "ZooSettings",
     "action_noise",
     "algorithm_keys",
@@ -61,6 +64,7 @@ __all__ = [
     "hyperparams_path",
     "is_atari",
     "load_hyperparams",
+    "load_normalization",
     "make_callbacks",
     "make_model",
     "make_vec_env_from_hyperparams",

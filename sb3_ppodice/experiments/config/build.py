@@ -12,7 +12,15 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecFrameStack, VecNormalize, VecTransposeImage
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecEnvWrapper,
+    VecFrameStack,
+    VecNormalize,
+    VecTransposeImage,
+)
 
 from sb3_ppodice.experiments.config.checks import (
     ZOO_KEYS,
@@ -180,11 +188,78 @@ def make_vec_env_from_hyperparams(
     if settings.frame_stack is not None:
         env = VecFrameStack(env, settings.frame_stack)
     space = env.observation_space
-    if isinstance(space, gym.spaces.Box) and is_image_space(space) and not is_image_space_channels_first(space):
-        # channels first, as rl-zoo3 does for both envs: SB3 would wrap the training env itself, and the evaluation
-        # env would then be of another type (EvalCallback warns)
+    spaces = list(space.spaces.values()) if isinstance(space, gym.spaces.Dict) else [space]
+    if any(isinstance(s, gym.spaces.Box) and is_image_space(s) and not is_image_space_channels_first(s) for s in spaces):
+        # channels first (every image of a Dict), as rl-zoo3 does for both envs: SB3 would wrap the training env
+        # itself, and the evaluation env would then be of another type (EvalCallback warns)
         env = VecTransposeImage(env)
     return env
+
+
+class SpacesOnlyVecEnv(VecEnvWrapper):
+    """
+    ``num_envs`` copies of one built env, as far as a constructor can see: the spaces, the wrapper chain and the
+    attributes of its one env. It cannot step. Plan-time checks use it, since building the entry's 8 Atari emulators
+    to read two spaces costs seconds per run.
+
+    :param venv: One env, built as the entry builds its envs
+    :param num_envs: The entry's ``n_envs``
+    """
+
+    def __init__(self, venv: VecEnv, num_envs: int):
+        self.venv = venv
+        VecEnv.__init__(self, num_envs, venv.observation_space, venv.action_space)
+
+    def _repeat(self, values: list[Any], indices: Any) -> list[Any]:
+        count = self.num_envs if indices is None else len(list(self._get_indices(indices)))
+        return [values[0]] * count
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return self._repeat(self.venv.get_attr(attr_name, [0]), indices)
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
+        return self._repeat(self.venv.env_is_wrapped(wrapper_class, [0]), indices)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        raise RuntimeError("SpacesOnlyVecEnv is for constructor checks: it runs no env method")
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        raise RuntimeError("SpacesOnlyVecEnv is for constructor checks: it sets no env attribute")
+
+    def reset(self) -> Any:
+        raise RuntimeError("SpacesOnlyVecEnv is for constructor checks: it cannot reset")
+
+    def step_async(self, actions: np.ndarray) -> None:
+        raise RuntimeError("SpacesOnlyVecEnv is for constructor checks: it cannot step")
+
+    def step_wait(self) -> Any:
+        raise RuntimeError("SpacesOnlyVecEnv is for constructor checks: it cannot step")
+
+
+def load_normalization(env: VecEnv, path: str | Path) -> tuple[VecEnv, VecNormalize]:
+    """
+    Put the ``VecNormalize`` saved at ``path`` in place of the one in ``env``'s wrapper chain, wherever it is:
+    rl-zoo3 stacks frames and transposes images above it, so it is not always the outermost wrapper.
+
+    :param env: A vectorised env built with ``normalize`` (see :func:`make_vec_env_from_hyperparams`)
+    :param path: A ``vecnormalize.pkl`` written by ``VecNormalize.save``
+    :return: ``(env, the loaded VecNormalize)``; ``env`` is the loaded one itself when it was outermost
+    :raises ValueError: When ``env`` has no ``VecNormalize``, naming the file
+    """
+    above: VecEnvWrapper | None = None
+    current: VecEnv = env
+    while not isinstance(current, VecNormalize):
+        if not isinstance(current, VecEnvWrapper):
+            raise ValueError(
+                f"{str(path)!r} holds VecNormalize statistics, but the env built for it has no VecNormalize "
+                f"(its wrappers: {type(env).__name__} ... {type(current).__name__})"
+            )
+        above, current = current, current.venv
+    loaded = VecNormalize.load(str(path), current.venv)
+    if above is None:
+        return loaded, loaded
+    above.venv = loaded
+    return env, loaded
 
 
 def action_noise(settings: ZooSettings, env: VecEnv) -> ActionNoise | None:
