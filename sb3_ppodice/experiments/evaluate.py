@@ -39,7 +39,7 @@ from sb3_ppodice.experiments.config import (
     resolve_dotted_name,
     split_hyperparams,
 )
-from sb3_ppodice.experiments.integration import missing_env_dependency
+from sb3_ppodice.experiments.integration import atari_hint, missing_env_dependency
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
 SOLVED_THRESHOLDS: dict[str, float] = {
@@ -275,9 +275,7 @@ def evaluate(
     try:
         gym.spec(env_id)
     except gym.error.Error as exc:
-        atari = "NoFrameskip" in env_id or env_id.startswith("ALE/")
-        hint = " (Atari ids are registered by ale-py: pip install 'sb3-ppodice[atari]')" if atari else ""
-        raise ValueError(f"Unknown env {env_id!r}: {exc}{hint}") from exc
+        raise ValueError(f"Unknown env {env_id!r}: {exc}{atari_hint(env_id)}") from exc
     missing = missing_env_dependency(env_id)
     if missing:
         raise ValueError(missing)

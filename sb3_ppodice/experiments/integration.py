@@ -107,6 +107,13 @@ def registered_envs(env_id: str) -> set[str]:
     return set(gym.registry)
 
 
+def atari_hint(env_id: str) -> str:
+    """:return: What to add to an "unknown env" message when ``env_id`` looks like an Atari id, else ``""``"""
+    if "NoFrameskip" in env_id or env_id.startswith("ALE/"):
+        return " (Atari ids are registered by ale-py: pip install 'sb3-ppodice[atari]')"
+    return ""
+
+
 #: The extra that brings what an env's module needs (gymnasium raises ``DependencyNotInstalled`` without it)
 ENV_EXTRAS = {"gymnasium.envs.mujoco": "mujoco", "gymnasium.envs.box2d": "box2d", "ale_py": "atari"}
 

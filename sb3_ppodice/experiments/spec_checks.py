@@ -225,8 +225,7 @@ def check_env(env_id: Any, key: str, source: str | None) -> str:
     known = integration.registered_envs(env_id)
     if env_id.split(":")[-1] not in known:
         close = difflib.get_close_matches(env_id.split(":")[-1], list(known), n=3)
-        atari = "NoFrameskip" in env_id or env_id.startswith("ALE/")
-        hint = " (Atari ids are registered by ale-py: pip install 'sb3-ppodice[atari]')" if atari else ""
+        hint = integration.atari_hint(env_id)
         raise SpecError(key, f"unknown env {env_id!r}; close registered ids: {close or 'none'}{hint}", source)
     problem = integration.missing_env_dependency(env_id)
     if problem:

@@ -82,7 +82,10 @@ def test_clear_errors(tiny_model, tmp_path, capsys):
     assert main([str(tiny_model), "--algo", "nope", "--env", "CartPole-v1"]) == 2
     assert "Unknown algorithm 'nope'" in capsys.readouterr().err
     assert main([str(tiny_model), "--algo", "ppo", "--env", "NoSuchEnv-v0"]) == 2
-    assert "Unknown env" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "Unknown env" in err and "ale-py" not in err
+    assert main([str(tiny_model), "--algo", "ppo", "--env", "NoSuchGameNoFrameskip-v4"]) == 2
+    assert "Unknown env 'NoSuchGameNoFrameskip-v4'" in (err := capsys.readouterr().err) and "sb3-ppodice[atari]" in err
 
 
 def test_ppo_model_with_the_wrong_algorithm_is_refused(tmp_path, capsys):
