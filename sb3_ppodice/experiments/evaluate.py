@@ -40,6 +40,7 @@ from sb3_ppodice.experiments.config import (
     split_hyperparams,
 )
 from sb3_ppodice.experiments.integration import atari_hint, missing_env_dependency
+from sb3_ppodice.experiments.layout import CHECKPOINT_PREFIX
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
 SOLVED_THRESHOLDS: dict[str, float] = {
@@ -124,7 +125,10 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     info: dict[str, Any] = {}
     damaged: list[str] = []
     folder = model_path.parent
-    for candidate in [folder, *[p for p in folder.iterdir() if p.is_dir()]]:
+    candidates = [folder, *[p for p in folder.iterdir() if p.is_dir()]]
+    if folder.name.startswith(CHECKPOINT_PREFIX):  # a sweep run's mid-run checkpoint: the run's config is one up
+        candidates.append(folder.parent)
+    for candidate in candidates:
         args_file = candidate / "args.yml"
         if args_file.is_file():  # rl-zoo3 run: <run>/<Env>/args.yml, its hyperparameters in config.yml beside it
             args = _read_or_note(args_file, damaged)
@@ -143,7 +147,7 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
                     if isinstance(cfg.get("hyperparams"), dict):
                         info.update(hyperparams=cfg["hyperparams"], hyperparams_source=str(cfg_file))
         vec_file = candidate / "vecnormalize.pkl"
-        if vec_file.is_file():
+        if vec_file.is_file() and "vecnormalize" not in info:  # a checkpoint's own statistics, not the run's final
             info["vecnormalize"] = vec_file
     if damaged:
         info["damaged"] = damaged

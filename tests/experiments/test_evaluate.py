@@ -167,3 +167,19 @@ def test_an_unbuildable_env_entry_is_named(tmp_path, capsys):
     (tmp_path / "config.yml").write_text(yaml.safe_dump(config))
     assert main([str(path), "--episodes", "1"]) == 2
     assert "cannot be built" in capsys.readouterr().err
+
+
+def test_a_mid_run_checkpoint_is_evaluated_with_its_runs_entry_and_its_own_statistics(tmp_path):
+    path = _run_folder_with_stacked_normalised_frames(tmp_path)
+    whole = evaluate(path, n_episodes=2, seed=5)
+    checkpoint = tmp_path / "checkpoint-128"
+    checkpoint.mkdir()
+    path.rename(checkpoint / "model.zip")
+    (tmp_path / "vecnormalize.pkl").rename(checkpoint / "vecnormalize.pkl")
+    info = find_run_info(checkpoint / "model.zip")
+    assert info["algo"] == "ppo" and info["vecnormalize"] == checkpoint / "vecnormalize.pkl"
+    assert evaluate(checkpoint / "model.zip", n_episodes=2, seed=5).mean == whole.mean
+    # the run folder's final statistics, once there, do not replace the checkpoint's own
+    (checkpoint / "vecnormalize.pkl").write_bytes((checkpoint / "vecnormalize.pkl").read_bytes())
+    (tmp_path / "vecnormalize.pkl").write_bytes(b"not these")
+    assert find_run_info(checkpoint / "model.zip")["vecnormalize"] == checkpoint / "vecnormalize.pkl"
