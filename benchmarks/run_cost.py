@@ -10,7 +10,7 @@ diagnostics, writing the run folder). Run it with nothing else on the machine.
     python benchmarks/run_cost.py --env HalfCheetah-v5 --steps 50000 --pairs 5
     python benchmarks/run_cost.py --env Hopper-v5 --steps 1000000 --pairs 5 --out benchmarks/results/run_cost
 
-Each finished run leaves its profile in ``--out`` (``<env>_<steps>/<algo>_<seed>.json``), and a rerun of the same
+Each finished run leaves its profile in ``--out`` (``<env>_<steps>/<algo>_<spec>_<seed>.json``), and a rerun of the same
 command reads it instead of running again, so the 1M measurement (about 7 h on one core) can span several sittings:
 an interrupted run starts again from scratch, and the pairs keep their alternation.
 
@@ -22,7 +22,8 @@ defaults), the two halves of the published 1M comparison. The profile (seconds p
 - ``diagnostics``: ``PolicyDiagnosticsCallback``'s hooks (its CSV written at the training's end included);
 - ``policy update``: ``train()`` without the discriminator;
 - ``discriminator``: ``DiscriminatorTrainer.train_steps``, ``.estimate`` (the regulariser's, the whole-rollout
-  ``train/divergence`` and the held-out one), ``.health`` and ``.recycle_``;
+  ``train/divergence`` and the held-out one), ``.health`` and ``.recycle_``; building their input batches is in
+  ``policy update``;
 - ``other``: the rest of the run (construction, logging, writing files).
 """
 
@@ -113,14 +114,17 @@ def one_run(spec: str, algo: str, env_id: str, seed: int, steps: int, folder: Pa
 
 def _child(args: argparse.Namespace, algo: str, spec: str, seed: int) -> dict[str, float]:
     """One run in its own process; a run whose profile is already in ``--out`` is read, not run again."""
-    folder = args.out / f"{args.env}_{args.steps}" / f"{algo}_{seed}"
+    folder = args.out.resolve() / f"{args.env}_{args.steps}" / f"{algo}_{Path(spec).stem}_{seed}"
     profile = folder.with_suffix(".json")
     if profile.is_file():
         return json.loads(profile.read_text())
-    command = [sys.executable, __file__, "--one", algo, spec, args.env, str(seed), str(args.steps), str(folder)]
+    spec_path = str(Path(spec).resolve())
+    command = [sys.executable, __file__, "--one", algo, spec_path, args.env, str(seed), str(args.steps), str(folder)]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    output = subprocess.run(command, check=True, capture_output=True, text=True, env=env, cwd=REPO).stdout
-    times = json.loads(output.strip().splitlines()[-1])
+    done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=REPO)
+    if done.returncode != 0:
+        raise SystemExit(f"{algo} seed {seed} failed (exit {done.returncode}):\n{done.stderr[-4000:]}")
+    times = json.loads(done.stdout.strip().splitlines()[-1])
     profile.write_text(json.dumps(times))  # the run folder itself is rewritten by a rerun; its profile is kept
     return times
 
@@ -130,8 +134,8 @@ def main() -> None:
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--pairs", type=int, default=5)
-    parser.add_argument("--ppo-spec", default="sweeps/mujoco_v5.yml")
-    parser.add_argument("--ppodice-spec", default="sweeps/mujoco_v5_02.yml")
+    parser.add_argument("--ppo-spec", default=str(REPO / "sweeps" / "mujoco_v5.yml"))
+    parser.add_argument("--ppodice-spec", default=str(REPO / "sweeps" / "mujoco_v5_02.yml"))
     parser.add_argument("--out", type=Path, default=Path("runs/bench_run_cost"))
     parser.add_argument("--one", nargs=6, help=argparse.SUPPRESS)
     args = parser.parse_args()

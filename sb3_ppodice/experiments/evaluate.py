@@ -89,7 +89,21 @@ def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict[str, Any]:
     return {str(k): v for k, v in pairs}
 
 
+def _python_name(loader: yaml.SafeLoader, suffix: str, node: yaml.Node) -> str:
+    """A class or function rl-zoo3 dumped by reference (an activation in ``policy_kwargs``): its dotted name"""
+    return suffix
+
+
+def _python_tuple(loader: yaml.SafeLoader, node: yaml.Node) -> list[Any]:
+    assert isinstance(node, yaml.SequenceNode)
+    return loader.construct_sequence(node, deep=True)  # type: ignore[arg-type]
+
+
 _ZooArgsLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered_dict)
+# rl-zoo3 dumps its config.yml with yaml.dump: an Optuna trial's or a -params entry holds Python objects. Read as
+# data: a name as its dotted string, a tuple as a list; anything else still fails to parse, by name.
+_ZooArgsLoader.add_multi_constructor("tag:yaml.org,2002:python/name:", _python_name)
+_ZooArgsLoader.add_constructor("tag:yaml.org,2002:python/tuple", _python_tuple)
 
 
 def _read_mapping(path: Path) -> dict[str, Any]:
@@ -136,7 +150,7 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
                 info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
                 zoo_config = candidate / "config.yml"
                 if zoo_config.is_file():
-                    info["hyperparams"] = _read_or_note(zoo_config, damaged) or None
+                    info["hyperparams"] = _read_or_note(zoo_config, damaged) or None  # None: damaged (noted)
                     info["hyperparams_source"] = str(zoo_config)
         for name in ("config.json", "config.yml"):
             cfg_file = candidate / name
@@ -202,11 +216,17 @@ def _evaluation_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
     from stable_baselines3.common.vec_env import VecNormalize
 
     hyperparams = run.get("hyperparams")
+    if hyperparams is None and "hyperparams_source" in run:  # the run recorded how it built its env: no guessing
+        why = "; ".join(run.get("damaged", [])) or f"the run file {run['hyperparams_source']!r} is empty"
+        raise ValueError(f"{why}: it says how the run built its env, which evaluate needs")
     if hyperparams is None:
         env: VecEnv = make_vec_env(env_id, n_envs=1, seed=seed)
         if "vecnormalize" not in run:
             return env
-        vec_normalize = VecNormalize.load(str(run["vecnormalize"]), env)
+        try:
+            vec_normalize = VecNormalize.load(str(run["vecnormalize"]), env)
+        except AssertionError as exc:  # the saved statistics' shape is not the env's
+            raise ValueError(f"{str(run['vecnormalize'])!r} does not fit {env_id}: {exc}") from exc
         env = vec_normalize
     else:
         entry = {key: value for key, value in hyperparams.items() if key in ZOO_KEYS}
@@ -220,11 +240,12 @@ def _evaluation_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
         try:
             _, settings = split_hyperparams(entry)
             env = make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=seed, eval_env=True)
-        except (TypeError, ValueError, ImportError, AttributeError) as exc:
+            if "vecnormalize" not in run:
+                return env
+            env, vec_normalize = load_normalization(env, run["vecnormalize"])
+        except (TypeError, ValueError, ImportError, AttributeError, AssertionError, gym.error.Error) as exc:
+            # SB3 checks the saved statistics' shape against the env's with a bare assert
             raise ValueError(f"the env of {run['hyperparams_source']!r} cannot be built: {exc}") from exc
-        if "vecnormalize" not in run:
-            return env
-        env, vec_normalize = load_normalization(env, run["vecnormalize"])
     vec_normalize.training = False
     vec_normalize.norm_reward = False
     return env

@@ -246,11 +246,11 @@ def check_values(class_name: str, env_id: str, hyperparams: Mapping[str, Any]) -
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # one env stands for the entry's n_envs: the constructor reads spaces and counts, it does not step
-            env = config.SpacesOnlyVecEnv(
-                config.make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=0), settings.n_envs
-            )
+            env = config.make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=0)
+            env = config.SpacesOnlyVecEnv(env, settings.n_envs)
+            # RuntimeError: a constructor that would step or change the envs (SpacesOnlyVecEnv refuses), named
             cls(env=env, seed=0, verbose=0, device="cpu", _init_setup_model=False, **kwargs)
-    except (ValueError, AssertionError, TypeError, KeyError, ImportError) as error:
+    except (ValueError, AssertionError, TypeError, KeyError, ImportError, RuntimeError) as error:
         raise ValueError(f"{type(error).__name__}: {error}") from None
     finally:
         if env is not None:

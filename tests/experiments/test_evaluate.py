@@ -183,3 +183,49 @@ def test_a_mid_run_checkpoint_is_evaluated_with_its_runs_entry_and_its_own_stati
     (checkpoint / "vecnormalize.pkl").write_bytes((checkpoint / "vecnormalize.pkl").read_bytes())
     (tmp_path / "vecnormalize.pkl").write_bytes(b"not these")
     assert find_run_info(checkpoint / "model.zip")["vecnormalize"] == checkpoint / "vecnormalize.pkl"
+
+
+def _zoo_run(folder, tiny_model, config_text):
+    """rl-zoo3's layout: <run>/<Env>.zip, with args.yml and config.yml in <run>/<Env>/"""
+    env_dir = folder / "CartPole-v1"
+    env_dir.mkdir()
+    (env_dir / "args.yml").write_text(
+        "!!python/object/apply:collections.OrderedDict\n- - - algo\n    - ppodice\n  - - env\n    - CartPole-v1\n"
+    )
+    (env_dir / "config.yml").write_text(config_text)
+    (folder / "CartPole-v1.zip").write_bytes(tiny_model.read_bytes())
+    return folder / "CartPole-v1.zip"
+
+
+def test_a_zoo_config_with_python_objects_is_read_as_data(tiny_model, tmp_path):
+    # what an Optuna trial's entry looks like in rl-zoo3's config.yml (yaml.dump of classes and tuples)
+    text = (
+        "!!python/object/apply:collections.OrderedDict\n"
+        "- - - n_timesteps\n    - 64\n"
+        "  - - policy_kwargs\n    - activation_fn: !!python/name:torch.nn.modules.activation.ReLU ''\n"
+        "      net_arch: !!python/tuple [64, 64]\n"
+    )
+    path = _zoo_run(tmp_path, tiny_model, text)
+    info = find_run_info(path)
+    assert info["hyperparams"]["policy_kwargs"] == {
+        "activation_fn": "torch.nn.modules.activation.ReLU",
+        "net_arch": [64, 64],
+    }
+    assert evaluate(path, n_episodes=1).env_id == "CartPole-v1"
+
+
+def test_a_damaged_zoo_config_is_named_not_guessed_around(tiny_model, tmp_path, capsys):
+    path = _zoo_run(tmp_path, tiny_model, "frame_stack: [4\n")
+    assert main([str(path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "CartPole-v1" / "config.yml") in err and "how the run built its env" in err
+
+
+def test_statistics_of_another_env_are_refused_cleanly(tmp_path, capsys):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = _run_folder_with_stacked_normalised_frames(tmp_path)
+    VecNormalize(make_vec_env("Pendulum-v1")).save(str(tmp_path / "vecnormalize.pkl"))  # 3 observations, not 4
+    assert main([str(path), "--episodes", "1"]) == 2
+    assert "cannot be built" in capsys.readouterr().err

@@ -361,6 +361,7 @@ def test_the_spaces_only_env_repeats_its_one_env_and_cannot_step():
     assert env.num_envs == 8 and env.observation_space.shape == (4,)
     assert env.get_attr("spec")[0].id == "CartPole-v1" and len(env.get_attr("spec")) == 8
     assert len(env.get_attr("spec", [2, 3])) == 2
+    assert not hasattr(env, "no_such_attribute")  # forwarded to the one env, as a VecEnvWrapper does
     with pytest.raises(RuntimeError, match="cannot step"):
         env.step_async(np.zeros(8, dtype=int))
     env.close()

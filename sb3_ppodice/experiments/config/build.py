@@ -1,6 +1,7 @@
 """Building from a validated entry: classes and schedules resolved, the envs, the noise, the callbacks and the model."""
 
 import copy
+import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,6 +210,7 @@ class SpacesOnlyVecEnv(VecEnvWrapper):
     def __init__(self, venv: VecEnv, num_envs: int):
         self.venv = venv
         VecEnv.__init__(self, num_envs, venv.observation_space, venv.action_space)
+        self.class_attributes = dict(inspect.getmembers(self.__class__))  # as VecEnvWrapper.__init__ sets it
 
     def _repeat(self, values: list[Any], indices: Any) -> list[Any]:
         count = self.num_envs if indices is None else len(list(self._get_indices(indices)))
