@@ -133,6 +133,7 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
     :param model_path: Path of the model zip
     :return: A dict with any of the keys ``algo``, ``env``, ``vecnormalize``, ``source``, ``hyperparams`` (the
         run's entry, which says how its env was built: wrappers, frame stack, normalisation), ``hyperparams_source``,
+        ``env_kwargs`` (an rl-zoo3 run's ``--env-kwargs``, which replace the entry's as rl-zoo3's ``enjoy`` does),
         and ``damaged`` (what is wrong with each run file that did not parse: it matters only when ``--algo`` or
         ``--env`` is missing)
     """
@@ -148,6 +149,8 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
             args = _read_or_note(args_file, damaged)
             if args.get("algo") is not None:  # a damaged or foreign args.yml leaves what was found elsewhere
                 info.update(algo=args.get("algo"), env=args.get("env"), source=str(args_file))
+                if isinstance(args.get("env_kwargs"), dict):  # --env-kwargs: rl-zoo3's enjoy takes them over the entry's
+                    info["env_kwargs"] = args["env_kwargs"]
                 zoo_config = candidate / "config.yml"
                 if zoo_config.is_file():
                     info["hyperparams"] = _read_or_note(zoo_config, damaged) or None  # None: damaged (noted)
@@ -220,7 +223,7 @@ def _evaluation_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
         why = "; ".join(run.get("damaged", [])) or f"the run file {run['hyperparams_source']!r} is empty"
         raise ValueError(f"{why}: it says how the run built its env, which evaluate needs")
     if hyperparams is None:
-        env: VecEnv = make_vec_env(env_id, n_envs=1, seed=seed)
+        env: VecEnv = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs=run.get("env_kwargs"))
         if "vecnormalize" not in run:
             return env
         try:
@@ -231,6 +234,8 @@ def _evaluation_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
     else:
         entry = {key: value for key, value in hyperparams.items() if key in ZOO_KEYS}
         entry.setdefault("n_timesteps", 0)  # not used here; split_hyperparams wants it
+        if "env_kwargs" in run:
+            entry["env_kwargs"] = run["env_kwargs"]
         if entry.get("normalize") and "vecnormalize" not in run:
             raise ValueError(
                 f"the run normalised its observations ('normalize' in {run['hyperparams_source']!r}), but there is no "

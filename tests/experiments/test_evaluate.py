@@ -229,3 +229,24 @@ def test_statistics_of_another_env_are_refused_cleanly(tmp_path, capsys):
     VecNormalize(make_vec_env("Pendulum-v1")).save(str(tmp_path / "vecnormalize.pkl"))  # 3 observations, not 4
     assert main([str(path), "--episodes", "1"]) == 2
     assert "cannot be built" in capsys.readouterr().err
+
+
+def test_a_zoo_runs_env_kwargs_replace_the_entrys_as_in_enjoy(tmp_path, monkeypatch):
+    from sb3_ppodice.experiments import evaluate as module
+
+    model = PPO("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32)
+    model.save(tmp_path / "model.zip")
+    env_dir = tmp_path / "Pendulum-v1"
+    env_dir.mkdir()
+    (env_dir / "args.yml").write_text(yaml.safe_dump({"algo": "ppo", "env": "Pendulum-v1", "env_kwargs": {"g": 2.0}}))
+    (env_dir / "config.yml").write_text(yaml.safe_dump({"env_kwargs": {"g": 5.0}, "n_timesteps": 64}))
+    seen = []
+    original = module.make_vec_env_from_hyperparams
+
+    def recording(env_id, settings, **kwargs):
+        seen.append(settings.env_kwargs)
+        return original(env_id, settings, **kwargs)
+
+    monkeypatch.setattr(module, "make_vec_env_from_hyperparams", recording)
+    evaluate(tmp_path / "model.zip", n_episodes=1)
+    assert seen == [{"g": 2.0}]
