@@ -40,7 +40,6 @@ from sb3_ppodice.experiments.config import (
     split_hyperparams,
 )
 from sb3_ppodice.experiments.integration import atari_hint, missing_env_dependency
-from sb3_ppodice.experiments.layout import CHECKPOINT_PREFIX
 
 # Thresholds that differ from (or are missing in) gymnasium's registry
 SOLVED_THRESHOLDS: dict[str, float] = {
@@ -137,6 +136,8 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
         and ``damaged`` (what is wrong with each run file that did not parse: it matters only when ``--algo`` or
         ``--env`` is missing)
     """
+    from sb3_ppodice.experiments.layout import CHECKPOINT_PREFIX  # here: the layout needs the experiments extra
+
     info: dict[str, Any] = {}
     damaged: list[str] = []
     folder = model_path.parent
