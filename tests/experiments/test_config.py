@@ -624,3 +624,19 @@ def test_images_inside_a_dict_are_channels_first_too() -> None:
         assert isinstance(env, VecTransposeImage)
         assert env.observation_space["frame"].shape == (3, 36, 36) and env.observation_space["state"].shape == (3,)
         env.close()
+
+
+def test_saved_statistics_go_where_vecnormalize_sits_in_the_chain(tmp_path: Path) -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+
+    saved = VecNormalize(make_vec_env("CartPole-v1", n_envs=1, seed=0))
+    saved.obs_rms.mean[:] = [1.0, 2.0, 3.0, 4.0]
+    saved.save(str(tmp_path / "vecnormalize.pkl"))
+    env = VecFrameStack(VecNormalize(make_vec_env("CartPole-v1", n_envs=1, seed=0)), 2)
+    out, loaded = config.load_normalization(env, tmp_path / "vecnormalize.pkl")
+    assert out is env and env.venv is loaded  # replaced under the frame stack
+    assert list(loaded.obs_rms.mean) == [1.0, 2.0, 3.0, 4.0]
+    alone, same = config.load_normalization(VecNormalize(make_vec_env("CartPole-v1")), tmp_path / "vecnormalize.pkl")
+    assert alone is same and list(same.obs_rms.mean) == [1.0, 2.0, 3.0, 4.0]
+    with pytest.raises(ValueError, match="has no VecNormalize"):
+        config.load_normalization(VecFrameStack(make_vec_env("CartPole-v1"), 2), tmp_path / "vecnormalize.pkl")
