@@ -113,7 +113,7 @@ def test_run_resume_rerun_on_change_and_report(tmp_path, capsys):
     # sweep report dispatches on the folder's kind
     (out / "report.md").unlink()
     assert main(["sweep", "report", str(out)]) == 0
-    assert "The optimum per panel" in (out / "report.md").read_text()
+    assert "The optimum per panel" in (text := (out / "report.md").read_text()) and "agents. REINFORCE, " in text
     # a grid still running (linear-adam and mlp-sgd, not linear-sgd or mlp-adam): the empty cells are left blank
     (out / "panels" / "reinforce-softmax-mlp-adam").rename(out / "panels" / "reinforce-softmax-mlp-sgd")
     assert main(["sweep", "report", str(out)]) == 0
@@ -186,7 +186,8 @@ def test_ppodice_panels_run_report_and_hash_their_settings(tmp_path):
     assert {"divergence", "dice_lambda", "divergence_heldout", "disc_active_fraction"} <= set(curves.columns)
     first = dice[dice["iteration"] == 1]
     assert np.isfinite(first["divergence"]).all() and (first["dice_lambda"] == 0.1).all()  # the target mode's start
-    assert "The optimum per panel" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "The optimum per panel" in report and "agents. PPO and PPODICE, 4 episodes per iteration" in report
     base = load_batched_spec(_write(tmp_path, spec, "a.yml"))
     spec["study"]["dice"] = {"target_divergence": 0.02}
     other = load_batched_spec(_write(tmp_path, spec, "b.yml"))

@@ -46,6 +46,10 @@ _COLUMNS = [
 ]
 
 
+#: How the report names the engine's algorithms (a plan without ``algorithms`` predates PPO: REINFORCE)
+ALGORITHM_NAMES = {"reinforce": "REINFORCE", "ppo": "PPO", "ppodice": "PPODICE"}
+
+
 def window_size(n_agents: int) -> int:
     """:return: Agents per window of the optimum search"""
     return max(5, n_agents // 16)
@@ -185,8 +189,10 @@ def build_batched_report(out_dir: str | Path) -> tuple[Path, Path]:
     doc = Document()
     doc.heading(f"Step-size study (batched): {spec.get('name', out_dir.name)}", 1)
     final_mode = "final_return_last" in agents.columns and bool(agents["final_return_last"].notna().any())
+    algorithms = " and ".join(ALGORITHM_NAMES.get(name, name) for name in spec.get("algorithms") or ["reinforce"])
     doc.text(
-        f"{len(panels)} finished panels, {len(agents)} agents. REINFORCE, {spec.get('n_episodes')} episodes per iteration,"
+        f"{len(panels)} finished panels, {len(agents)} agents. {algorithms}, {spec.get('n_episodes')} episodes per"
+        " iteration,"
         f" gamma = 1; an agent succeeds when mean - 3 sd / sqrt(n) of an iteration's returns reaches"
         f" {spec.get('threshold')}"
         + ("." if final_mode else f", and stops at {spec.get('max_iterations')} iterations otherwise.")
