@@ -212,46 +212,34 @@ def solved_threshold(env_id: str) -> float | None:
 
 def _evaluation_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
     """
-    One env built as the run built its training env: from the run's entry when the run folder has one (Atari's
-    wrapper and frame stack, channels first, ``VecNormalize``), else ``make_vec_env`` alone. The run's
-    ``vecnormalize.pkl`` replaces the fresh statistics, frozen (``training=False, norm_reward=False``).
+    One env built as the run built its training env, from the run's entry (Atari's wrapper and frame stack, channels
+    first, ``VecNormalize``); a run folder without one gets the env alone. The run's ``vecnormalize.pkl`` replaces
+    the fresh statistics, frozen (``training=False, norm_reward=False``).
     """
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecNormalize
-
     hyperparams = run.get("hyperparams")
     if hyperparams is None and "hyperparams_source" in run:  # the run recorded how it built its env: no guessing
         why = "; ".join(run.get("damaged", [])) or f"the run file {run['hyperparams_source']!r} is empty"
         raise ValueError(f"{why}: it says how the run built its env, which evaluate needs")
-    if hyperparams is None:
-        env: VecEnv = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs=run.get("env_kwargs"))
+    source = run.get("hyperparams_source", env_id)
+    entry = {key: value for key, value in (hyperparams or {}).items() if key in ZOO_KEYS}
+    entry.setdefault("n_timesteps", 0)  # not used here; split_hyperparams wants it
+    if "env_kwargs" in run:
+        entry["env_kwargs"] = run["env_kwargs"]
+    if entry.get("normalize") and "vecnormalize" not in run:
+        raise ValueError(
+            f"the run normalised its observations ('normalize' in {source!r}), but there is no vecnormalize.pkl beside "
+            "the model: its statistics are needed to evaluate it"
+        )
+    entry["normalize"] = "vecnormalize" in run  # the statistics are the saved ones, whatever their kwargs were
+    try:
+        _, settings = split_hyperparams(entry)
+        env = make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=seed, eval_env=True)
         if "vecnormalize" not in run:
             return env
-        try:
-            vec_normalize = VecNormalize.load(str(run["vecnormalize"]), env)
-        except AssertionError as exc:  # the saved statistics' shape is not the env's
-            raise ValueError(f"{str(run['vecnormalize'])!r} does not fit {env_id}: {exc}") from exc
-        env = vec_normalize
-    else:
-        entry = {key: value for key, value in hyperparams.items() if key in ZOO_KEYS}
-        entry.setdefault("n_timesteps", 0)  # not used here; split_hyperparams wants it
-        if "env_kwargs" in run:
-            entry["env_kwargs"] = run["env_kwargs"]
-        if entry.get("normalize") and "vecnormalize" not in run:
-            raise ValueError(
-                f"the run normalised its observations ('normalize' in {run['hyperparams_source']!r}), but there is no "
-                "vecnormalize.pkl beside the model: its statistics are needed to evaluate it"
-            )
-        entry["normalize"] = "vecnormalize" in run  # the statistics are the saved ones, whatever their kwargs were
-        try:
-            _, settings = split_hyperparams(entry)
-            env = make_vec_env_from_hyperparams(env_id, settings, n_envs=1, seed=seed, eval_env=True)
-            if "vecnormalize" not in run:
-                return env
-            env, vec_normalize = load_normalization(env, run["vecnormalize"])
-        except (TypeError, ValueError, ImportError, AttributeError, AssertionError, gym.error.Error) as exc:
-            # SB3 checks the saved statistics' shape against the env's with a bare assert
-            raise ValueError(f"the env of {run['hyperparams_source']!r} cannot be built: {exc}") from exc
+        env, vec_normalize = load_normalization(env, run["vecnormalize"])
+    except (TypeError, ValueError, ImportError, AttributeError, AssertionError, gym.error.Error) as exc:
+        # SB3 checks the saved statistics' shape against the env's with a bare assert
+        raise ValueError(f"the env of {source!r} cannot be built: {exc}") from exc
     vec_normalize.training = False
     vec_normalize.norm_reward = False
     return env

@@ -250,3 +250,19 @@ def test_a_zoo_runs_env_kwargs_replace_the_entrys_as_in_enjoy(tmp_path, monkeypa
     monkeypatch.setattr(module, "make_vec_env_from_hyperparams", recording)
     evaluate(tmp_path / "model.zip", n_episodes=1)
     assert seen == [{"g": 2.0}]
+
+
+def test_a_folder_with_statistics_and_no_config_is_evaluated_normalised(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(make_vec_env("CartPole-v1", n_envs=2, seed=0))
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0).learn(128).save(tmp_path / "model.zip")
+    env.save(str(tmp_path / "vecnormalize.pkl"))
+    ours = evaluate(tmp_path / "model.zip", "ppo", "CartPole-v1", n_episodes=3, seed=5)
+    normalised = VecNormalize.load(str(tmp_path / "vecnormalize.pkl"), make_vec_env("CartPole-v1", n_envs=1, seed=5))
+    normalised.training, normalised.norm_reward = False, False
+    normalised.seed(5)
+    returns, _ = evaluate_policy(PPO.load(tmp_path / "model.zip"), normalised, 3, return_episode_rewards=True)
+    assert ours.mean == pytest.approx(np.mean(returns)) and ours.std == pytest.approx(np.std(returns))
