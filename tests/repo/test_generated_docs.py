@@ -11,6 +11,7 @@ REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = {
     "defaults": ["screen_cartpole", "screen_hopper", "defaults_cartpole", "defaults_hopper"],
     "results": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
+    "hopper_lr": ["hopper_lr", "mujoco_v5", "mujoco_v5_02"],
     "stepsize": ["stepsize_seed"],
     "spec_keys": [],
     "stepsize_ppo": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
@@ -107,3 +108,53 @@ def test_bipedal_section_gives_the_100_episode_verdict(tmp_path: Path, monkeypat
         "(in progress: checkpoint at 786,432 timesteps; `sb3-ppodice sweep run sweeps/bipedal_ppodice.yml"
         " --out benchmarks/results/bipedal_ppodice --workers 1` resumes it)"
     )
+
+
+def test_hopper_lr_counts_collapses_and_health_by_hand(tmp_path: Path) -> None:
+    """A run collapses when its final evaluation is below half of its best; lambda and D are read after 100k only."""
+    import pandas as pd
+
+    from sb3_ppodice.experiments.collect import Tables
+
+    module = load_script("hopper_lr")
+    runs = pd.DataFrame(
+        [
+            {
+                "run_id": f"ppo/{s}",
+                "algo": "ppo",
+                "seed": s,
+                "status": status,
+                "hp.learning_rate": "lin_3.0e-3",
+                "final_eval_return": v,
+            }
+            for s, status, v in ((0, "ok", 400.0), (1, "ok", 900.0), (2, "missing", float("nan")))
+        ]
+    )
+    curves = pd.DataFrame(
+        [(f"ppo/{s}", "eval", t, v) for s, t, v in ((0, 10, 1000.0), (0, 20, 400.0), (1, 10, 1000.0), (1, 20, 900.0))],
+        columns=["run_id", "source", "timestep", "value"],
+    )
+    empty = pd.DataFrame(columns=["run_id", "key", "timestep", "value"])
+    text = module.return_table(Tables(runs, curves, empty, {}))
+    assert "| 3e-3 | PPO | 2 / 3 | 0: 400 / 1: 900 | 650 +- 354 | 0.544 | 1,000 | 1 of 2 |" in text
+    floor = module.TARGET_LAMBDA_BOUNDS[0]
+    diagnostics = pd.DataFrame(
+        [("r", "train/dice_lambda", t, lam) for t, lam in ((50_000, 5.0), (150_000, floor), (250_000, 0.5))]
+        + [
+            ("r", "train/divergence_heldout", t, d)
+            for t, d in ((50_000, 0.0), (150_000, 0.0), (250_000, 0.3), (350_000, -0.2))
+        ]
+        + [("r", "train/disc_active_fraction", t, a) for t, a in ((1, 0.1), (2, 0.9), (3, 1.0))],
+        columns=["run_id", "key", "timestep", "value"],
+    )
+    health = module.health_row(diagnostics, ["r"])
+    assert health == {
+        "active_median": 0.9,
+        "active_min": 0.9,
+        "constant_share": 1 / 3,
+        "lambda_above_floor": 0.5,
+        "lambda_max": 0.5,
+    }
+    stderr = tmp_path / "stderr.txt"
+    stderr.write_text(f"RuntimeWarning: PPODICE: {module.DEAD_WARNING} at timestep 122880")
+    assert module.dead_warnings({"r": tmp_path, "s": tmp_path / "absent"}, ["r", "s"]) == 1
