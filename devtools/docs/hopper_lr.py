@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from devtools.docs.blocks import check_or_write
-from devtools.docs.formats import num
+from devtools.docs.formats import num, sig
 from sb3_ppodice.experiments import analysis, plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
 from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS
@@ -53,6 +53,8 @@ HEALTH_AFTER = 100_000
 LAST_UPDATES = 100
 #: |D| at most this is a constant discriminator (as in devtools.docs.results)
 CONSTANT_D = 1e-6
+#: A held-out estimate below this has come apart (its true value is 0; a live estimator's spread is about 0.01-0.1)
+BROKEN_D = -1.0
 #: The text of PPODICE's dead-discriminator warning, as a run's stderr.txt holds it
 DEAD_WARNING = "the discriminator is dead"
 N_RESAMPLES, SEED = 2000, 0
@@ -201,6 +203,57 @@ def health_row(diagnostics: pd.DataFrame, run_ids: list[str]) -> dict[str, float
     }
 
 
+def step_row(diagnostics: pd.DataFrame, run_ids: list[str]) -> dict[str, float]:
+    """
+    How far each update moves the policy, and what the estimate makes of it, pooled over the updates after
+    :data:`HEALTH_AFTER`: medians of PPO's ``approx_kl`` (the policy's own per-state change, one part of the
+    visitation divergence) and clip fraction, of the estimate after the update (``train/divergence``, what lambda
+    follows), and of the held-out estimate with its 5th percentile and the share of updates where it is below
+    :data:`BROKEN_D` (the estimator has come apart: the true divergence there is 0).
+    """
+    late = diagnostics[diagnostics["run_id"].isin(run_ids) & (diagnostics["timestep"] > HEALTH_AFTER)]
+
+    def values(key: str) -> pd.Series:
+        return late.loc[late["key"] == key, "value"]
+
+    def median(key: str) -> float:
+        series = values(key)
+        return float(series.median()) if len(series) else float("nan")
+
+    heldout = values("train/divergence_heldout")
+    return {
+        "approx_kl": median("train/approx_kl"),
+        "clip_fraction": median("train/clip_fraction"),
+        "divergence": median("train/divergence"),
+        "heldout_median": float(heldout.median()) if len(heldout) else float("nan"),
+        "heldout_p5": float(heldout.quantile(0.05)) if len(heldout) else float("nan"),
+        "heldout_broken": float((heldout < BROKEN_D).mean()) if len(heldout) else float("nan"),
+    }
+
+
+def step_lines(tables: Tables) -> str:
+    header = (
+        "| learning rate | algorithm | runs | approx_kl: median | clip fraction: median | estimate after the update: median"
+        f" | held-out estimate: median [5th pct] | held-out estimate below {BROKEN_D:g} |"
+    )
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    runs = _finished(tables.runs)
+    for learning_rate in learning_rates(runs):
+        for algo, label in LABELS.items():
+            run_ids = sorted(runs.loc[(runs["hp.learning_rate"] == learning_rate) & (runs["algo"] == algo), "run_id"])
+            if not run_ids:
+                continue
+            h = step_row(tables.diagnostics, run_ids)
+            dice = algo != BASELINE
+            heldout = f"{sig(h['heldout_median'])} [{sig(h['heldout_p5'])}]" if dice else "-"
+            broken = f"{h['heldout_broken']:.1%}" if dice else "-"
+            lines.append(
+                f"| {lr_label(learning_rate)} | {label} | {len(run_ids)} | {sig(h['approx_kl'])} | {sig(h['clip_fraction'])}"
+                f" | {sig(h['divergence']) if dice else '-'} | {heldout} | {broken} |"
+            )
+    return "\n".join(lines)
+
+
 def dead_warnings(folders: dict[str, Path], run_ids: list[str]) -> int:
     """:return: How many of the runs printed PPODICE's dead-discriminator warning (their ``stderr.txt``)"""
     count = 0
@@ -296,6 +349,10 @@ def generated_block() -> str:
         comparison_lines(comparisons(runs)),
         "\nThe discriminator's health (finished runs; the updates after 100k steps for the pooled shares):\n",
         health_lines(tables, folders),
+        "\nHow far an update moves the policy and what the estimate makes of it (finished runs, the updates after 100k"
+        " steps pooled). `approx_kl` is PPO's own estimate of the per-state KL of an update, one of the two parts of"
+        " the visitation divergence that the estimate after the update (what lambda follows) is meant to measure:\n",
+        step_lines(tables),
         f"\n![{ENV_ID} at learning rates 3e-4, 1e-3 and 3e-3: final evaluation per run, and the curves at the highest"
         f" rate](figures/{FIGURE})",
         END,

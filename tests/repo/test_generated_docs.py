@@ -112,6 +112,7 @@ def test_bipedal_section_gives_the_100_episode_verdict(tmp_path: Path, monkeypat
 
 def test_hopper_lr_counts_collapses_and_health_by_hand(tmp_path: Path) -> None:
     """A run collapses when its final evaluation is below half of its best; lambda and D are read after 100k only."""
+    import numpy as np
     import pandas as pd
 
     from sb3_ppodice.experiments.collect import Tables
@@ -155,6 +156,13 @@ def test_hopper_lr_counts_collapses_and_health_by_hand(tmp_path: Path) -> None:
         "lambda_above_floor": 0.5,
         "lambda_max": 0.5,
     }
+    step = module.step_row(diagnostics, ["r"])
+    assert (step["heldout_median"], step["heldout_broken"]) == (0.0, 0.0)
+    assert np.isnan(step["approx_kl"]) and np.isnan(step["divergence"])
+    broken = pd.concat(
+        [diagnostics, pd.DataFrame([("r", "train/divergence_heldout", 450_000, -30.0)], columns=diagnostics.columns)]
+    )
+    assert module.step_row(broken, ["r"])["heldout_broken"] == 0.25  # 1 of the 4 held-out values after 100k
     stderr = tmp_path / "stderr.txt"
     stderr.write_text(f"RuntimeWarning: PPODICE: {module.DEAD_WARNING} at timestep 122880")
     assert module.dead_warnings({"r": tmp_path, "s": tmp_path / "absent"}, ["r", "s"]) == 1
