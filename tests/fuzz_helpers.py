@@ -24,6 +24,7 @@ BAD: dict[str, list[object]] = {
     "disc_recycle_threshold": [-0.1, 1.0, 2.0, NAN, INF, True, "off"],
     "gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
     "disc_input": ["features", "", None, 1, ["observation"]],
+    "disc_action_scale": ["std", "", None, 1.0, True, ["policy_std"]],
     "disc_gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
     "disc_fan_in_reference": [0, -64, 64.5, NAN, INF, True, "64"],
 }

@@ -49,7 +49,7 @@ N_SEEDS = 5
 COLLAPSE_SHARE = 0.5
 #: Health is summarised over the updates after this step (the first updates are the discriminator's warm-up)
 HEALTH_AFTER = 100_000
-#: The last updates over which the active fraction is summarised per run (issue 30's health target)
+#: The last updates over which the active fraction is summarised per run (the health target of the 0.2 defaults)
 LAST_UPDATES = 100
 #: |D| at most this is a constant discriminator (as in devtools.docs.results)
 CONSTANT_D = 1e-6

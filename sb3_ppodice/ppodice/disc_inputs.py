@@ -43,6 +43,8 @@ class DiscInputs(_Algorithm):
     """The discriminator's inputs and the policy passes that draw ``a0`` and ``a'`` (a mixin of PPODICE)."""
 
     disc_input: str
+    disc_action_scale: str
+    _disc_action_std: th.Tensor | None
     disc_feature_rms: RunningMeanStd | None
     initial_states: str
     rollout_buffer: DiceRolloutBuffer | DiceDictRolloutBuffer  # type: ignore[assignment]
@@ -55,6 +57,31 @@ class DiscInputs(_Algorithm):
             return self.observation_space
         features_dim = int(self.policy.pi_features_extractor.features_dim)
         return spaces.Box(-np.inf, np.inf, (features_dim,), np.float32)
+
+    def _set_disc_action_scale(self) -> None:
+        """
+        ``disc_action_scale="policy_std"``: this update's divisor of the Box actions the discriminator reads, the
+        rollout policy's standard deviation per action dimension, averaged over the rollout's states (one forward
+        pass, no noise drawn). Set before the update's first discriminator batch and fixed until the next update.
+        """
+        if self.disc_action_scale != "policy_std" or not isinstance(self.action_space, spaces.Box):
+            self._disc_action_std = None
+            return
+        self.rollout_buffer.prepare()  # flattened, as the health check's batch reads it
+        with th.no_grad():
+            obs = obs_as_tensor(self.rollout_buffer.observations, self.device)  # type: ignore[arg-type]
+            normal = self.policy.get_distribution(obs).distribution
+            assert isinstance(normal, th.distributions.Normal), "disc_action_scale='policy_std' needs a Gaussian policy"
+            std = normal.scale.reshape(normal.scale.shape[0], -1).mean(dim=0)
+        self._disc_action_std = std.clamp_min(1e-6)
+
+    def _scaled_rep(self, rep: th.Tensor) -> th.Tensor:
+        """Box actions as the discriminator reads them (divided by :attr:`_disc_action_std` when it is set)."""
+        return rep if self._disc_action_std is None else rep / self._disc_action_std
+
+    def _scaled_sample(self, sample: PolicySample) -> PolicySample:
+        """A Box sample with its ``rep`` scaled as :meth:`_scaled_rep` does (the graph to theta kept)."""
+        return sample if self._disc_action_std is None else sample._replace(rep=self._scaled_rep(sample.rep))
 
     def _disc_obs(self, obs: PyTorchObs) -> PyTorchObs:
         """
@@ -130,7 +157,7 @@ class DiscInputs(_Algorithm):
         log_prob = distribution.log_prob(actions)
         values = policy.value_net(latent_vf)
         entropy = distribution.entropy()
-        sample = sample_representation(distribution, self._dice_generator)
+        sample = self._scaled_sample(sample_representation(distribution, self._dice_generator))
         if self.disc_input == "policy_features":  # the discriminator reads these features, detached: no second pass
             actor_features: th.Tensor = features if policy.share_features_extractor else pi_features  # type: ignore[assignment]
             sample = sample._replace(features=actor_features.detach())
@@ -145,10 +172,10 @@ class DiscInputs(_Algorithm):
         generator = self._dice_generator if generator is None else generator
         policy = self.policy
         if self.disc_input != "policy_features" or type(policy).get_distribution is not ActorCriticPolicy.get_distribution:
-            return sample_representation(policy.get_distribution(obs), generator)
+            return self._scaled_sample(sample_representation(policy.get_distribution(obs), generator))
         features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
         distribution = policy._get_action_dist_from_latent(policy.mlp_extractor.forward_actor(features))
-        return sample_representation(distribution, generator)._replace(features=features.detach())
+        return self._scaled_sample(sample_representation(distribution, generator))._replace(features=features.detach())
 
     def _initial_observations(self, rollout_obs: PyTorchObs, n: int) -> PyTorchObs:
         if self.initial_states == "rollout" or self.rollout_buffer.n_initial_states == 0:
@@ -166,7 +193,7 @@ class DiscInputs(_Algorithm):
         with th.no_grad():
             obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
             next_obs = obs_as_tensor(buf.next_observations, self.device)  # type: ignore[arg-type]
-            rep = action_representation(self.action_space, th.as_tensor(buf.actions, device=self.device))
+            rep = self._scaled_rep(action_representation(self.action_space, th.as_tensor(buf.actions, device=self.device)))
             if self.initial_states == "episode_starts" and buf.n_initial_states > 0:
                 obs0 = buf.all_initial_states()
             else:

@@ -111,6 +111,12 @@ class PPODICE(DiceUpdate, PPO):
     :param disc_fan_in_reference: With ``disc_lr_factor="auto"``, the widest fan-in of the discriminator's MLP layers
         at which c is unscaled (default 64, the width the budget was measured at); a wider layer scales c by
         ``reference / fan_in``. ``None`` turns the rule off (what zips saved before it get)
+    :param disc_action_scale: How the discriminator reads Box actions: ``"none"`` (default: as they are) or
+        ``"policy_std"``: divided, per dimension, by the rollout policy's standard deviation (its mean over the
+        rollout's states), set at the start of each update and fixed within it. A fixed invertible map of the
+        actions leaves the divergence unchanged; it keeps the discriminator's task the same size as the policy's
+        noise shrinks, so that a shift of one standard deviation looks alike early and late in training
+        (docs/defaults.md, "Action scale"). Other action spaces ignore it
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -169,6 +175,7 @@ class PPODICE(DiceUpdate, PPO):
         disc_input: str = "auto",
         disc_gamma: float | None = None,
         disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE,
+        disc_action_scale: str = "none",
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -194,6 +201,7 @@ class PPODICE(DiceUpdate, PPO):
             gamma=gamma,
             disc_gamma=disc_gamma,
             disc_fan_in_reference=disc_fan_in_reference,
+            disc_action_scale=disc_action_scale,
         )
         # PPO's numbers that SB3 lets through (or only asserts) but the updates cannot use
         for name, value in (
@@ -267,6 +275,9 @@ class PPODICE(DiceUpdate, PPO):
         self.target_lambda = TARGET_LAMBDA_INIT
         # disc_lr_factor="auto": the fan-in beyond which c shrinks (saved; None in zips saved before the rule)
         self.disc_fan_in_reference = None if disc_fan_in_reference is None else int(disc_fan_in_reference)
+        self.disc_action_scale = disc_action_scale
+        # disc_action_scale="policy_std": this update's per-dimension divisor of the actions (not saved: set per update)
+        self._disc_action_std: th.Tensor | None = None
 
         if _init_setup_model:
             self._setup_model()
@@ -303,6 +314,7 @@ class PPODICE(DiceUpdate, PPO):
             "_health_generator",
             "_recycle_generator",
             "_dice_np_rng",
+            "_disc_action_std",
         ]
 
     @classmethod

@@ -26,6 +26,9 @@ DISC_LR_SCHEDULES = ("follow", "constant")
 INITIAL_STATES = ("rollout", "episode_starts")
 DISC_LR_FACTOR_MODES = ("auto", "per_sample")
 DISC_INPUTS = ("auto", "observation", "policy_features")
+#: disc_action_scale: how the discriminator sees Box actions (``"policy_std"``: divided per dimension by the rollout
+#: policy's standard deviation, fixed within an update; the estimand is unchanged, since the map is a bijection)
+DISC_ACTION_SCALES = ("none", "policy_std")
 #: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
 #: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
 #: discriminator is about ``c * lr(1) * (its steps per update)``, the steps being ``n_epochs * n_minibatches * K``.
@@ -243,6 +246,7 @@ def check_dice_params(
     disc_input: str = "auto",
     disc_gamma: Any = None,
     disc_fan_in_reference: Any = DISC_FAN_IN_REFERENCE,
+    disc_action_scale: str = "none",
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
@@ -279,6 +283,7 @@ def check_dice_params(
     if disc_fan_in_reference is not None:
         check_number("disc_fan_in_reference", disc_fan_in_reference, Range(1, integer=True), note="None turns the rule off")
     _check_choice("disc_input", disc_input, DISC_INPUTS)
+    _check_choice("disc_action_scale", disc_action_scale, DISC_ACTION_SCALES)
     if disc_input == "policy_features":  # with "auto" they make it read observations
         for name, value in (
             ("disc_features_extractor_class", disc_features_extractor_class),

@@ -195,7 +195,8 @@ class DiceUpdate(DiscInputs):
         disc_lr = self._disc_learning_rate()
         self.disc_trainer.set_learning_rate(disc_lr)
         score_function = uses_score_function(self.action_space)
-        # PPODICE: the discriminator's health on the fresh rollout, before any step on it
+        # PPODICE: how the discriminator reads this update's actions, then its health on the fresh rollout
+        self._set_disc_action_scale()
         self._check_discriminator_health()
         fixed_lambda = self._update_lambda()
         # Compute current clip range
@@ -360,7 +361,7 @@ class DiceUpdate(DiscInputs):
         else:
             obs_0 = obs
         sample_next = self._sample(rollout_data.next_observations)
-        rep = action_representation(self.action_space, rollout_data.actions)
+        rep = self._scaled_rep(action_representation(self.action_space, rollout_data.actions))
         n0 = sample_0.rep.shape[0]
         inputs_0, inputs, inputs_next = self._disc_blocks(obs_0, obs, rollout_data.next_observations, sample_0, sample_next)
         batch = DiscBatch(

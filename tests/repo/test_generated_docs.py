@@ -12,6 +12,7 @@ SCRIPTS = {
     "defaults": ["screen_cartpole", "screen_hopper", "defaults_cartpole", "defaults_hopper"],
     "results": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
     "hopper_lr": ["hopper_lr", "mujoco_v5", "mujoco_v5_02"],
+    "action_scale": ["screen_action_scale", "hopper_lr"],
     "stepsize": ["stepsize_seed"],
     "spec_keys": [],
     "stepsize_ppo": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
@@ -166,3 +167,15 @@ def test_hopper_lr_counts_collapses_and_health_by_hand(tmp_path: Path) -> None:
     stderr = tmp_path / "stderr.txt"
     stderr.write_text(f"RuntimeWarning: PPODICE: {module.DEAD_WARNING} at timestep 122880")
     assert module.dead_warnings({"r": tmp_path, "s": tmp_path / "absent"}, ["r", "s"]) == 1
+
+
+def test_action_scale_bins_by_hand() -> None:
+    """An update logged at 100,352 steps is in [100k, 200k); one past the 1M budget joins the last bin."""
+    import pandas as pd
+
+    module = load_script("action_scale")
+    rows = [("r", "train/approx_kl", t, v) for t, v in ((100_000, 1.0), (100_352, 2.0), (150_000, 4.0), (1_001_472, 8.0))]
+    rows += [("r", "train/approx_kl", 950_000, 6.0), ("other", "train/approx_kl", 100_352, 99.0)]
+    frame = module.binned(pd.DataFrame(rows, columns=["run_id", "key", "timestep", "value"]), "r")
+    assert frame["train/approx_kl"].to_dict() == {0: 1.0, 100_000: 3.0, 900_000: 7.0}
+    assert list(frame.columns) == list(module.KEYS)
