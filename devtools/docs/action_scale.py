@@ -5,10 +5,11 @@ Rebuild the "Action scale" block of ``docs/defaults.md`` from the committed run 
     python -m devtools.docs.action_scale --check    # exit 1 if the committed block differs from a regeneration
 
 Reads ``benchmarks/results/screen_action_scale`` (``sweeps/screen_action_scale.yml``: PPODICE at version 0.2's
-defaults with ``disc_action_scale="policy_std"``, Hopper-v5 at lr 3e-3) and, for the same seeds, PPODICE at the
-same defaults without it (``benchmarks/results/hopper_lr``, lr 3e-3). Per 100k steps of each pair, the medians over
-its updates of the policy's standard deviation, PPO's ``approx_kl``, the estimate after the update and the held-out
-estimate; then the final evaluations. Finished runs only.
+defaults with ``disc_action_scale="policy_std"``, and the same with a constant discriminator rate, Hopper-v5 at lr
+3e-3) and, for the same seeds, PPODICE at the same defaults without either (``benchmarks/results/hopper_lr``, lr
+3e-3). Per 100k steps of each seed, the medians over its updates of the policy's standard deviation, PPO's
+``approx_kl``, the estimate after the update and the held-out estimate, for every arm; then the final evaluations.
+Finished runs only.
 """
 
 from __future__ import annotations
@@ -55,46 +56,43 @@ def binned(diagnostics: pd.DataFrame, run_id: str) -> pd.DataFrame:
     return frame.pivot_table(index="bin", columns="key", values="value", aggfunc="median").reindex(columns=list(KEYS))
 
 
-def pair_table(scaled: pd.DataFrame, plain: pd.DataFrame) -> str:
-    """One seed: per bin, each key with the scale / without it, and the estimate's ratio to approx_kl."""
-    header = (
-        "| steps | "
-        + " | ".join(f"{label}: scaled / plain" for label in KEYS.values())
-        + " | estimate / approx_kl: scaled / plain |"
-    )
+#: The screen's arms in table order (its algorithms), after the plain reference
+ARMS = {"ppodice": "scaled", "ppodice_constant": "scaled, constant rate"}
+
+
+def arms_table(frames: dict[str, pd.DataFrame]) -> str:
+    """One seed: per bin, each key for every arm (plain first), and the estimate's ratio to approx_kl."""
+    names = " / ".join(frames)
+    header = "| steps | " + " | ".join(f"{label}: {names}" for label in KEYS.values()) + f" | estimate / approx_kl: {names} |"
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
-    for start in sorted(set(scaled.index) & set(plain.index)):
-        cells = [f"{sig(scaled.at[start, key])} / {sig(plain.at[start, key])}" for key in KEYS]
-        ratios = [row.at[start, "train/divergence"] / row.at[start, "train/approx_kl"] for row in (scaled, plain)]
-        lines.append(
-            f"| {start // 1000:,}k-{(start + BIN) // 1000:,}k | "
-            + " | ".join(cells)
-            + f" | {sig(ratios[0])} / {sig(ratios[1])} |"
+    for start in sorted(set.intersection(*(set(frame.index) for frame in frames.values()))):
+        cells = [" / ".join(sig(frame.at[start, key]) for frame in frames.values()) for key in KEYS]
+        ratio = " / ".join(
+            sig(frame.at[start, "train/divergence"] / frame.at[start, "train/approx_kl"]) for frame in frames.values()
         )
+        lines.append(f"| {start // 1000:,}k-{(start + BIN) // 1000:,}k | " + " | ".join(cells) + f" | {ratio} |")
     return "\n".join(lines)
 
 
 def generated_block() -> str:
     results = REPO / "benchmarks" / "results"
     screen, reference = collect(results / SCREEN), collect(results / REFERENCE)
-    scaled_runs = finished(screen, "ppodice", None)
     plain_runs = finished(reference, REFERENCE_ALGO, LEARNING_RATE)
-    n_planned = len(screen.runs)
-    parts = [BEGIN, f"\n{len(scaled_runs)} of {n_planned} planned runs finished (`benchmarks/results/{SCREEN}`).\n"]
-    finals = []
-    for seed in sorted(scaled_runs.index):
-        if seed not in plain_runs.index:
-            parts.append(f"Seed {seed}: its run without the scale (`benchmarks/results/{REFERENCE}`) has not finished yet.\n")
-            continue
-        scaled = binned(screen.diagnostics, scaled_runs.at[seed, "run_id"])
-        plain = binned(reference.diagnostics, plain_runs.at[seed, "run_id"])
-        parts += [f"Seed {seed} (medians over each bin's updates):\n", pair_table(scaled, plain), ""]
-        finals.append((seed, scaled_runs.at[seed, "final_eval_return"], plain_runs.at[seed, "final_eval_return"]))
-    if finals:
-        parts.append("| seed | final evaluation: scaled | plain |\n|---|---|---|")
-        parts += [f"| {seed} | {num(a)} | {num(b)} |" for seed, a, b in finals]
-    else:
-        parts.append("(no finished pair yet)")
+    arms = {algo: finished(screen, algo, None) for algo in ARMS}
+    n_ok = sum(len(runs) for runs in arms.values())
+    parts = [BEGIN, f"\n{n_ok} of {len(screen.runs)} planned runs finished (`benchmarks/results/{SCREEN}`).\n"]
+    seeds = sorted(set.intersection(set(plain_runs.index), *(set(runs.index) for runs in arms.values())))
+    for seed in seeds:
+        frames = {"plain": binned(reference.diagnostics, plain_runs.at[seed, "run_id"])}
+        frames.update({ARMS[algo]: binned(screen.diagnostics, runs.at[seed, "run_id"]) for algo, runs in arms.items()})
+        parts += [
+            f"Seed {seed}, medians over each bin's updates (plain: `benchmarks/results/{REFERENCE}`):\n",
+            arms_table(frames),
+        ]
+        finals = [plain_runs.at[seed, "final_eval_return"]] + [runs.at[seed, "final_eval_return"] for runs in arms.values()]
+        parts.append(f"\nFinal evaluation, {' / '.join(frames)}: {' / '.join(num(v) for v in finals)}\n")
+    if not seeds:
+        parts.append("(no seed with every arm finished yet)")
     parts.append(END)
     return "\n".join(parts)
 

@@ -10,7 +10,7 @@ name: screen_action_scale
 description: PPODICE with the discriminator's actions scaled by the policy's std, Hopper-v5 at lr 3e-3, 1M steps
 n_timesteps: !!float 1e6
 envs: [Hopper-v5]
-seeds: [0, 1]
+seeds: [0]  # a one-seed screen: the estimate against PPO's approx_kl over training, not a return comparison
 evaluation: {freq: 10000, n_episodes: 10, deterministic: true}
 diagnostics: true
 checkpoint_freq: 100000
