@@ -2,8 +2,8 @@
 Is the divergence estimate short of the step because the discriminator has too few steps, or because it cannot
 represent the change? From a saved model mid-training, one PPO-DICE update is made as training makes it; then,
 with the policy frozen at its new parameters, the discriminator alone takes many more Adam steps on the same
-rollout (full-batch: the three blocks s0, s and s' of the whole rollout, ``a0`` and ``a'`` drawn once), and the
-estimate on that batch is recorded along the way, beside PPO's ``approx_kl`` of the update.
+rollout's first half (full-batch: its three blocks s0, s and s', ``a0`` and ``a'`` drawn once), and the estimate
+on that half and on the second (held out) is recorded along the way, beside PPO's ``approx_kl`` of the update.
 
     python benchmarks/estimate_convergence.py --model run/checkpoint-401408/model.zip \
         --vecnormalize run/checkpoint-401408/vecnormalize.pkl --env Hopper-v5 --steps 20000
@@ -34,11 +34,15 @@ from sb3_ppodice.ppodice.divergences import divergence_estimate
 CHECKPOINTS = (0, 100, 300, 1_000, 2_000, 3_000, 5_000, 10_000, 30_000, 100_000)
 
 
-def rows_of(batch: DiscBatch, parity: int) -> DiscBatch:
-    """The transitions of one parity: the same rows of each of the three blocks (initial states = rollout states)."""
+def rows_of(batch: DiscBatch, half: int) -> DiscBatch:
+    """
+    The transitions of one contiguous half of the rollout (0: the first, 1: the second), the same rows of each of the
+    three blocks (initial states = rollout states). Contiguous, so that only the one transition at the boundary
+    shares a state with the other half (every other transition's s' would be a state of the other half).
+    """
     assert batch.n0 == batch.n, "needs initial_states='rollout' (s0 = s)"
     n = batch.n
-    index = th.arange(parity, n, 2)
+    index = th.arange(0, n // 2) if half == 0 else th.arange(n // 2, n)
     rows = th.cat([index, n + index, 2 * n + index])
     return DiscBatch(batch.obs[rows], batch.rep[rows], len(index), len(index))
 
@@ -78,11 +82,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.vecnormalize:
         env = VecNormalize.load(args.vecnormalize, env)
     model = PPODICE.load(args.model, env=env, device="cpu")
+    if model.disc_input != "observation":
+        parser.error(f"{args.model}: disc_input={model.disc_input!r}; the closed-form reference needs the observations")
     overrides = {}
     for item in args.set:
         key, _, value = item.partition("=")
         if not hasattr(model, key):
             parser.error(f"--set {item!r}: the model has no attribute {key!r}")
+        if key == "disc_gamma":  # the trainer was built with the saved one: --disc-gamma sets what it reads
+            parser.error(f"--set {item!r}: use --disc-gamma")
         overrides[key] = yaml.safe_load(value)
         setattr(model, key, overrides[key])
     model.set_random_seed(args.seed)
@@ -100,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         model.disc_trainer.gamma = overrides["disc_gamma"] = args.disc_gamma
     model.disc_trainer.set_learning_rate(lr)
     whole = model._rollout_batch(th.Generator().manual_seed(args.seed + 1))
-    # the discriminator trains on the even transitions and is read on the odd ones too (held out: not trained on)
+    # the discriminator trains on the first half of the rollout and is read on the second too (held out)
     batch, heldout = (rows_of(whole, parity) for parity in (0, 1))
     closed_form = per_state_dv(model, old_policy, heldout)
     rows, done = [], 0

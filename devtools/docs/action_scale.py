@@ -63,7 +63,11 @@ ARMS = {"ppodice": "scaled", "ppodice_constant": "scaled, constant rate"}
 def arms_table(frames: dict[str, pd.DataFrame]) -> str:
     """One seed: per bin, each key for every arm (plain first), and the estimate's ratio to approx_kl."""
     names = " / ".join(frames)
-    header = "| steps | " + " | ".join(f"{label}: {names}" for label in KEYS.values()) + f" | estimate / approx_kl: {names} |"
+    header = (
+        "| steps | "
+        + " | ".join(f"{label}: {names}" for label in KEYS.values())
+        + f" | median estimate / median approx_kl: {names} |"
+    )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for start in sorted(set.intersection(*(set(frame.index) for frame in frames.values()))):
         cells = [" / ".join(sig(frame.at[start, key]) for frame in frames.values()) for key in KEYS]

@@ -184,7 +184,8 @@ def health_row(diagnostics: pd.DataFrame, run_ids: list[str]) -> dict[str, float
     """
     The discriminator's health over finished runs: per run the median active fraction of its last
     :data:`LAST_UPDATES` updates (then the median and min over runs); pooled after :data:`HEALTH_AFTER`, the share of
-    updates with a constant held-out estimate and with lambda above its floor, and lambda's largest value (its first
+    updates with a held-out estimate of at most :data:`CONSTANT_D` in size (a constant discriminator,
+    or a live one whose estimate is that small) and with lambda above its floor, and lambda's largest value (its first
     updates start at ``TARGET_LAMBDA_INIT`` and are left out).
     """
     mine = diagnostics[diagnostics["run_id"].isin(run_ids)]
@@ -266,7 +267,7 @@ def dead_warnings(folders: dict[str, Path], run_ids: list[str]) -> int:
 def health_lines(tables: Tables, folders: dict[str, Path]) -> str:
     header = (
         f"| learning rate | algorithm | runs | units active, median of the last {LAST_UPDATES} updates: median [min]"
-        f" over runs | held-out D constant after 100k | lambda above its floor ({TARGET_LAMBDA_BOUNDS[0]:g}) after 100k"
+        f" over runs | held-out \\|D\\| <= 1e-6 after 100k | lambda above its floor ({TARGET_LAMBDA_BOUNDS[0]:g}) after 100k"
         " | lambda max after 100k |"
         " dead-discriminator warning |"
     )

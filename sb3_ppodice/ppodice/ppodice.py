@@ -116,7 +116,8 @@ class PPODICE(DiceUpdate, PPO):
         rollout's states), set at the start of each update and fixed within it. A fixed invertible map of the
         actions leaves the divergence unchanged; it keeps the discriminator's task the same size as the policy's
         noise shrinks, so that a shift of one standard deviation looks alike early and late in training
-        (docs/defaults.md, "Action scale"). Other action spaces ignore it
+        (docs/defaults.md, "Action scale"). A tanh-squashed policy's actions are divided by its pre-squash std: still
+        a bijection, but not a standardisation. Other action spaces ignore it
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {

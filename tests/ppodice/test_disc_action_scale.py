@@ -60,3 +60,38 @@ def test_other_action_spaces_ignore_it_and_the_setting_is_saved(tmp_path) -> Non
 def test_a_bad_value_is_refused_by_name() -> None:
     with pytest.raises(ValueError, match=r"disc_action_scale='std' is not supported: use one of \('none', 'policy_std'\)"):
         PPODICE("MlpPolicy", "Pendulum-v1", disc_action_scale="std")
+
+
+def test_every_minibatch_the_discriminator_trains_on_is_scaled() -> None:
+    """
+    In each minibatch of the update (the default rollout mode, where a0 comes from PPO's own pass): the rollout's
+    actions are the buffer's divided by the divisor, and a0 and a' are draws of the policy at that moment divided by
+    it, so ``rep - mu(s) / std`` is standard normal; unscaled, it would sit far off (std 0.05 here).
+    """
+    model = PPODICE(
+        "MlpPolicy",
+        "Pendulum-v1",
+        disc_action_scale="policy_std",
+        **{**SMALL, "n_epochs": 1},
+        policy_kwargs={"log_std_init": -3.0},
+    )
+    seen = []
+    train_steps = model.disc_trainer.train_steps
+
+    def capture(batch, n_steps):
+        with th.no_grad():
+            mean = model.policy.get_distribution(batch.obs).distribution.loc
+        seen.append((batch, mean, model._disc_action_std.clone()))
+        return train_steps(batch, n_steps)
+
+    model.disc_trainer.train_steps = capture
+    model.learn(64)
+    assert len(seen) == 2  # 64 steps, minibatches of 32, one epoch
+    actions = th.as_tensor(model.rollout_buffer.actions).reshape(-1, 1).float()
+    for batch, mean, std in seen:
+        n0, n = batch.n0, batch.n
+        rollout_rows = batch.rep[n0 : n0 + n] * std
+        assert all(th.isclose(actions, row, atol=1e-6).any() for row in rollout_rows)
+        for block in (slice(0, n0), slice(n0 + n, None)):
+            z = batch.rep[block] - mean[block] / std
+            assert abs(float(z.mean())) < 0.6 and 0.6 < float(z.std()) < 1.5

@@ -1,5 +1,5 @@
-"""benchmarks/estimate_convergence.py's pieces: the held-out split keeps each transition's three rows together, and
-the closed-form reference is the DV estimate of the policies' own log-ratio (0 when the policy has not moved)."""
+"""benchmarks/estimate_convergence.py's pieces: the held-out split takes contiguous halves with each transition's three
+rows, and the closed-form reference is the DV estimate of the policies' own log-ratio (0 when the policy has not moved)."""
 
 import copy
 
@@ -16,10 +16,11 @@ def test_the_split_takes_the_same_transitions_from_every_block() -> None:
     n = 5
     obs = th.arange(3 * n, dtype=th.float32)[:, None]  # row i of block b holds b * n + i
     batch = DiscBatch(obs, obs.clone(), n, n)
-    odd = module.rows_of(batch, 1)
-    assert (odd.n0, odd.n) == (2, 2)
-    assert odd.obs.flatten().tolist() == [1, 3, 6, 8, 11, 13]
-    assert th.equal(odd.rep, odd.obs)
+    second = module.rows_of(batch, 1)
+    assert (second.n0, second.n) == (3, 3)
+    assert second.obs.flatten().tolist() == [2, 3, 4, 7, 8, 9, 12, 13, 14]
+    assert th.equal(second.rep, second.obs)
+    assert module.rows_of(batch, 0).obs.flatten().tolist() == [0, 1, 5, 6, 10, 11]
 
 
 def test_the_closed_form_reference_is_zero_for_an_unchanged_policy_and_the_kl_for_a_shift() -> None:
@@ -41,4 +42,9 @@ def test_the_closed_form_reference_is_zero_for_an_unchanged_policy_and_the_kl_fo
         model.policy.action_net.bias += std
     shifted = th.cat([draws[:n] + std, draws[n:]])
     batch = DiscBatch(th.cat([obs, obs[:n]]), th.cat([shifted, shifted[:n]]), n, n)
-    assert abs(module.per_state_dv(model, old, batch) - 0.5) < 0.05
+    value = module.per_state_dv(model, old, batch)
+    assert abs(value - 0.5) < 0.05
+    # with disc_action_scale="policy_std" the batch holds the scaled actions, and the reference undoes the scale
+    model._disc_action_std = th.tensor([0.25])
+    scaled = DiscBatch(batch.obs, batch.rep / 0.25, n, n)
+    assert abs(module.per_state_dv(model, old, scaled) - value) < 1e-5
