@@ -23,6 +23,7 @@ import pandas as pd
 
 from devtools.docs.blocks import check_or_write
 from devtools.docs.formats import num, sig
+from devtools.docs.results import CONSTANT_D, HEALTH_AFTER
 from sb3_ppodice.experiments import analysis, plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
 from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS
@@ -47,12 +48,8 @@ LABELS = {
 N_SEEDS = 5
 #: A run collapses when its final evaluation is below this share of its best evaluation during training
 COLLAPSE_SHARE = 0.5
-#: Health is summarised over the updates after this step (the first updates are the discriminator's warm-up)
-HEALTH_AFTER = 100_000
 #: The last updates over which the active fraction is summarised per run (the health target of the 0.2 defaults)
 LAST_UPDATES = 100
-#: |D| at most this is a constant discriminator (as in devtools.docs.results)
-CONSTANT_D = 1e-6
 #: A held-out estimate below this has come apart (its true value is 0; a live estimator's spread is about 0.01-0.1)
 BROKEN_D = -1.0
 #: The text of PPODICE's dead-discriminator warning, as a run's stderr.txt holds it
