@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 import yaml
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import Logger
 
 from sb3_ppodice.stepsize.batched.checkpoint import PanelState, save_state
 from sb3_ppodice.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds
@@ -120,5 +120,5 @@ def study_model(model_class: type, policy: Policy, optimizer: str, learning_rate
             device="cpu",
             **kwargs,
         )
-    model.set_logger(configure(None, []))
+    model.set_logger(Logger(folder=None, output_formats=[]))  # records, writes nothing (configure(None) makes a /tmp folder)
     return model

@@ -92,14 +92,12 @@ def test_shipped_files_are_package_data() -> None:
 
 @pytest.mark.slow
 def test_wheel_contains_hyperparams(tmp_path: Path) -> None:
+    # only what the build reads: a copy of the whole checkout would take its virtual environments and run folders with it
     source = tmp_path / "src"
-    shutil.copytree(
-        REPO,
-        source,
-        ignore=shutil.ignore_patterns(
-            ".venv", ".ci-venv", ".git", "build", "dist", "*.egg-info", "__pycache__", "logs", "runs"
-        ),
-    )
+    source.mkdir()
+    for name in ("setup.cfg", "pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy2(REPO / name, source / name)
+    shutil.copytree(REPO / "sb3_ppodice", source / "sb3_ppodice", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
     result = subprocess.run(
         [
             sys.executable,
