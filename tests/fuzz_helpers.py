@@ -27,4 +27,5 @@ BAD: dict[str, list[object]] = {
     "disc_action_scale": ["std", "", None, 1.0, True, ["policy_std"]],
     "disc_gamma": [1.0, 1.5, -0.1, NAN, INF, True, "0.99"],
     "disc_fan_in_reference": [0, -64, 64.5, NAN, INF, True, "64"],
+    "divergence_estimator": ["chain_rule", "", None, 1, True, ["chain"]],
 }

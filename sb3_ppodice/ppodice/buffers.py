@@ -11,7 +11,8 @@ truncation the episode would have continued, so ``s'_t`` is the true terminal ob
 sparsely and patched in when the buffer is flattened.
 
 The buffers also keep a FIFO of episode-start observations across rollouts, for
-``initial_states="episode_starts"``.
+``initial_states="episode_starts"``, and, for ``divergence_estimator="chain"``, the rollout policy's distribution
+parameters per flattened row (``old_distribution``, set by the update and handed out with each minibatch).
 """
 
 from collections import deque
@@ -34,6 +35,7 @@ class DiceRolloutBufferSamples(NamedTuple):
     advantages: th.Tensor
     returns: th.Tensor
     next_observations: th.Tensor
+    old_distribution: th.Tensor | None = None  # the rollout policy's distribution parameters (chain rule only)
 
 
 class DiceDictRolloutBufferSamples(NamedTuple):
@@ -44,6 +46,7 @@ class DiceDictRolloutBufferSamples(NamedTuple):
     advantages: th.Tensor
     returns: th.Tensor
     next_observations: TensorDict
+    old_distribution: th.Tensor | None = None  # the rollout policy's distribution parameters (chain rule only)
 
 
 class _NextObservationMixin:
@@ -62,6 +65,8 @@ class _NextObservationMixin:
         self._initial_states: deque[Any] = deque(maxlen=initial_states_capacity)
 
     def _reset_next_obs(self) -> None:
+        # divergence_estimator="chain": the rollout policy's distribution parameters per flattened row (set by the update)
+        self.old_distribution: th.Tensor | None = None
         self._truncations: dict[tuple[int, int], Any] = {}
         self._last_obs: Any = None
         self._starts_collected = False
@@ -78,6 +83,12 @@ class _NextObservationMixin:
     def set_last_observation(self, last_obs: Any) -> None:
         """:param last_obs: The observation after the rollout (``s'`` of the last row)"""
         self._last_obs = last_obs
+
+    def _old_rows(self, batch_inds: np.ndarray) -> th.Tensor | None:
+        """The rows ``batch_inds`` of :attr:`old_distribution` (None when it is not set)."""
+        if self.old_distribution is None:
+            return None
+        return self.old_distribution[th.as_tensor(batch_inds, device=self.old_distribution.device)]
 
     @property
     def n_truncations(self) -> int:
@@ -172,7 +183,8 @@ class DiceRolloutBuffer(_NextObservationMixin, RolloutBuffer):
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> DiceRolloutBufferSamples:  # type: ignore[override]
         base = super()._get_samples(batch_inds, env)
-        return DiceRolloutBufferSamples(*base, next_observations=self.to_torch(self.next_observations[batch_inds]))
+        next_obs = self.to_torch(self.next_observations[batch_inds])
+        return DiceRolloutBufferSamples(*base, next_observations=next_obs, old_distribution=self._old_rows(batch_inds))
 
     def sample_initial_states(self, rng: np.random.Generator, n: int) -> th.Tensor:
         """
@@ -234,7 +246,7 @@ class DiceDictRolloutBuffer(_NextObservationMixin, DictRolloutBuffer):
     ) -> DiceDictRolloutBufferSamples:
         base = super()._get_samples(batch_inds, env)
         next_obs = {key: self.to_torch(obs[batch_inds]) for key, obs in self.next_observations.items()}
-        return DiceDictRolloutBufferSamples(*base, next_observations=next_obs)
+        return DiceDictRolloutBufferSamples(*base, next_observations=next_obs, old_distribution=self._old_rows(batch_inds))
 
     def sample_initial_states(self, rng: np.random.Generator, n: int) -> TensorDict:
         """See :meth:`DiceRolloutBuffer.sample_initial_states`."""

@@ -6,11 +6,12 @@ the blocks ``s0``, ``s`` and ``s'`` (the observations, or the policy's standardi
 A mixin of :class:`~sb3_ppodice.ppodice.ppodice.PPODICE`, which owns the attributes it reads.
 """
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.type_aliases import PyTorchObs
@@ -32,6 +33,16 @@ DISC_FEATURE_CLIP = 10.0
 DISC_FEATURE_WINDOW = 100
 
 
+class PolicyPass(NamedTuple):
+    """What the update's forward pass on a minibatch gives: PPO's three terms, and the regulariser's pieces."""
+
+    values: th.Tensor
+    log_prob: th.Tensor
+    entropy: th.Tensor | None
+    sample_0: PolicySample | None  # a0 ~ pi_theta(.|s) from the same pass (joint estimate, initial_states="rollout")
+    distribution: Distribution | None  # the pass's action distribution (None when the policy has its own evaluate_actions)
+
+
 def cat_obs(blocks: list[PyTorchObs]) -> PyTorchObs:
     """The blocks stacked along the batch axis (tensors, or dicts of tensors key by key)."""
     if isinstance(blocks[0], dict):
@@ -44,6 +55,7 @@ class DiscInputs(_Algorithm):
 
     disc_input: str
     disc_action_scale: str
+    divergence_estimator: str
     _disc_action_std: th.Tensor | None
     disc_feature_rms: RunningMeanStd | None
     initial_states: str
@@ -134,18 +146,20 @@ class DiscInputs(_Algorithm):
         inputs_0 = inputs if obs_0 is obs else self._disc_inputs(obs_0, sample_0.features)
         return inputs_0, inputs, self._disc_inputs(next_obs, sample_next.features)
 
-    def _evaluate_with_distribution(
-        self, obs: PyTorchObs, actions: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, PolicySample | None]:
+    def _evaluate_with_distribution(self, obs: PyTorchObs, actions: th.Tensor) -> PolicyPass:
         """
-        ``policy.evaluate_actions`` plus a sample from the same distribution, so that in
-        ``initial_states="rollout"`` mode ``a0`` costs no extra forward pass. Only for policies that keep
-        SB3's ``evaluate_actions``; the same operations in the same order, so the PPO terms are unchanged.
+        ``policy.evaluate_actions`` plus its distribution and, for the joint estimate, a sample from it, so that in
+        ``initial_states="rollout"`` mode ``a0`` costs no extra forward pass (and the chain rule's closed-form KL
+        none either). Only for policies that keep SB3's ``evaluate_actions``; the same operations in the same order,
+        so the PPO terms are unchanged.
         """
         policy = self.policy
-        if type(policy).evaluate_actions is not ActorCriticPolicy.evaluate_actions or self.initial_states != "rollout":
+        chain = self.divergence_estimator == "chain"
+        if type(policy).evaluate_actions is not ActorCriticPolicy.evaluate_actions or (
+            self.initial_states != "rollout" and not chain
+        ):
             values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-            return values, log_prob, entropy, None
+            return PolicyPass(values, log_prob, entropy, None, None)
         features = policy.extract_features(obs)
         if policy.share_features_extractor:
             latent_pi, latent_vf = policy.mlp_extractor(features)
@@ -157,11 +171,13 @@ class DiscInputs(_Algorithm):
         log_prob = distribution.log_prob(actions)
         values = policy.value_net(latent_vf)
         entropy = distribution.entropy()
+        if chain:  # the state-only discriminator reads no actions: nothing to draw
+            return PolicyPass(values, log_prob, entropy, None, distribution)
         sample = self._scaled_sample(sample_representation(distribution, self._dice_generator))
         if self.disc_input == "policy_features":  # the discriminator reads these features, detached: no second pass
             actor_features: th.Tensor = features if policy.share_features_extractor else pi_features  # type: ignore[assignment]
             sample = sample._replace(features=actor_features.detach())
-        return values, log_prob, entropy, sample
+        return PolicyPass(values, log_prob, entropy, sample, distribution)
 
     def _sample(self, obs: PyTorchObs, generator: th.Generator | None = None) -> PolicySample:
         """

@@ -157,10 +157,26 @@ class DiscriminatorTrainer:
     def _split(g: th.Tensor, n0: int, n: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         return g[:n0], g[n0 : n0 + n], g[n0 + n :]
 
-    def _output_grads(self, g: th.Tensor, n0: int, n: int) -> tuple[th.Tensor, th.Tensor]:
-        """The estimate and dD/dg on the stacked outputs."""
-        grads = divergence_with_grads(self.divergence, *self._split(g, n0, n), self.gamma)
-        return grads.estimate, th.cat([grads.d_g0, grads.d_g, grads.d_g_next])
+    def _output_grads(
+        self, g: th.Tensor, n0: int, n: int, next_weight: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
+        """
+        The estimate, dD/dg on the stacked outputs and, with ``next_weight``, dD/dw on the s' block (the residual is
+        then ``g(s) - gamma * w * g(s')``).
+        """
+        g0, g_s, g_next = self._split(g, n0, n)
+        if next_weight is None:
+            grads = divergence_with_grads(self.divergence, g0, g_s, g_next, self.gamma)
+            return grads.estimate, th.cat([grads.d_g0, grads.d_g, grads.d_g_next]), None
+        grads = divergence_with_grads(self.divergence, g0, g_s, next_weight * g_next, self.gamma)
+        return grads.estimate, th.cat([grads.d_g0, grads.d_g, grads.d_g_next * next_weight]), grads.d_g_next * g_next
+
+    def _batch_estimate(self, g: th.Tensor, batch: DiscBatch) -> th.Tensor:
+        """``D_hat`` from the stacked outputs, with autograd (the s' block weighted when the batch says so)."""
+        g0, g_s, g_next = self._split(g, batch.n0, batch.n)
+        if batch.next_weight is not None:
+            g_next = batch.next_weight * g_next
+        return divergence_estimate(self.divergence, g0, g_s, g_next, self.gamma)
 
     # ----- the hand-written pass -----------------------------------------------------------------
     def _fast_inputs(self, batch: DiscBatch) -> th.Tensor:
@@ -204,16 +220,17 @@ class DiscriminatorTrainer:
                     return None
             if i == 0:
                 # only the action columns of the input matter to the regulariser
-                return delta @ linears[0].weight[:, -self.disc.rep_dim :]
+                return delta @ linears[0].weight[:, linears[0].in_features - self.disc.rep_dim :]
             d_prev = delta @ linears[i].weight
             delta = _activation_grad(self.disc.activation_fn, acts[i], d_prev)
         return None
 
-    def _fast_step(self, x: th.Tensor, rep: th.Tensor, n0: int, n: int) -> th.Tensor:
+    def _fast_step(self, x: th.Tensor, batch: DiscBatch) -> th.Tensor:
+        rep = batch.rep
         with th.no_grad():
             acts = self._fast_forward(x)
             g = self._fast_outputs(acts, rep)
-            estimate, d_g = self._output_grads(g, n0, n)
+            estimate, d_g, _ = self._output_grads(g, batch.n0, batch.n, batch.next_weight)
             d_loss_dg = -d_g  # we minimise -D
             d_out = d_loss_dg[:, None] * rep if self.disc.q_head else d_loss_dg[:, None]
             self._fast_backward(acts, d_out, into_grads=True)
@@ -234,7 +251,7 @@ class DiscriminatorTrainer:
     # ----- the autograd pass ---------------------------------------------------------------------
     def _autograd_step(self, batch: DiscBatch) -> th.Tensor:
         g = self.disc(batch.obs, batch.rep)
-        loss = -divergence_estimate(self.divergence, *self._split(g, batch.n0, batch.n), self.gamma)
+        loss = -self._batch_estimate(g, batch)
         total = loss + self.ortho_coef * self.disc.orthogonality_penalty() if self.ortho_coef > 0 else loss
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
@@ -254,7 +271,7 @@ class DiscriminatorTrainer:
         if self.fast:
             x = self._fast_inputs(batch)
             for _ in range(n_steps):
-                loss = self._fast_step(x, batch.rep, batch.n0, batch.n)
+                loss = self._fast_step(x, batch)
         else:
             for _ in range(n_steps):
                 loss = self._autograd_step(batch)
@@ -306,7 +323,7 @@ class DiscriminatorTrainer:
                 scores.append(mean_slope / mean_slope.mean().clamp_min(1e-12))
                 x = h.detach()
             g = (x * batch.rep).sum(dim=1) if self.disc.q_head else x.squeeze(1)
-            estimate = divergence_estimate(self.divergence, *self._split(g, batch.n0, batch.n), self.gamma)
+            estimate = self._batch_estimate(g, batch)
         # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
         spread = float(g.max() - g.min())
         constant = spread <= 1e-6 * (1.0 + float(g.abs().max()))
@@ -358,7 +375,8 @@ class DiscriminatorTrainer:
 
     def estimate(self, batch: DiscBatch, need_rep_grad: bool) -> DiscEstimate:
         """
-        ``D_hat`` at the current ``psi`` and, if asked, ``dD/drep`` on every row.
+        ``D_hat`` at the current ``psi`` and, if asked, ``dD/drep`` on every row; ``dD/dw`` on the s' block when the
+        batch has ``next_weight``.
 
         :param batch: The batch (``rep`` detached)
         :param need_rep_grad: Whether to compute the gradient with respect to the action representation
@@ -368,17 +386,17 @@ class DiscriminatorTrainer:
                 x = self._fast_inputs(batch)
                 acts = self._fast_forward(x)
                 g = self._fast_outputs(acts, batch.rep)
-                estimate, d_g = self._output_grads(g, batch.n0, batch.n)
+                estimate, d_g, d_w = self._output_grads(g, batch.n0, batch.n, batch.next_weight)
                 d_rep = None
                 if need_rep_grad:
                     if self.disc.q_head:
                         d_rep = d_g[:, None] * acts[-1]
                     else:
                         d_rep = self._fast_backward(acts, d_g[:, None], into_grads=False)
-            return DiscEstimate(estimate, g, d_rep)
+            return DiscEstimate(estimate, g, d_rep, d_w)
         rep = batch.rep.detach().requires_grad_(need_rep_grad)
         with th.enable_grad() if need_rep_grad else th.no_grad():
             g = self.disc(batch.obs, rep)
-            estimate, d_g = self._output_grads(g, batch.n0, batch.n)
+            estimate, d_g, d_w = self._output_grads(g, batch.n0, batch.n, batch.next_weight)
             d_rep = th.autograd.grad(g, rep, grad_outputs=d_g.detach())[0] if need_rep_grad else None
-        return DiscEstimate(estimate.detach(), g.detach(), d_rep)
+        return DiscEstimate(estimate.detach(), g.detach(), d_rep, None if d_w is None else d_w.detach())

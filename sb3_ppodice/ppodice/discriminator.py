@@ -5,6 +5,7 @@ The PPO-DICE discriminator ``g_psi(s, a)``, the action representations it reads,
   ``rep(a)`` is the raw (unclipped) action, the concatenated one-hot codes, or the binary vector.
 * Discrete actions: a Q-style head with one output per action, ``g(s, a) = Q(s)[a]``. Feeding it a
   probability vector instead of a one-hot code gives ``E_{a ~ pi}[g(s, a)]`` exactly.
+* ``state_only``: ``g(s)``, no action input (``divergence_estimator="chain"``: the discriminator of the state part).
 * Image observations get a CNN trunk of their own (SB3's ``NatureCNN``), Dict observations a
   ``CombinedExtractor``; the discriminator never shares weights with the policy.
 
@@ -93,6 +94,7 @@ class Discriminator(nn.Module):
     :param features_extractor_class: Features extractor (default: chosen from the observation space)
     :param features_extractor_kwargs: Its keyword arguments
     :param normalize_images: Divide image observations by 255, as SB3 policies do
+    :param state_only: ``g(s)`` without an action input (its action representation is 0 wide)
     """
 
     def __init__(
@@ -104,17 +106,19 @@ class Discriminator(nn.Module):
         features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         features_extractor_kwargs: dict | None = None,
         normalize_images: bool = True,
+        state_only: bool = False,
     ) -> None:
         super().__init__()
         self.observation_space = observation_space
         self.action_space = action_space
         self.normalize_images = normalize_images
+        self.state_only = state_only
         if features_extractor_class is None:
             features_extractor_class, default_kwargs = default_features_extractor(observation_space)
             features_extractor_kwargs = {**default_kwargs, **(features_extractor_kwargs or {})}
         self.features_extractor = features_extractor_class(observation_space, **(features_extractor_kwargs or {}))
-        self.q_head = isinstance(action_space, spaces.Discrete)
-        self.rep_dim = action_rep_dim(action_space)
+        self.q_head = isinstance(action_space, spaces.Discrete) and not state_only
+        self.rep_dim = 0 if state_only else action_rep_dim(action_space)
         in_dim = self.features_extractor.features_dim + (0 if self.q_head else self.rep_dim)
         out_dim = self.rep_dim if self.q_head else 1
 
@@ -175,9 +179,12 @@ class DiscBatch(NamedTuple):
     """One discriminator batch: the three blocks ``(s0, a0)``, ``(s, a)``, ``(s', a')``, stacked."""
 
     obs: PyTorchObs  # observations of the three blocks concatenated along the batch axis
-    rep: th.Tensor  # action representations of the three blocks, detached
+    rep: th.Tensor  # action representations of the three blocks, detached (0 wide for a state-only discriminator)
     n0: int
     n: int
+    # the s' block's weights w_i in the residual g(s_i) - gamma * w_i * g(s'_i), detached (None: all 1). The chain
+    # rule's state part weighs each stored transition by pi_theta(a_i|s_i) / pi_old(a_i|s_i) (docs/algorithm.md)
+    next_weight: th.Tensor | None = None
 
 
 class DiscEstimate(NamedTuple):
@@ -186,6 +193,7 @@ class DiscEstimate(NamedTuple):
     estimate: th.Tensor
     g: th.Tensor  # discriminator outputs on the stacked batch
     d_rep: th.Tensor | None  # dD/drep on the stacked batch (pathwise / exact expectation), if requested
+    d_next_weight: th.Tensor | None = None  # dD/dw on the s' block, when the batch has next_weight
 
 
 class DiscHealth(NamedTuple):

@@ -118,6 +118,12 @@ class PPODICE(DiceUpdate, PPO):
         noise shrinks, so that a shift of one standard deviation looks alike early and late in training
         (docs/defaults.md, "Action scale"). A tanh-squashed policy's actions are divided by its pre-squash std: still
         a bijection, but not a standardisation. Other action spaces ignore it
+    :param divergence_estimator: How the visitation divergence is estimated: ``"joint"`` (default, the paper's: one
+        discriminator ``g(s, a)``, the policy's gradient through the actions drawn for it) or ``"chain"``: the chain
+        rule of the KL, a state-only discriminator ``g(s)`` for the state shift (its next-state term weighted by the
+        stored action's probability ratio) plus the policy's own KL per state in closed form. ``"chain"`` needs
+        ``divergence="kl"``; it logs the two parts as ``train/divergence_state`` and ``train/policy_kl``
+        (docs/algorithm.md, "The chain rule")
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -177,6 +183,7 @@ class PPODICE(DiceUpdate, PPO):
         disc_gamma: float | None = None,
         disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE,
         disc_action_scale: str = "none",
+        divergence_estimator: str = "joint",
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -203,6 +210,7 @@ class PPODICE(DiceUpdate, PPO):
             disc_gamma=disc_gamma,
             disc_fan_in_reference=disc_fan_in_reference,
             disc_action_scale=disc_action_scale,
+            divergence_estimator=divergence_estimator,
         )
         # PPO's numbers that SB3 lets through (or only asserts) but the updates cannot use
         for name, value in (
@@ -279,6 +287,10 @@ class PPODICE(DiceUpdate, PPO):
         self.disc_action_scale = disc_action_scale
         # disc_action_scale="policy_std": this update's per-dimension divisor of the actions (not saved: set per update)
         self._disc_action_std: th.Tensor | None = None
+        self.divergence_estimator = divergence_estimator
+        # divergence_estimator="chain": the two parts of the last update's divergence, for the logs (not saved)
+        self._last_state_divergence = float("nan")
+        self._last_policy_kl = float("nan")
 
         if _init_setup_model:
             self._setup_model()
@@ -316,6 +328,8 @@ class PPODICE(DiceUpdate, PPO):
             "_recycle_generator",
             "_dice_np_rng",
             "_disc_action_std",
+            "_last_state_divergence",
+            "_last_policy_kl",
         ]
 
     @classmethod

@@ -29,6 +29,10 @@ DISC_INPUTS = ("auto", "observation", "policy_features")
 #: disc_action_scale: how the discriminator sees Box actions (``"policy_std"``: divided per dimension by the rollout
 #: policy's standard deviation, fixed within an update; the estimand is unchanged, since the map is a bijection)
 DISC_ACTION_SCALES = ("none", "policy_std")
+#: divergence_estimator: ``"joint"`` (the paper's: one discriminator g(s, a) for the state-action divergence) or
+#: ``"chain"`` (the chain rule of the KL: a state-only discriminator for the state shift plus the policy's own KL per
+#: state in closed form; ``docs/algorithm.md``)
+DIVERGENCE_ESTIMATORS = ("joint", "chain")
 #: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
 #: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
 #: discriminator is about ``c * lr(1) * (its steps per update)``, the steps being ``n_epochs * n_minibatches * K``.
@@ -247,6 +251,7 @@ def check_dice_params(
     disc_gamma: Any = None,
     disc_fan_in_reference: Any = DISC_FAN_IN_REFERENCE,
     disc_action_scale: str = "none",
+    divergence_estimator: str = "joint",
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
@@ -284,6 +289,18 @@ def check_dice_params(
         check_number("disc_fan_in_reference", disc_fan_in_reference, Range(1, integer=True), note="None turns the rule off")
     _check_choice("disc_input", disc_input, DISC_INPUTS)
     _check_choice("disc_action_scale", disc_action_scale, DISC_ACTION_SCALES)
+    _check_choice("divergence_estimator", divergence_estimator, DIVERGENCE_ESTIMATORS)
+    if divergence_estimator == "chain":
+        if divergence != "kl":
+            raise ValueError(
+                f"divergence_estimator='chain' needs divergence='kl', got divergence={divergence!r}: the chain rule "
+                "that splits the visitation divergence into a state part and the policy's own KL holds for the KL only"
+            )
+        if disc_action_scale != "none":
+            raise ValueError(
+                f"disc_action_scale={disc_action_scale!r} is for divergence_estimator='joint': with 'chain' the "
+                "discriminator reads no actions (use disc_action_scale='none')"
+            )
     if disc_input == "policy_features":  # with "auto" they make it read observations
         for name, value in (
             ("disc_features_extractor_class", disc_features_extractor_class),

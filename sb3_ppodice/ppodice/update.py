@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.utils import explained_variance
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_ppodice.ppodice.disc_inputs import DiscInputs, cat_obs
+from sb3_ppodice.ppodice.chain import ChainRule
+from sb3_ppodice.ppodice.disc_inputs import cat_obs
 from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, action_representation
 from sb3_ppodice.ppodice.divergences import adaptive_lambda, swap_coefficients, target_lambda_update
@@ -36,7 +38,7 @@ class DiceLogs:
     regularizer_losses: list[float] = field(default_factory=list)
 
 
-class DiceUpdate(DiscInputs):
+class DiceUpdate(ChainRule):
     """PPO's update with the regulariser's steps (a mixin of PPODICE)."""
 
     divergence: str
@@ -89,6 +91,7 @@ class DiceUpdate(DiscInputs):
                 features_extractor_class=self.disc_features_extractor_class,  # type: ignore[arg-type]
                 features_extractor_kwargs=self.disc_features_extractor_kwargs,
                 normalize_images=self.policy.normalize_images,
+                state_only=self.divergence_estimator == "chain",
             ).to(self.device)
         self.disc_trainer = DiscriminatorTrainer(
             self.discriminator,
@@ -154,6 +157,8 @@ class DiceUpdate(DiscInputs):
 
     def _rollout_divergence(self) -> float:
         """The divergence estimate over the whole rollout, with the updated policy and discriminator."""
+        if self.divergence_estimator == "chain":
+            return self._chain_rollout_divergence()
         return float(self.disc_trainer.estimate(self._rollout_batch(), need_rep_grad=False).estimate)
 
     def _check_discriminator_health(self) -> None:
@@ -162,7 +167,11 @@ class DiceUpdate(DiscInputs):
         estimate, the active units, and one warning when the discriminator is dead.
         """
         self.rollout_buffer.prepare()
-        health = self.disc_trainer.health(self._rollout_batch(self._health_generator, update_stats=True))
+        if self.divergence_estimator == "chain":
+            batch = self._chain_rollout_batch(update_stats=True)
+        else:
+            batch = self._rollout_batch(self._health_generator, update_stats=True)
+        health = self.disc_trainer.health(batch)
         self.logger.record("train/divergence_heldout", health.estimate)
         self.logger.record("train/disc_active_fraction", health.active_fraction)
         if self.disc_recycle_threshold is not None:
@@ -196,8 +205,7 @@ class DiceUpdate(DiscInputs):
         self.disc_trainer.set_learning_rate(disc_lr)
         score_function = uses_score_function(self.action_space)
         # PPODICE: how the discriminator reads this update's actions, then its health on the fresh rollout
-        self._set_disc_action_scale()
-        self._check_discriminator_health()
+        self._prepare_regularizer()
         fixed_lambda = self._update_lambda()
         # Compute current clip range
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
@@ -223,7 +231,9 @@ class DiceUpdate(DiscInputs):
                     actions = rollout_data.actions.long().flatten()
 
                 # PPODICE: evaluate_actions that also hands back a0 ~ pi_theta(.|s) in "rollout" mode
-                values, log_prob, entropy, sample_0 = self._evaluate_with_distribution(rollout_data.observations, actions)
+                values, log_prob, entropy, sample_0, distribution = self._evaluate_with_distribution(
+                    rollout_data.observations, actions
+                )
                 values = values.flatten()
                 # Normalize advantage
                 advantages = rollout_data.advantages
@@ -270,7 +280,7 @@ class DiceUpdate(DiscInputs):
 
                 # PPODICE: K discriminator steps on the detached samples, then lambda * D_hat(theta; psi fixed)
                 regularizer = self._regularizer_step(
-                    rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs
+                    rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs, log_prob, distribution
                 )
                 if regularizer is not None:
                     loss = loss + regularizer
@@ -319,8 +329,22 @@ class DiceUpdate(DiscInputs):
         if self.clip_range_vf is not None:
             self.logger.record("train/clip_range_vf", clip_range_vf)
         # PPODICE: the divergence over the whole rollout after the update, and the per-minibatch values
+        self._finish_regularizer(dice_logs, disc_lr)
+
+    def _prepare_regularizer(self) -> None:
+        """Before the first step: the action scale, the rollout policy's distribution (chain rule), the health check."""
+        self._set_disc_action_scale()
+        if self.divergence_estimator == "chain":
+            self._store_old_distribution()  # for the closed-form policy KL of every minibatch
+        self._check_discriminator_health()
+
+    def _finish_regularizer(self, dice_logs: DiceLogs, disc_lr: float) -> None:
+        """After the update: the divergence over the whole rollout, the next target-mode lambda, the regulariser's logs."""
         divergence = self._rollout_divergence()
         self.logger.record("train/divergence", divergence)
+        if self.divergence_estimator == "chain":
+            self.logger.record("train/divergence_state", self._last_state_divergence)
+            self.logger.record("train/policy_kl", self._last_policy_kl)
         if self.dice_lambda == "target":
             self.target_lambda = target_lambda_update(
                 self.target_lambda, divergence, self.target_divergence, TARGET_LAMBDA_BOUNDS
@@ -347,12 +371,18 @@ class DiceUpdate(DiscInputs):
         fixed_lambda: float | None,
         score_function: bool,
         logs: DiceLogs,
+        log_prob: th.Tensor | None = None,
+        distribution: Distribution | None = None,
     ) -> th.Tensor | None:
         """
         Train the discriminator on this minibatch and return a policy-loss term whose gradient is
-        ``lambda * dD_hat/dtheta``, flowing only through the sampled ``a0`` and ``a'`` (``None`` when lambda
-        is fixed at 0, so the PPO loss is untouched).
+        ``lambda * dD_hat/dtheta``, flowing only through the sampled ``a0`` and ``a'`` (the chain rule: through the
+        ratios and the closed-form KL, from PPO's ``log_prob`` and ``distribution`` of the same pass); ``None`` when
+        lambda is fixed at 0, so the PPO loss is untouched.
         """
+        if self.divergence_estimator == "chain":
+            assert log_prob is not None
+            return self._chain_regularizer_step(rollout_data, log_prob, distribution, advantages, fixed_lambda, logs)
         obs = rollout_data.observations
         n = rollout_data.advantages.shape[0]
         if sample_0 is None:
@@ -399,4 +429,27 @@ class DiceUpdate(DiscInputs):
         else:
             assert est.d_rep is not None
             surrogate = pathwise_surrogate(sample_0, est.d_rep[:n0]) + pathwise_surrogate(sample_next, est.d_rep[n0 + n :])
+        return lam * surrogate
+
+    def _chain_regularizer_step(
+        self,
+        rollout_data: Any,
+        log_prob: th.Tensor,
+        distribution: Distribution | None,
+        advantages: th.Tensor,
+        fixed_lambda: float | None,
+        logs: DiceLogs,
+    ) -> th.Tensor | None:
+        """The chain rule's minibatch step: K steps of the state-only discriminator, then ``lambda`` times the term."""
+        if distribution is None:  # a policy with its own evaluate_actions: one more pass for the closed-form KL
+            distribution = self.policy.get_distribution(rollout_data.observations)
+        batch, ratio, kl = self._chain_minibatch(rollout_data, log_prob, distribution)
+        logs.disc_losses.append(self.disc_trainer.train_steps(batch, self.n_disc_steps))
+        lam = adaptive_lambda(advantages, self.lambda_quantile) if fixed_lambda is None else fixed_lambda
+        divergence, surrogate = self._chain_surrogate(batch, ratio, kl)
+        logs.minibatch_divergences.append(divergence)
+        logs.lambdas.append(float(lam))
+        logs.regularizer_losses.append(float(lam) * divergence)
+        if fixed_lambda == 0.0:
+            return None
         return lam * surrogate

@@ -115,8 +115,8 @@ class _TwoPasses(PPODICE):
     """The discriminator's inputs from a pass of their own, as before they were taken from the policy's pass."""
 
     def _evaluate_with_distribution(self, obs, actions):  # type: ignore[no-untyped-def]
-        values, log_prob, entropy, sample = super()._evaluate_with_distribution(obs, actions)
-        return values, log_prob, entropy, None if sample is None else sample._replace(features=None)
+        out = super()._evaluate_with_distribution(obs, actions)
+        return out._replace(sample_0=None if out.sample_0 is None else out.sample_0._replace(features=None))
 
     def _sample(self, obs, generator=None):  # type: ignore[no-untyped-def]
         return super()._sample(obs, generator)._replace(features=None)

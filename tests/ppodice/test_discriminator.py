@@ -67,7 +67,7 @@ def test_fast_gradient_equals_autograd_gradient_before_clipping():
     with th.no_grad():
         acts = fast._fast_forward(x)
         g = fast._fast_outputs(acts, batch.rep)
-        _, d_g = fast._output_grads(g, batch.n0, batch.n)
+        _, d_g, _ = fast._output_grads(g, batch.n0, batch.n)
         fast._fast_backward(acts, -d_g[:, None], into_grads=True)
     g_ref = slow.disc(batch.obs, batch.rep)
     loss = -divergence_estimate("kl", g_ref[:6], g_ref[6:14], g_ref[14:], 0.9)

@@ -25,10 +25,17 @@ def _params(model) -> list[th.Tensor]:
         ("CartPole-v1", {"disc_input": "policy_features", "initial_states": "episode_starts"}),
         ("Pendulum-v1", {"disc_action_scale": "policy_std"}),  # one more policy pass per update, no noise drawn
         ("Pendulum-v1", {"use_sde": True, "disc_action_scale": "policy_std"}),
+        ("Pendulum-v1", {"divergence_estimator": "chain"}),  # the closed-form KL and the ratios from PPO's own pass
+        ("CartPole-v1", {"divergence_estimator": "chain", "initial_states": "episode_starts"}),
+        ("Pendulum-v1", {"divergence_estimator": "chain", "use_sde": True, "disc_input": "policy_features"}),
     ],
 )
 def test_lambda_zero_equals_ppo_bit_for_bit(env_id, kwargs):
-    dice_only = {k: v for k, v in kwargs.items() if k in ("initial_states", "divergence", "disc_input", "disc_action_scale")}
+    dice_only = {
+        k: v
+        for k, v in kwargs.items()
+        if k in ("initial_states", "divergence", "disc_input", "disc_action_scale", "divergence_estimator")
+    }
     ppo_kwargs = {k: v for k, v in kwargs.items() if k not in dice_only}
     ppo = PPO("MlpPolicy", env_id, **COMMON, **ppo_kwargs).learn(1024)
     dice = PPODICE("MlpPolicy", env_id, dice_lambda=0.0, **COMMON, **ppo_kwargs, **dice_only).learn(1024)
