@@ -13,6 +13,7 @@ SCRIPTS = {
     "results": ["mujoco_v5", "td3_hopper", "bipedal_ppodice"],
     "hopper_lr": ["hopper_lr", "mujoco_v5", "mujoco_v5_02"],
     "action_scale": ["screen_action_scale", "hopper_lr"],
+    "chain": [],
     "stepsize": ["stepsize_seed"],
     "spec_keys": [],
     "stepsize_ppo": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],

@@ -35,6 +35,7 @@ __all__ = [
     "Lattice",
     "episode_occupancy",
     "exact_divergence",
+    "exact_divergence_of",
     "lattice",
     "transition_matrices",
     "visitation",
@@ -170,6 +171,21 @@ def exact_divergence(
     with th.no_grad():  # log-probabilities in float64 from the logits: no probability rounds to 0 in float32
         log_old = th.log_softmax(policy.head(old, policy.inputs(observation)).to(th.float64), dim=-1)
         log_new = th.log_softmax(policy.head(new, policy.inputs(observation)).to(th.float64), dim=-1)
+    return exact_divergence_of(log_old, log_new, states, gamma, max_steps)
+
+
+def exact_divergence_of(
+    log_old: th.Tensor, log_new: th.Tensor, states: Lattice, gamma: float, max_steps: int = TWO_GOAL_MAX_STEPS
+) -> ExactDivergence:
+    """
+    :func:`exact_divergence` from any policy's log-probabilities on the lattice (an SB3 policy's, say).
+
+    :param log_old: ``log pi_old(a | s)`` per agent and state, float64 ``(N, S, 9)``
+    :param log_new: ``log pi_new(a | s)``, the same shape
+    :param states: :func:`lattice` of the world
+    :param gamma: The divergence's discount
+    :param max_steps: The episodes' step limit
+    """
     p_old, p_new = log_old.exp(), log_new.exp()
     rho = episode_occupancy(p_old, states, max_steps)
     d_new = visitation(transition_matrices(p_new, states.following), rho, gamma).clamp_min(0.0)
