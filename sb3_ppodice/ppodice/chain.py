@@ -19,6 +19,8 @@ the derivation and what was measured.
 A mixin of :class:`~sb3_ppodice.ppodice.ppodice.PPODICE`, which owns the attributes it reads.
 """
 
+from collections.abc import Iterator
+
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -53,15 +55,16 @@ class ChainRule(DiscInputs):
         old_log_prob = th.as_tensor(buf.log_probs, device=self.device).flatten()
         return obs, actions, old_log_prob
 
-    def _policy_chunks(self, obs: PyTorchObs) -> list[tuple[slice, Distribution]]:
-        """The current policy's distribution on ``obs``, chunk by chunk (no gradient)."""
+    def _policy_chunks(self, obs: PyTorchObs) -> Iterator[tuple[slice, Distribution]]:
+        """
+        The current policy's distribution on ``obs``, chunk by chunk. Use each before asking for the next: SB3's
+        policies keep one distribution object and rebuild it in place at every pass.
+        """
         n = int(next(iter(obs.values())).shape[0]) if isinstance(obs, dict) else int(obs.shape[0])
-        chunks = []
         for start in range(0, n, POLICY_PASS_CHUNK):
             rows = slice(start, min(start + POLICY_PASS_CHUNK, n))
             part = {k: v[rows] for k, v in obs.items()} if isinstance(obs, dict) else obs[rows]
-            chunks.append((rows, self.policy.get_distribution(part)))
-        return chunks
+            yield rows, self.policy.get_distribution(part)
 
     def _store_old_distribution(self) -> None:
         """Before the update's first step: the rollout policy's distribution parameters per row, into the buffer."""
@@ -86,7 +89,8 @@ class ChainRule(DiscInputs):
     def _chain_rollout_batch(self, next_weight: th.Tensor | None = None, update_stats: bool = False) -> DiscBatch:
         """
         The whole rollout as one state batch; ``next_weight`` defaults to 1 (``theta = theta_old``: the health check
-        before the update, where the true divergence is 0).
+        before the update, where the policies do not differ; the state part's estimand is then only the offset of
+        using rollout states as the visitation distribution).
         """
         buf = self.rollout_buffer
         with th.no_grad():

@@ -8,6 +8,8 @@
 # stability claim needs to be tested at all. ppodice_chain is the 0.2 defaults with divergence_estimator: chain (the
 # chain rule's estimate: the policy's own KL per state in closed form plus a state-only discriminator), whose estimate
 # follows the policy's step by construction, so that the target 0.1 binds when an update moves the policy further.
+# Its state part is small (docs/defaults.md, "The chain rule"), so this arm is in effect PPO with an adaptive per-state
+# KL penalty on top of the clip, plus a small state term.
 #   sb3-ppodice sweep run sweeps/hopper_lr.yml --out benchmarks/results/hopper_lr --workers 1 --order seed
 name: hopper_lr
 description: PPO (and PPODICE) on Hopper-v5 at learning rates where PPO breaks, paper recipe, 5 seeds, 1M steps

@@ -10,7 +10,10 @@ from gymnasium import spaces
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution, make_proba_distribution
 from stable_baselines3.common.envs import IdentityEnv, IdentityEnvBox, IdentityEnvMultiBinary, IdentityEnvMultiDiscrete
 
+from stable_baselines3.common.callbacks import CallbackList
+
 from sb3_ppodice import PPODICE
+from sb3_ppodice.ppodice import chain as chain_module
 from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator
 from sb3_ppodice.ppodice.divergences import kl_dv_estimate
@@ -184,6 +187,28 @@ def test_before_the_update_the_policy_kl_is_zero_and_the_parts_are_logged() -> N
     logged = model.logger.name_to_value
     assert logged["train/divergence"] == pytest.approx(logged["train/divergence_state"] + logged["train/policy_kl"])
     assert logged["train/policy_kl"] > 1e-6  # after an update the policy has moved
+
+
+def test_the_stored_distribution_follows_the_minibatch_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    At theta_old every permuted minibatch's stored parameters are its own rows' (KL 0 on each row), also when the
+    rollout is passed through the policy in chunks, the last one shorter (SB3 rebuilds its distribution object in
+    place at each pass: a chunk kept for later would hold the last chunk's parameters).
+    """
+    monkeypatch.setattr(chain_module, "POLICY_PASS_CHUNK", 24)  # 64 rows: chunks of 24, 24 and 16
+    model = PPODICE("MlpPolicy", "Pendulum-v1", divergence_estimator="chain", **SMALL).learn(64)
+    callback = CallbackList([])
+    callback.init_callback(model)
+    model.rollout_buffer.reset()
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, model.n_steps)  # theta == theta_old
+    model._store_old_distribution()
+    with th.no_grad():
+        full = distribution_params(model.policy.get_distribution(model._rollout_tensors()[0]))
+        assert th.equal(model.rollout_buffer.old_distribution, full)
+        for data in model.rollout_buffer.get(16):
+            kl = policy_kl(model.policy.get_distribution(data.observations), data.old_distribution)
+            assert kl.shape == (16,) and float(kl.abs().max()) < 1e-6
+    assert model._chain_rollout_divergence() == pytest.approx(model._last_state_divergence, abs=1e-6)  # KL part 0
 
 
 @pytest.mark.parametrize(
