@@ -61,6 +61,7 @@ def score(model: Any, task: str, n_episodes: int = 5) -> float:
 
     env = make_env(task)
     env.reset(seed=12345)
+    env.action_space.seed(12345)  # the identity envs draw their states from the action space: unseeded, scores vary run to run
     mean, _ = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True)
     return float(mean)
 
