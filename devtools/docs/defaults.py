@@ -22,7 +22,7 @@ import pandas as pd
 from scipy import stats as scipy_stats
 
 from devtools.docs.blocks import check_or_write
-from devtools.docs.formats import num
+from devtools.docs.formats import median_band, num
 from sb3_ppodice.experiments import plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
 
@@ -278,10 +278,6 @@ RUNS = {
 }
 
 
-def _pct(values: pd.Series, digits: int = 3) -> str:
-    return f"{values.median():.{digits}f} ({values.quantile(0.1):.{digits}f}-{values.quantile(0.9):.{digits}f})"
-
-
 def settings_table(frames: dict[str, pd.DataFrame]) -> str:
     """
     :param frames: Per label, the rows of one run of benchmarks/calibration_exact.py
@@ -304,8 +300,9 @@ def settings_table(frames: dict[str, pd.DataFrame]) -> str:
             large_ratio = (large["estimate"] / large["exact_kl"]).median() if len(large) else float("nan")
             rho = scipy_stats.spearmanr(finite["estimate"], finite["exact_kl"]).statistic
             lines.append(
-                f"| {label} | {approximator} | {len(part)} ({len(part) - len(finite)}) | {_pct(finite['exact_kl'])}"
-                f" | {finite['exact_baseline'].median():.4f} | {_pct(finite['estimate'])} | {_pct(ratio, 2)}"
+                f"| {label} | {approximator} | {len(part)} ({len(part) - len(finite)})"
+                f" | {median_band(finite['exact_kl'])} | {finite['exact_baseline'].median():.4f}"
+                f" | {median_band(finite['estimate'])} | {median_band(ratio, 2)}"
                 f" | {rho:+.2f} | {large_ratio:.2f} ({len(large)}) | {finite['heldout'].median():+.4f} |"
             )
     return "\n".join(lines)

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
-__all__ = ["num", "rate", "sig"]
+__all__ = ["median_band", "num", "rate", "sig"]
 
 
 def _missing(x: float | None) -> bool:
@@ -24,3 +25,8 @@ def sig(x: float | None, digits: int = 2) -> str:
 def num(x: float | None, digits: int = 0) -> str:
     """:return: ``x`` with thousands separators and ``digits`` decimals, or n/a"""
     return "n/a" if _missing(x) else f"{x:,.{digits}f}"
+
+
+def median_band(values: Any, digits: int = 3) -> str:
+    """``median (10th-90th percentile)`` of a pandas Series, each to ``digits`` decimals."""
+    return f"{values.median():.{digits}f} ({values.quantile(0.1):.{digits}f}-{values.quantile(0.9):.{digits}f})"
