@@ -160,8 +160,9 @@ def find_run_info(model_path: Path) -> dict[str, Any]:
             cfg_file = candidate / name
             if "algo" not in info and cfg_file.is_file():
                 cfg = _read_or_note(cfg_file, damaged)
-                if "algo" in cfg:  # a sweep run of this package
+                if "algo" in cfg:  # a sweep run of this package: its algorithm's name in the spec, and its class
                     info.update(algo=cfg["algo"], env=cfg.get("env", cfg.get("env_id")), source=str(cfg_file))
+                    info["algo_class"] = cfg.get("algo_class")
                     if isinstance(cfg.get("hyperparams"), dict):
                         info.update(hyperparams=cfg["hyperparams"], hyperparams_source=str(cfg_file))
         vec_file = candidate / "vecnormalize.pkl"
@@ -198,6 +199,13 @@ def resolve_algorithm(name: str) -> type[BaseAlgorithm]:
     if not (isinstance(algo_class, type) and issubclass(algo_class, BaseAlgorithm)):
         raise ValueError(f"{name!r} is not a stable-baselines3 algorithm class")
     return algo_class
+
+
+def _same_class(given: str, run: dict[str, Any], key: str) -> bool:
+    """Whether ``--algo given`` names the class of the sweep run's algorithm (``key`` is ``"algo"``)."""
+    if key != "algo" or not run.get("algo_class"):
+        return False
+    return resolve_algorithm(given) is resolve_algorithm(str(run["algo_class"]))
 
 
 def solved_threshold(env_id: str) -> float | None:
@@ -279,8 +287,10 @@ def evaluate(
         raise ValueError(f"seed={seed!r} must be an integer >= 0 (gymnasium refuses negative seeds)")
     run = find_run_info(path)
     for key, given in (("algo", algo), ("env", env_id)):
-        if given is not None and key in run and str(run[key]).lower() != given.lower():
+        if given is not None and key in run and str(run[key]).lower() != given.lower() and not _same_class(given, run, key):
             raise ValueError(f"--{key} {given!r} does not match the run folder's {key} {run[key]!r} ({run['source']})")
+    # a sweep's algorithm is named in its spec ("ppodice_chain", say) and built from its class
+    run_class = run.get("algo_class") if algo is None or _same_class(algo, run, "algo") else None
     algo = algo or run.get("algo")
     env_id = env_id or run.get("env")
     if (algo is None or env_id is None) and run.get("damaged"):
@@ -289,7 +299,7 @@ def evaluate(
         raise ValueError(f"The algorithm of {str(path)!r} is unknown (SB3 zips do not record it): pass --algo")
     if env_id is None:
         raise ValueError(f"The env of {str(path)!r} is unknown: pass --env")
-    algo_class = resolve_algorithm(algo)
+    algo_class = resolve_algorithm(run_class or algo)
     is_atari(env_id)  # registers ale-py's ids (when installed) before the lookup
     try:
         gym.spec(env_id)

@@ -55,6 +55,20 @@ def test_algorithm_and_env_from_the_run_folder(tiny_model, capsys):
         (tiny_model.parent / "config.yml").unlink()
 
 
+def test_a_sweep_algorithm_is_built_from_its_class(tiny_model, capsys):
+    """A sweep names its algorithms in the spec (e.g. ppodice_chain); the run folder's algo_class builds them."""
+    config = {"algo": "ppodice_chain", "algo_class": "sb3_ppodice.PPODICE", "env_id": "CartPole-v1"}
+    (tiny_model.parent / "config.yml").write_text(yaml.safe_dump(config))
+    try:
+        assert main([str(tiny_model), "--episodes", "1"]) == 0
+        assert "ppodice_chain on CartPole-v1" in capsys.readouterr().out
+        assert main([str(tiny_model), "--algo", "ppodice", "--episodes", "1"]) == 0  # the same class: accepted
+        assert main([str(tiny_model), "--algo", "ppo", "--episodes", "1"]) == 2
+        assert "--algo 'ppo' does not match the run folder's algo 'ppodice_chain'" in capsys.readouterr().err
+    finally:
+        (tiny_model.parent / "config.yml").unlink()
+
+
 def test_zoo_args_yml_is_read_safely(tmp_path):
     env_dir = tmp_path / "CartPole-v1"
     env_dir.mkdir()
