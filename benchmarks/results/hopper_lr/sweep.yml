@@ -5,7 +5,11 @@
 # adding an algorithm reruns nothing). ppodice_target002 is the same with target_divergence 0.02: on this recipe the
 # divergence after a PPO update is about 0.01-0.04 even at lr 3e-3 (benchmarks/regularizer_probe.py, first 10
 # updates), so the default target 0.1 keeps lambda at its floor; 0.02 lets the penalty bind, which is what the
-# stability claim needs to be tested at all.
+# stability claim needs to be tested at all. ppodice_chain is the 0.2 defaults with divergence_estimator: chain (the
+# chain rule's estimate: the policy's own KL per state in closed form plus a state-only discriminator), whose estimate
+# follows the policy's step by construction, so that the target 0.1 binds when an update moves the policy further.
+# Its state part is small (docs/defaults.md, "The chain rule"), so this arm is in effect PPO with an adaptive per-state
+# KL penalty on top of the clip, plus a small state term.
 #   sb3-ppodice sweep run sweeps/hopper_lr.yml --out benchmarks/results/hopper_lr --workers 1 --order seed
 name: hopper_lr
 description: PPO (and PPODICE) on Hopper-v5 at learning rates where PPO breaks, paper recipe, 5 seeds, 1M steps
@@ -45,6 +49,20 @@ algorithms:
       disc_lr_schedule: follow
       disc_activation_fn: torch.nn.ReLU
       disc_recycle_threshold: 0.025
+    grid:
+      learning_rate: [lin_1.0e-3, lin_3.0e-3]
+  ppodice_chain:
+    class: sb3_ppodice.PPODICE
+    hyperparams_file: ../hyperparams/paper/ppodice.yml
+    hyperparams:
+      dice_lambda: target
+      target_divergence: 0.1
+      n_disc_steps: 1
+      disc_lr_factor: auto
+      disc_lr_schedule: follow
+      disc_activation_fn: torch.nn.ReLU
+      disc_recycle_threshold: 0.025
+      divergence_estimator: chain
     grid:
       learning_rate: [lin_1.0e-3, lin_3.0e-3]
 comparisons:
