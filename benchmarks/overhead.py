@@ -5,6 +5,7 @@ Each run is its own subprocess (so any one-off cost per process counts), runs al
 PPO, PPODICE K=1, PPODICE K=5 within each pair, and the ratios are taken within a pair.
 
     python benchmarks/overhead.py --pairs 5 --steps 20480
+    python benchmarks/overhead.py --pairs 5 --steps 20480 --ks 1 --chain-ks 1   # also divergence_estimator="chain"
     python benchmarks/overhead.py --device cuda   # on a machine with a GPU (benchmarks/gpu_cost.sh runs both)
 
 Prints, per configuration, the median wall-time ratio PPODICE / PPO with its min and max, and the breakdown
@@ -33,7 +34,9 @@ def _timed(store: dict[str, float], key: str, fn: Callable[..., Any]) -> Callabl
     return wrapper
 
 
-def worker(algo: str, n_disc_steps: int, steps: int, seed: int, env_id: str, device: str = "cpu") -> dict[str, float]:
+def worker(
+    algo: str, n_disc_steps: int, steps: int, seed: int, env_id: str, device: str = "cpu", estimator: str = "joint"
+) -> dict[str, float]:
     """Train once and return the timings (seconds)."""
     import torch as th
 
@@ -47,7 +50,9 @@ def worker(algo: str, n_disc_steps: int, steps: int, seed: int, env_id: str, dev
     if algo == "ppo":
         model: Any = PPO("MlpPolicy", env_id, seed=seed, device=device)
     else:
-        model = PPODICE("MlpPolicy", env_id, seed=seed, device=device, n_disc_steps=n_disc_steps)
+        model = PPODICE(
+            "MlpPolicy", env_id, seed=seed, device=device, n_disc_steps=n_disc_steps, divergence_estimator=estimator
+        )
         trainer = model.disc_trainer
         trainer.train_steps = _timed(times, "discriminator", trainer.train_steps)
         trainer.estimate = _timed(times, "discriminator", trainer.estimate)
@@ -59,9 +64,9 @@ def worker(algo: str, n_disc_steps: int, steps: int, seed: int, env_id: str, dev
     return times
 
 
-def _run(algo: str, k: int, steps: int, seed: int, env_id: str, device: str) -> dict[str, float]:
+def _run(algo: str, k: int, steps: int, seed: int, env_id: str, device: str, estimator: str = "joint") -> dict[str, float]:
     cmd = [sys.executable, __file__, "--worker", algo, "--k", str(k), "--steps", str(steps), "--seed", str(seed)]
-    cmd += ["--env", env_id, "--device", device]
+    cmd += ["--env", env_id, "--device", device, "--estimator", estimator]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
     return json.loads(out.strip().splitlines()[-1])
@@ -73,21 +78,24 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=20480)
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--ks", type=int, nargs="+", default=[1, 5])
+    parser.add_argument("--chain-ks", type=int, nargs="*", default=[], help='K values of divergence_estimator="chain" too')
     parser.add_argument("--device", default="cpu", help="torch device of both algorithms (cpu, cuda)")
     parser.add_argument("--worker", choices=["ppo", "ppodice"], help=argparse.SUPPRESS)
     parser.add_argument("--k", type=int, default=5, help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--estimator", default="joint", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        print(json.dumps(worker(args.worker, args.k, args.steps, args.seed, args.env, args.device)))
+        print(json.dumps(worker(args.worker, args.k, args.steps, args.seed, args.env, args.device, args.estimator)))
         return
 
     print(f"load average before: {os.getloadavg()}", flush=True)
-    runs: dict[str, list[dict[str, float]]] = {"ppo": [], **{f"K={k}": [] for k in args.ks}}
+    configs = [(f"K={k}", "joint", k) for k in args.ks] + [(f"chain K={k}", "chain", k) for k in args.chain_ks]
+    runs: dict[str, list[dict[str, float]]] = {"ppo": [], **{name: [] for name, _, _ in configs}}
     for pair in range(args.pairs):
         runs["ppo"].append(_run("ppo", 0, args.steps, pair, args.env, args.device))
-        for k in args.ks:
-            runs[f"K={k}"].append(_run("ppodice", k, args.steps, pair, args.env, args.device))
+        for name, estimator, k in configs:
+            runs[name].append(_run("ppodice", k, args.steps, pair, args.env, args.device, estimator))
         line = ", ".join(f"{name} {r[-1]['total']:.2f}s" for name, r in runs.items())
         print(f"pair {pair}: {line}", flush=True)
     print(f"load average after: {os.getloadavg()}")
@@ -98,11 +106,11 @@ def main(argv: list[str] | None = None) -> None:
     ppo = runs["ppo"]
     print(f"\n{args.env}, {args.steps} steps, {args.pairs} pairs, one env, device {args.device}, one torch thread")
     print(f"PPO: total {_mean(ppo, 'total'):.2f}s, rollout {_mean(ppo, 'rollout'):.2f}s, update {_mean(ppo, 'train'):.2f}s")
-    for k in args.ks:
-        rs = runs[f"K={k}"]
+    for name, _, _ in configs:
+        rs = runs[name]
         ratios = [r["total"] / p["total"] for r, p in zip(rs, ppo)]
         print(
-            f"PPODICE K={k}: ratio median {statistics.median(ratios):.3f} (min {min(ratios):.3f}, max {max(ratios):.3f}); "
+            f"PPODICE {name}: ratio median {statistics.median(ratios):.3f} (min {min(ratios):.3f}, max {max(ratios):.3f}); "
             f"total {_mean(rs, 'total'):.2f}s = rollout {_mean(rs, 'rollout'):.2f}s + policy update "
             f"{_mean(rs, 'policy_update'):.2f}s + discriminator {_mean(rs, 'discriminator'):.2f}s (+ setup)"
         )
