@@ -290,7 +290,7 @@ def evaluate(
         if given is not None and key in run and str(run[key]).lower() != given.lower() and not _same_class(given, run, key):
             raise ValueError(f"--{key} {given!r} does not match the run folder's {key} {run[key]!r} ({run['source']})")
     # a sweep's algorithm is named in its spec ("ppodice_chain", say) and built from its class
-    run_class = run.get("algo_class") if algo is None or _same_class(algo, run, "algo") else None
+    class_name = algo or run.get("algo_class")
     algo = algo or run.get("algo")
     env_id = env_id or run.get("env")
     if (algo is None or env_id is None) and run.get("damaged"):
@@ -299,7 +299,7 @@ def evaluate(
         raise ValueError(f"The algorithm of {str(path)!r} is unknown (SB3 zips do not record it): pass --algo")
     if env_id is None:
         raise ValueError(f"The env of {str(path)!r} is unknown: pass --env")
-    algo_class = resolve_algorithm(run_class or algo)
+    algo_class = resolve_algorithm(class_name or algo)
     is_atari(env_id)  # registers ale-py's ids (when installed) before the lookup
     try:
         gym.spec(env_id)

@@ -28,6 +28,7 @@ from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 
+from sb3_ppodice.ppodice.buffers import DiceDictRolloutBufferSamples, DiceRolloutBufferSamples
 from sb3_ppodice.ppodice.disc_inputs import DiscInputs, cat_obs
 from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch
@@ -40,7 +41,6 @@ POLICY_PASS_CHUNK = 4096
 class ChainRule(DiscInputs):
     """The chain-rule estimate of the visitation divergence and its policy term (a mixin of PPODICE)."""
 
-    divergence_estimator: str
     disc_trainer: DiscriminatorTrainer
     _last_policy_kl: float
     _last_state_divergence: float
@@ -96,13 +96,9 @@ class ChainRule(DiscInputs):
         with th.no_grad():
             obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
             next_obs = obs_as_tensor(buf.next_observations, self.device)  # type: ignore[arg-type]
-            if self.initial_states == "episode_starts" and buf.n_initial_states > 0:
-                obs0 = buf.all_initial_states()
-            else:
-                obs0 = obs
             n = int(np.prod(buf.log_probs.shape))
             weight = th.ones(n, device=self.device) if next_weight is None else next_weight
-            return self._state_batch(obs0, obs, next_obs, weight, update_stats)
+            return self._state_batch(self._rollout_initial_states(obs), obs, next_obs, weight, update_stats)
 
     def _chain_rollout_divergence(self) -> float:
         """
@@ -124,19 +120,20 @@ class ChainRule(DiscInputs):
         return state + self._last_policy_kl
 
     def _chain_minibatch(
-        self, rollout_data: object, log_prob: th.Tensor, distribution: Distribution
-    ) -> tuple[DiscBatch, th.Tensor, th.Tensor]:
+        self,
+        rollout_data: DiceRolloutBufferSamples | DiceDictRolloutBufferSamples,
+        ratio: th.Tensor,
+        distribution: Distribution,
+    ) -> tuple[DiscBatch, th.Tensor]:
         """
-        One minibatch's pieces: the state batch (ratios detached), the ratios with their graph, and the closed-form
-        policy KL per row with its graph.
+        One minibatch's pieces: the state batch (``ratio``, PPO's ``pi_theta(a|s) / pi_old(a|s)`` of the minibatch,
+        detached in it) and the closed-form policy KL per row with its graph.
         """
-        obs = rollout_data.observations  # type: ignore[attr-defined]
-        n = log_prob.shape[0]
-        ratio = th.exp(log_prob - rollout_data.old_log_prob)  # type: ignore[attr-defined]
-        batch = self._state_batch(self._initial_observations(obs, n), obs, rollout_data.next_observations, ratio)  # type: ignore[attr-defined]
-        old = rollout_data.old_distribution  # type: ignore[attr-defined]
+        obs = rollout_data.observations
+        batch = self._state_batch(self._initial_observations(obs, ratio.shape[0]), obs, rollout_data.next_observations, ratio)
+        old = rollout_data.old_distribution
         assert old is not None, "_store_old_distribution() must run before the update"
-        return batch, ratio, policy_kl(distribution, old)
+        return batch, policy_kl(distribution, old)
 
     def _chain_surrogate(self, batch: DiscBatch, ratio: th.Tensor, kl: th.Tensor) -> tuple[float, th.Tensor]:
         """

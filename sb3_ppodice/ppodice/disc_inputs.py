@@ -198,6 +198,11 @@ class DiscInputs(_Algorithm):
             return rollout_obs
         return self.rollout_buffer.sample_initial_states(self._dice_np_rng, n)
 
+    def _rollout_initial_states(self, obs: PyTorchObs) -> PyTorchObs:
+        """The whole rollout's initial states: every episode start kept (``"episode_starts"``), else the rollout's ``obs``."""
+        buf = self.rollout_buffer
+        return buf.all_initial_states() if self.initial_states == "episode_starts" and buf.n_initial_states > 0 else obs
+
     def _rollout_batch(self, generator: th.Generator | None = None, update_stats: bool = False) -> DiscBatch:
         """
         The whole rollout as one discriminator batch, with ``a0`` and ``a'`` drawn from the current policy.
@@ -210,10 +215,7 @@ class DiscInputs(_Algorithm):
             obs = obs_as_tensor(buf.observations, self.device)  # type: ignore[arg-type]
             next_obs = obs_as_tensor(buf.next_observations, self.device)  # type: ignore[arg-type]
             rep = self._scaled_rep(action_representation(self.action_space, th.as_tensor(buf.actions, device=self.device)))
-            if self.initial_states == "episode_starts" and buf.n_initial_states > 0:
-                obs0 = buf.all_initial_states()
-            else:
-                obs0 = obs
+            obs0 = self._rollout_initial_states(obs)
             sample_0 = self._sample(obs0, generator)
             sample_next = self._sample(next_obs, generator)
             blocks = cat_obs(list(self._disc_blocks(obs0, obs, next_obs, sample_0, sample_next, update_stats)))

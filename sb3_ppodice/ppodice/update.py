@@ -280,7 +280,7 @@ class DiceUpdate(ChainRule):
 
                 # PPODICE: K discriminator steps on the detached samples, then lambda * D_hat(theta; psi fixed)
                 regularizer = self._regularizer_step(
-                    rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs, log_prob, distribution
+                    rollout_data, sample_0, advantages, fixed_lambda, score_function, dice_logs, ratio, distribution
                 )
                 if regularizer is not None:
                     loss = loss + regularizer
@@ -371,18 +371,18 @@ class DiceUpdate(ChainRule):
         fixed_lambda: float | None,
         score_function: bool,
         logs: DiceLogs,
-        log_prob: th.Tensor | None = None,
+        ratio: th.Tensor | None = None,
         distribution: Distribution | None = None,
     ) -> th.Tensor | None:
         """
         Train the discriminator on this minibatch and return a policy-loss term whose gradient is
         ``lambda * dD_hat/dtheta``, flowing only through the sampled ``a0`` and ``a'`` (the chain rule: through the
-        ratios and the closed-form KL, from PPO's ``log_prob`` and ``distribution`` of the same pass); ``None`` when
+        ratios and the closed-form KL, from PPO's ``ratio`` and ``distribution`` of the same pass); ``None`` when
         lambda is fixed at 0, so the PPO loss is untouched.
         """
         if self.divergence_estimator == "chain":
-            assert log_prob is not None
-            return self._chain_regularizer_step(rollout_data, log_prob, distribution, advantages, fixed_lambda, logs)
+            assert ratio is not None
+            return self._chain_regularizer_step(rollout_data, ratio, distribution, advantages, fixed_lambda, logs)
         obs = rollout_data.observations
         n = rollout_data.advantages.shape[0]
         if sample_0 is None:
@@ -434,7 +434,7 @@ class DiceUpdate(ChainRule):
     def _chain_regularizer_step(
         self,
         rollout_data: Any,
-        log_prob: th.Tensor,
+        ratio: th.Tensor,
         distribution: Distribution | None,
         advantages: th.Tensor,
         fixed_lambda: float | None,
@@ -443,7 +443,7 @@ class DiceUpdate(ChainRule):
         """The chain rule's minibatch step: K steps of the state-only discriminator, then ``lambda`` times the term."""
         if distribution is None:  # a policy with its own evaluate_actions: one more pass for the closed-form KL
             distribution = self.policy.get_distribution(rollout_data.observations)
-        batch, ratio, kl = self._chain_minibatch(rollout_data, log_prob, distribution)
+        batch, kl = self._chain_minibatch(rollout_data, ratio, distribution)
         logs.disc_losses.append(self.disc_trainer.train_steps(batch, self.n_disc_steps))
         lam = adaptive_lambda(advantages, self.lambda_quantile) if fixed_lambda is None else fixed_lambda
         divergence, surrogate = self._chain_surrogate(batch, ratio, kl)

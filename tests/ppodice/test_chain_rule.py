@@ -142,7 +142,8 @@ def test_the_policy_term_has_the_gradient_of_the_estimate(env_id: str) -> None:
     data = next(model.rollout_buffer.get(32))
     actions = data.actions.long().flatten() if env_id == "CartPole-v1" else data.actions
     out = model._evaluate_with_distribution(data.observations, actions)
-    batch, ratio, kl = model._chain_minibatch(data, out.log_prob, out.distribution)
+    ratio = th.exp(out.log_prob - data.old_log_prob)  # as PPO's update computes it
+    batch, kl = model._chain_minibatch(data, ratio, out.distribution)
     estimate, surrogate = model._chain_surrogate(batch, ratio, kl)
     params = [p for p in model.policy.parameters() if p.requires_grad]
     grads = th.autograd.grad(surrogate, params, retain_graph=True, allow_unused=True)
