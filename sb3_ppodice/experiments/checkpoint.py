@@ -53,7 +53,7 @@ from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 from sb3_ppodice.experiments.config import load_normalization
 from sb3_ppodice.experiments.layout import CHECKPOINT_POINTER as POINTER_NAME
 from sb3_ppodice.experiments.layout import CHECKPOINT_PREFIX as PREFIX
-from sb3_ppodice.experiments.layout import Checkpoint, atomic_write_json
+from sb3_ppodice.experiments.layout import MODEL_NAME, Checkpoint, atomic_write_json
 from sb3_ppodice.experiments.layout import latest_checkpoint as latest
 
 __all__ = [
@@ -224,7 +224,7 @@ class CheckpointCallback(BaseCallback):
         final, partial = self.folder / name, self.folder / f".{name}.partial"
         shutil.rmtree(partial, ignore_errors=True)
         (partial / "files").mkdir(parents=True)
-        model.save(partial / "model.zip")
+        model.save(partial / MODEL_NAME)
         env = model.get_vec_normalize_env()
         if env is not None:
             env.save(str(partial / "vecnormalize.pkl"))
@@ -338,7 +338,7 @@ def resume(model_class: type[BaseAlgorithm], checkpoint: Checkpoint, env: VecEnv
     path = checkpoint.path
     if unwrap_vec_normalize(env) is not None and (path / "vecnormalize.pkl").is_file():
         env, _ = load_normalization(env, path / "vecnormalize.pkl")  # anywhere in the chain (frame stack above it)
-    model = model_class.load(path / "model.zip", env=env, device="cpu")
+    model = model_class.load(path / MODEL_NAME, env=env, device="cpu")
     if (path / "replay_buffer.pkl").is_file():
         model.load_replay_buffer(path / "replay_buffer.pkl")  # type: ignore[attr-defined]
     # the episodes running at the boundary are lost: start new ones, not the run's first ones again

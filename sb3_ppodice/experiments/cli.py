@@ -70,14 +70,11 @@ def _only_algorithms(runs: list[Any], only: list[str] | None, names: list[str]) 
 
     :raises SpecError: When a name is not one of the spec's algorithms (named, with those allowed)
     """
-    from sb3_ppodice.experiments.spec import SpecError
+    from sb3_ppodice.experiments.spec import only_algorithms
 
     if not only:
         return runs
-    wanted = {name.strip() for item in only for name in item.split(",") if name.strip()}
-    unknown = sorted(wanted - set(names))
-    if unknown or not wanted:
-        raise SpecError("--only", f"{', '.join(unknown) or repr('')} is not an algorithm of this spec; allowed: {names}")
+    wanted = only_algorithms(only, names)
     return [run for run in runs if run.algo in wanted]
 
 
@@ -87,13 +84,7 @@ def _sweep_run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     args.spec = spec_path
     engine = kinds.engine(_spec_kind(args.spec))
-    if engine is not None:
-        if args.only:
-            kind = _spec_kind(args.spec)
-            print(
-                f"error: --only {args.only}: not supported for specs of kind {kind!r} (it runs their panels)", file=sys.stderr
-            )
-            return EXIT_USAGE
+    if engine is not None:  # it reads --only itself (args.only)
         return int(engine.run_command(args))
     from sb3_ppodice.experiments import runner
     from sb3_ppodice.experiments.plan import expand, load_spec, parse_overrides, plan_summary

@@ -276,10 +276,16 @@ def evaluate(
     from stable_baselines3.common.evaluation import evaluate_policy
 
     import sb3_ppodice  # noqa: F401  (registers our envs)
+    from sb3_ppodice.experiments.layout import MODEL_NAME  # here: the layout needs the experiments extra
 
-    found = saved_file(model_path)  # SB3's resolution: the path, else the path + ".zip"
+    candidate = Path(model_path)
+    if candidate.is_dir() and (candidate / MODEL_NAME).is_file():  # a run folder: its final model
+        candidate = candidate / MODEL_NAME
+    found = saved_file(candidate)  # SB3's resolution: the path, else the path + ".zip"
     if found is None:
-        raise FileNotFoundError(f"No model at {str(model_path)!r} (expected an SB3 .zip file)")
+        raise FileNotFoundError(
+            f"No model at {str(model_path)!r} (expected an SB3 .zip file, or a run folder holding {MODEL_NAME})"
+        )
     path = found
     if n_episodes < 1:
         raise ValueError(f"episodes={n_episodes} must be >= 1")
@@ -341,7 +347,7 @@ def evaluate(
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``sb3-ppodice evaluate`` (shared with ``python -m sb3_ppodice.experiments.evaluate``)."""
-    parser.add_argument("model", help="path of the model .zip")
+    parser.add_argument("model", help="path of the model .zip, or a run folder (its model.zip)")
     parser.add_argument("--algo", help=f"algorithm ({', '.join(sorted(ALGORITHMS))} or a dotted class path)")
     parser.add_argument("--env", help="env id (default: from the run folder)")
     parser.add_argument("--episodes", type=positive_int, default=100, help="number of episodes (default 100)")

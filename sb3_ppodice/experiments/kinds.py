@@ -76,7 +76,11 @@ class EngineKind(Protocol):
     SCHEMA: type[BaseModel]
 
     def run_command(self, args: argparse.Namespace) -> int:
-        """:return: The exit code of ``sb3-ppodice sweep run`` for such a spec"""
+        """
+        :param args: ``sweep run``'s arguments; ``args.only`` (None or the ``--only`` values) must be honoured or
+            refused by name, never ignored
+        :return: The exit code of ``sb3-ppodice sweep run`` for such a spec
+        """
 
     def report_command(self, out_dir: Path) -> int:
         """:return: The exit code of ``sb3-ppodice sweep report`` for such a folder"""

@@ -49,6 +49,8 @@ __all__ = [
 
 RUN_NAME = "run.json"
 RESULT_NAME = "result.json"
+#: A finished run's model (and each checkpoint's)
+MODEL_NAME = "model.zip"
 STATUS_NAME = "status.json"
 PROGRESS_NAME = "progress.json"
 LOCK_NAME = ".lock"
@@ -195,7 +197,7 @@ def latest_checkpoint(folder: Path, run_id: str) -> Checkpoint | None:
     path = folder / str(pointer.get("dir", ""))
     if not path.name.startswith(CHECKPOINT_PREFIX) or not (path / "state.pkl").is_file():
         return None
-    if not _complete_zip(path / "model.zip"):  # missing or cut short: start over rather than fail on every retry
+    if not _complete_zip(path / MODEL_NAME):  # missing or cut short: start over rather than fail on every retry
         return None
     return Checkpoint(
         path,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -53,6 +53,21 @@ class SpecError(ValueError):
         self.key = key
         prefix = f"{source}: " if source else ""
         super().__init__(f"{prefix}key {key!r}: {message}")
+
+
+def only_algorithms(only: Sequence[str], names: Sequence[str]) -> list[str]:
+    """
+    The algorithms that ``--only`` names (repeatable, comma-separated), in the spec's order.
+
+    :param only: The option's values (``["ppo,ppodice", "td3"]``)
+    :param names: The spec's algorithms
+    :raises SpecError: When a name is not one of ``names`` (named, with those allowed), or none is given
+    """
+    wanted = {name.strip() for item in only for name in item.split(",") if name.strip()}
+    unknown = sorted(wanted - set(names))
+    if unknown or not wanted:
+        raise SpecError("--only", f"{', '.join(unknown) or repr('')} is not an algorithm of this spec; allowed: {list(names)}")
+    return [name for name in names if name in wanted]
 
 
 def whole_number(value: Any) -> Any:

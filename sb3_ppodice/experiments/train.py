@@ -24,6 +24,7 @@ import yaml
 
 from sb3_ppodice.experiments.layout import (
     LOCK_NAME,
+    MODEL_NAME,
     PROGRESS_NAME,
     RESULT_NAME,
     RUN_NAME,
@@ -160,7 +161,7 @@ def train_one(run: RunSpec, folder: str | Path) -> dict[str, Any]:
             "iterations": int(cap.completed),
             "timesteps": int(model.num_timesteps),
         }
-    model.save(folder / "model.zip")
+    model.save(folder / MODEL_NAME)
     vec_normalize = unwrap_vec_normalize(env)  # below the frame stack, where there is one
     if vec_normalize is not None:
         vec_normalize.save(str(folder / "vecnormalize.pkl"))

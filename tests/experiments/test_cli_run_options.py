@@ -29,12 +29,37 @@ def test_only_names_an_unknown_algorithm(tmp_path: Path, only: str, capsys: pyte
     assert "'--only'" in err and "allowed: ['ppo', 'ppodice']" in err and not out.exists()
 
 
-def test_only_on_a_spec_without_algorithms(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_only_on_a_batched_spec_names_an_unknown_algorithm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from stepsize_helpers import tiny_spec
 
-    path, _ = tiny_spec(tmp_path)
-    assert cli.main(["sweep", "run", str(path), "--out", str(tmp_path / "out"), "--only", "ppo"]) == 2
-    assert "not supported for specs of kind 'stepsize_batched'" in capsys.readouterr().err
+    path, _ = tiny_spec(tmp_path, algorithms=["reinforce", "ppo"])
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(path), "--out", str(out), "--only", "ppodice"]) == 2
+    err = capsys.readouterr().err
+    assert "'--only'" in err and "ppodice is not an algorithm of this spec; allowed: ['reinforce', 'ppo']" in err
+    assert not out.exists()
+
+
+def test_only_on_a_batched_spec_runs_those_panels_and_the_whole_spec_keeps_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from stepsize_helpers import tiny_spec
+
+    from sb3_ppodice.stepsize.batched.store import panel_done
+
+    path, spec = tiny_spec(
+        tmp_path, algorithms=["reinforce", "ppo"], step_sizes={"low": 1e-3, "high": 10.0, "n": 3}, max_iterations=2
+    )
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "run", str(path), "--out", str(out), "--only", "ppo", "--dry-run"]) == 0
+    dry = capsys.readouterr().out
+    assert "1 panels x 3 agents" in dry and "--only: the panels of reinforce are left for a later call" in dry
+    assert not out.exists()
+    assert cli.main(["sweep", "run", str(path), "--out", str(out), "--only", "ppo", "--no-report", "--quiet"]) == 0
+    assert [panel_done(out, spec, panel) for panel in spec.panels] == [False, True]  # reinforce, ppo
+    capsys.readouterr()
+    assert cli.main(["sweep", "run", str(path), "--out", str(out), "--dry-run"]) == 0
+    assert "finished: 1 of 2 panels" in capsys.readouterr().out
 
 
 def test_an_out_under_a_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -51,6 +51,8 @@ def test_algorithm_and_env_from_the_run_folder(tiny_model, capsys):
         assert "ppodice on CartPole-v1" in capsys.readouterr().out
         assert main([str(tiny_model), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
         assert "does not match the run folder's env 'CartPole-v1'" in capsys.readouterr().err
+        assert main([str(tiny_model.parent), "--episodes", "1"]) == 0  # the run folder itself: its model.zip
+        assert "ppodice on CartPole-v1" in capsys.readouterr().out
     finally:
         (tiny_model.parent / "config.yml").unlink()
 
@@ -89,6 +91,8 @@ def test_zoo_args_yml_is_read_safely(tmp_path):
 def test_clear_errors(tiny_model, tmp_path, capsys):
     assert main([str(tmp_path / "nope.zip"), "--algo", "ppo", "--env", "CartPole-v1"]) == 2
     assert "No model at" in capsys.readouterr().err
+    assert main([str(tmp_path), "--algo", "ppo", "--env", "CartPole-v1"]) == 2  # a folder without model.zip
+    assert "or a run folder holding model.zip" in capsys.readouterr().err
     assert main([str(tiny_model), "--env", "CartPole-v1"]) == 2
     assert "pass --algo" in capsys.readouterr().err
     assert main([str(tiny_model), "--algo", "ppodice", "--env", "Pendulum-v1", "--episodes", "1"]) == 2

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,7 @@ from sb3_ppodice.experiments.layout import (
     command_line,
     sweep_lock,
 )
-from sb3_ppodice.experiments.spec import SpecError
+from sb3_ppodice.experiments.spec import SpecError, only_algorithms
 from sb3_ppodice.stepsize.batched.checkpoint import (
     CheckpointError,
     PanelState,
@@ -338,13 +338,22 @@ def run_command(args: argparse.Namespace) -> int:
     """``sb3-ppodice sweep run SPEC`` for a spec of kind ``stepsize_batched``."""
     try:
         spec = load_batched_spec(args.spec)
+        out_dir = Path(args.out) if args.out else Path("runs") / spec.name
+        left: tuple[str, ...] = ()
+        if getattr(args, "only", None):
+            # the algorithm list is not part of a panel's hash: the panels run now are kept by a later whole run
+            wanted = only_algorithms(args.only, spec.algorithms)
+            left = tuple(name for name in spec.algorithms if name not in wanted)
+            spec = replace(spec, algorithms=tuple(wanted))
     except SpecError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    out_dir = Path(args.out) if args.out else Path("runs") / spec.name
     workers = args.workers or 1
+    lines = plan_lines(spec, out_dir, workers)
+    if left:
+        lines.insert(1, f"  --only: the panels of {', '.join(left)} are left for a later call")
     if args.dry_run:
-        print("\n".join(plan_lines(spec, out_dir, workers)))
+        print("\n".join(lines))
         print(f"  output folder: {out_dir} (nothing was written: dry run)")
         return 0
     try:
@@ -352,7 +361,7 @@ def run_command(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    print("\n".join(plan_lines(spec, out_dir, workers)), file=sys.stderr)
+    print("\n".join(lines), file=sys.stderr)
     command = command_line()
     try:
         run_batched(spec, out_dir, workers, command, Path(args.spec).read_text())
