@@ -6,6 +6,8 @@
 # seeds, drawn log-uniformly in [1e-6, 1e2] (at least 26 per decade), and a 200-iteration cap.
 #   sb3-ppodice sweep run sweeps/cliff_ppodice.yml --dry-run
 #   sb3-ppodice sweep run sweeps/cliff_ppodice.yml --out benchmarks/results/cliff_ppodice --workers 1
+# PPO's panels do not depend on PPODICE's defaults, so they can run first (a later whole run keeps them):
+#   sb3-ppodice sweep run sweeps/cliff_ppodice.yml --out benchmarks/results/cliff_ppodice --workers 1 --only ppo
 name: cliff_ppodice
 kind: stepsize_batched
 description: PPO and PPODICE, softmax x linear / MLP x SGD / Adam, 275 log-uniform step sizes in [1e-6, 1e2], 200 iterations

@@ -6,6 +6,8 @@
 # recycling of dormant discriminator units (ReDo, threshold 0.025). They differ in lambda:
 #   ppodice_target    dice_lambda target: one lambda per update, doubled / halved to hold the divergence near 0.1
 #   ppodice_adaptive  the paper's per-minibatch lambda, the 0.9 quantile of |A_hat|
+#   ppodice_chain     ppodice_target with divergence_estimator: chain (the policy's own KL per state in closed form
+#                     plus a state-only discriminator; docs/defaults.md, "The chain rule"), added on 2026-12-24
 name: screen_hopper
 description: PPODICE 0.2 default candidates vs PPO, Hopper-v5, paper recipe, 3 seeds
 n_timesteps: 300000
@@ -32,6 +34,12 @@ algorithms:
     hyperparams:
       <<: *target
       dice_lambda: adaptive
+  ppodice_chain:
+    class: sb3_ppodice.PPODICE
+    hyperparams_file: ../hyperparams/paper/ppodice.yml
+    hyperparams:
+      <<: *target
+      divergence_estimator: chain
 comparisons:
   baseline: ppo
   metric: final_eval_return
