@@ -66,6 +66,7 @@ SCREEN = {
             "ppo": "PPO",
             "ppodice_target": "**PPODICE 0.2 defaults** (lambda target 0.1, K 1, c auto, recycling)",
             "ppodice_adaptive": "PPODICE, paper's lambda (adaptive), otherwise the same",
+            "ppodice_chain": "PPODICE, chain-rule estimate, otherwise the 0.2 defaults",
         },
     ),
 }
