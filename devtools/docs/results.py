@@ -49,10 +49,18 @@ LABELS = {
     "ppodice": "PPODICE, version 0.1's defaults",
     "ppodice_02": "PPODICE, version 0.2's defaults",
     "ppodice_authors": "PPODICE, authors' code as run",
+    # last, so that adding it leaves the others' colours in the figures as they were
+    "ppodice_02_chain": "PPODICE, version 0.2's defaults with the chain-rule estimate",
 }
 #: The 1M runs at version 0.2's defaults (``sweeps/mujoco_v5_02.yml``: PPODICE only, the same envs, seeds and recipe;
-#: its PPO is this page's), shown as ``ppodice_02``; their comparisons with PPO are a family of their own
-SWEEP_02, ALGO_02 = "mujoco_v5_02", "ppodice_02"
+#: its PPO is this page's), shown as ``ppodice_02``, and its chain-rule arm (added later), shown as ``ppodice_02_chain``.
+#: Each entry's comparisons with PPO are a family of their own: the chain arm was not declared with the others, so
+#: adding it leaves their Holm-adjusted p-values as they were
+SWEEP_02, ALGO_02, ALGO_02_CHAIN = "mujoco_v5_02", "ppodice_02", "ppodice_02_chain"
+#: That sweep's algorithm names -> this page's
+RENAME_02 = {"ppodice": ALGO_02, "ppodice_chain": ALGO_02_CHAIN}
+#: The entries of ``SWEEP_02``, in the page's order
+LATER = (ALGO_02, ALGO_02_CHAIN)
 #: PPO on v5 with SB3 defaults, 5 seeds, 1M steps, from the stability study we build on (mean +- sd, CV)
 PUBLISHED_PPO = {"Hopper-v5": (1292.5, 446.5, 0.345), "HalfCheetah-v5": (960.4, 216.7, 0.226)}
 #: (figure row label, diagnostics key or None for the evaluation curve)
@@ -127,7 +135,7 @@ def cost_lines(runs: pd.DataFrame) -> str:
     lines = ["| env | algorithm | pairs | wall-time ratio vs PPO: median [min, max] |", "|---|---|---|---|"]
     for env_id in sorted(ok["env_id"].unique()):
         base = ok[(ok["env_id"] == env_id) & (ok["algo"] == BASELINE)].set_index("seed")["wall_time_s"]
-        for algo in [a for a in LABELS if a not in (BASELINE, ALGO_02)]:  # the 0.2 runs ran at another time and load
+        for algo in [a for a in LABELS if a not in (BASELINE, *LATER)]:  # the later runs ran at another time and load
             other = ok[(ok["env_id"] == env_id) & (ok["algo"] == algo)].set_index("seed")["wall_time_s"]
             ratios = (other / base).dropna()
             if len(ratios):
@@ -181,15 +189,12 @@ def _finished_tables(sweep: str) -> Tables | None:
 
 
 def _with_02(tables: Tables) -> Tables:
-    """The main sweep's tables with the 0.2 runs (``SWEEP_02``) added as :data:`ALGO_02`, where they exist."""
+    """The main sweep's tables with the runs of ``SWEEP_02`` added under their names of :data:`RENAME_02`."""
     folder = REPO / "benchmarks" / "results" / SWEEP_02
     if not (folder / "plan.json").is_file():
         return tables
     extra = collect(folder)
-    renamed = [
-        frame.assign(algo=frame["algo"].replace({"ppodice": ALGO_02}))
-        for frame in (extra.runs, extra.curves, extra.diagnostics)
-    ]
+    renamed = [frame.assign(algo=frame["algo"].replace(RENAME_02)) for frame in (extra.runs, extra.curves, extra.diagnostics)]
     runs, curves, diagnostics = (
         pd.concat([a, b], ignore_index=True)
         for a, b in zip((tables.runs, tables.curves, tables.diagnostics), renamed, strict=True)
@@ -197,11 +202,21 @@ def _with_02(tables: Tables) -> Tables:
     return Tables(runs=runs, curves=curves, diagnostics=diagnostics, settings=tables.settings)
 
 
+def later_counts(runs: pd.DataFrame) -> str:
+    """:return: ``"10 of 10 at version 0.2's defaults"``, and the chain arm's count where it is planned"""
+    counts = []
+    for algo, what in zip(LATER, ("at version 0.2's defaults", "with the chain-rule estimate"), strict=True):
+        mine = runs[runs["algo"] == algo]
+        if len(mine):
+            counts.append(f"{int((mine['status'] == 'ok').sum())} of {len(mine)} {what}")
+    return ", ".join(counts) or "none"
+
+
 def _comparisons(runs: pd.DataFrame, groups: pd.DataFrame) -> pd.DataFrame:
-    """The main sweep's pre-declared family, and the 0.2 runs against the same PPO runs as a family of their own."""
-    main, new = runs[runs["algo"] != ALGO_02], runs[runs["algo"].isin([BASELINE, ALGO_02])]
+    """The main sweep's pre-declared family, and each later entry against the same PPO runs as a family of its own."""
+    subsets = [runs[~runs["algo"].isin(LATER)]] + [runs[runs["algo"].isin([BASELINE, algo])] for algo in LATER]
     families = []
-    for subset in (main, new):
+    for subset in subsets:
         chosen = analysis.best_configs(groups[groups["algo"].isin(subset["algo"].unique())], "final_eval_return")
         if subset["algo"].nunique() > 1:
             families.append(analysis.comparison_table(subset, chosen, BASELINE, "final_eval_return", N_RESAMPLES, SEED))
@@ -376,13 +391,13 @@ def generated_block() -> str:
     runs = tables.runs
     groups = analysis.group_table(runs, N_RESAMPLES, SEED)
     comparisons = _comparisons(runs, groups)
-    main, new = runs[runs["algo"] != ALGO_02], runs[runs["algo"] == ALGO_02]
-    n_ok, n_new = int((main["status"] == "ok").sum()), int((new["status"] == "ok").sum())
+    main = runs[~runs["algo"].isin(LATER)]
+    n_ok = int((main["status"] == "ok").sum())
     td3 = _finished_tables(TD3_SWEEP)
     parts = [
         BEGIN,
-        f"\n{n_ok} of {len(main)} planned runs finished (`benchmarks/results/{SWEEP}`), and {n_new} of {len(new)} at"
-        f" version 0.2's defaults (`benchmarks/results/{SWEEP_02}`).\n",
+        f"\n{n_ok} of {len(main)} planned runs finished (`benchmarks/results/{SWEEP}`), and {later_counts(runs)}"
+        f" (`benchmarks/results/{SWEEP_02}`).\n",
         status_table(tables),
         "\nVersion 0.2's runs shared the 2-core machine with a second 1M sweep and test runs throughout, so their wall"
         " times are not cost measurements and they are left out of the cost table below.",

@@ -180,3 +180,28 @@ def test_action_scale_bins_by_hand() -> None:
     frame = module.binned(pd.DataFrame(rows, columns=["run_id", "key", "timestep", "value"]), "r")
     assert frame["train/approx_kl"].to_dict() == {0: 1.0, 100_000: 3.0, 900_000: 7.0}
     assert list(frame.columns) == list(module.KEYS)
+
+
+def test_a_later_entry_is_a_family_of_its_own() -> None:
+    """The chain-rule arm of the 0.2 sweep joins its own Holm family: the 0.2 defaults' adjusted p-values stay."""
+    import pandas as pd
+
+    from sb3_ppodice.experiments import analysis
+
+    module = load_script("results")
+    runs = module._with_02(module.collect(REPO / "benchmarks" / "results" / module.SWEEP)).runs
+    runs = runs[runs["algo"] != module.ALGO_02_CHAIN]  # whatever has landed of it: replaced by a copy below
+    before = module._comparisons(runs, analysis.group_table(runs, 200, 0))
+    chain = runs[runs["algo"] == module.ALGO_02].assign(algo=module.ALGO_02_CHAIN)
+    both = pd.concat([runs, chain], ignore_index=True)
+    after = module._comparisons(both, analysis.group_table(both, 200, 0))
+    columns = ["algo", "env_id", "mann_whitney_p_holm"]
+    assert (
+        before[columns]
+        .reset_index(drop=True)
+        .equals(after[after["algo"] != module.ALGO_02_CHAIN][columns].reset_index(drop=True))
+    )
+    mine, theirs = (after[after["algo"] == algo].set_index("env_id") for algo in (module.ALGO_02_CHAIN, module.ALGO_02))
+    assert len(mine) == 2 and (mine["mann_whitney_p_holm"] == theirs["mann_whitney_p_holm"]).all()  # the same values
+    assert module.later_counts(both) == "10 of 10 at version 0.2's defaults, 10 of 10 with the chain-rule estimate"
+    assert module.later_counts(runs) == "10 of 10 at version 0.2's defaults"
