@@ -7,4 +7,14 @@ page), each runnable on its own, and all of them at once:
 """
 
 #: The modules, in the order ``python -m devtools.docs`` runs them
-MODULES = ("defaults", "action_scale", "chain", "results", "hopper_lr", "stepsize", "stepsize_ppo", "spec_keys")
+MODULES = (
+    "defaults",
+    "action_scale",
+    "chain",
+    "results",
+    "hopper_lr",
+    "stepsize",
+    "stepsize_ppo",
+    "stepsize_entropy",
+    "spec_keys",
+)

@@ -17,6 +17,7 @@ SCRIPTS = {
     "stepsize": ["stepsize_seed"],
     "spec_keys": [],
     "stepsize_ppo": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
+    "stepsize_entropy": ["stepsize_ppo_entropy"],
 }
 
 
@@ -205,3 +206,41 @@ def test_a_later_entry_is_a_family_of_its_own() -> None:
     assert len(mine) == 2 and (mine["mann_whitney_p_holm"] == theirs["mann_whitney_p_holm"]).all()  # the same values
     assert module.later_counts(both) == "10 of 10 at version 0.2's defaults, 10 of 10 with the chain-rule estimate"
     assert module.later_counts(runs) == "10 of 10 at version 0.2's defaults"
+
+
+def test_figure5_medians_per_decade_by_hand(tmp_path: Path) -> None:
+    """Each entry's median normalised entropy per decade, diverged agents counted, entries not run named."""
+    import pandas as pd
+
+    module = load_script("stepsize_entropy")
+    labels = [label for label, _, _ in module.entries()]
+    assert labels == ["REINFORCE", "PPO, ent_coef 0", "PPO, ent_coef 0.01", "PPO, ent_coef 0.1"]
+    rows = [
+        # entry, step size, normalised entropy, diverged, success
+        ("REINFORCE", 1e-3, 0.9, False, True),
+        ("REINFORCE", 5e-3, 0.5, False, True),
+        ("REINFORCE", 2e-3, 0.4, False, True),
+        ("REINFORCE", 0.5, 0.0, False, False),
+        ("PPO, ent_coef 0", 1e-3, 0.8, False, True),
+        ("PPO, ent_coef 0", 5e-3, float("nan"), True, False),
+        ("PPO, ent_coef 0", 2e-3, 0.6, False, True),
+        ("PPO, ent_coef 0", 0.5, 0.3, False, False),
+    ]
+    agents = pd.DataFrame(
+        [
+            {"entry": e, "step_size": x, "entropy": h, "diverged": d, "success": ok, "agent": i % 4, "iterations": 100}
+            | {"trajectory": h / 2 if e == "REINFORCE" else float("nan")}
+            for i, (e, x, h, d, ok) in enumerate(rows)
+        ]
+    ).assign(approximator="linear")
+    lines = module.decade_table(agents, "linear")
+    assert lines[0] == (
+        "Softmax, tile coding, Adam, 4 agents per entry, the same step sizes and seeds, every agent run to 100 iterations."
+        " Not run yet: PPO, ent_coef 0.01, PPO, ent_coef 0.1."
+    )
+    assert "| [1e-3, 1e-2) | 0.50 / 0.25 | 0.70 / n/a [1] |" in lines
+    assert "| [1e-1, 1e0) | 0.00 / 0.00 | 0.30 / n/a |" in lines
+    assert "| [1e-2, 1e-1) | n/a / n/a | n/a / n/a |" in lines
+    assert module.decade_table(agents, "mlp")[0].endswith(": not run yet.")
+    path = module.draw_figure(agents, tmp_path / "figure5.png")
+    assert path.stat().st_size > 10_000

@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch as th
 
+from sb3_ppodice.common.distributions import categorical_entropy
 from sb3_ppodice.stepsize.batched.checkpoint import PanelState
 from sb3_ppodice.stepsize.batched.dice import DiceLog, DiceRegularizer, DiceSettings, DiceState
-from sb3_ppodice.stepsize.batched.linear import collect_steps, linear_gradients
+from sb3_ppodice.stepsize.batched.linear import Steps, collect_steps, linear_gradients
 from sb3_ppodice.stepsize.batched.optim import RMSPROP_EPS, STUDY_RMSPROP_BETA, BatchedOptimizer
 from sb3_ppodice.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.stepsize.batched.ppo import PPOSettings, ppo_update
@@ -39,9 +40,12 @@ __all__ = [
     "lower_bound",
     "start_state",
     "train_panel",
+    "trajectory_entropy",
 ]
 
 ALGORITHMS = ("reinforce", "ppo", "ppodice")
+#: Agents per block of :func:`trajectory_entropy`
+_ENTROPY_BLOCK = 32
 #: The algorithms that update with :func:`~.ppo.ppo_update` after the check (and need a value function)
 PPO_FAMILY = ("ppo", "ppodice")
 #: PPODICE's curves, per iteration and agent: the numbers of the update that followed the iteration's check
@@ -120,7 +124,9 @@ class PanelConfig:
 class PanelResult:
     """
     :param agents: One row per agent: ``step_size, seed, success, diverged, iterations, final_return,
-        final_entropy, final_far_fraction``
+        final_entropy, final_far_fraction``, and for the softmax ``final_entropy_trajectory`` (the entropy averaged
+        over every step of the last iteration's episodes, the study's form; ``final_entropy`` is the start state's;
+        NaN for an agent that diverged)
     :param curves: Per iteration and agent: ``(max_iterations, N)`` arrays ``return``, ``entropy``,
         ``far_fraction`` (NaN after the agent left), and for PPODICE :data:`DICE_CURVES` (the update after the
         iteration's check; NaN where the agent was not updated)
@@ -168,20 +174,20 @@ def lower_bound(returns: th.Tensor) -> th.Tensor:
 
 def _iterate(
     config: PanelConfig, world: TwoGoalWorld, params: Params, noise: th.Tensor
-) -> tuple[Episodes, Params | None, th.Tensor]:
+) -> tuple[Episodes, Params | None, th.Tensor, Steps | None]:
     """
     :return: One iteration's episodes, each agent's REINFORCE gradient (None for PPO, which updates after the
-        check), and which agents acted deterministically (softmax)
+        check), which agents acted deterministically (softmax), and the linear fast path's steps (else None)
     """
     policy = config.policy
     if config.algorithm == "reinforce" and policy.approximator == "linear":
         steps = collect_steps(policy, world, params, noise)
         deterministic = steps.deterministic(noise.shape[0]) if policy.discrete else th.zeros(noise.shape[0], dtype=th.bool)
-        return steps.episodes, linear_gradients(policy, params, steps, config.vf_coef), deterministic
+        return steps.episodes, linear_gradients(policy, params, steps, config.vf_coef), deterministic, steps
     episodes = collect(policy, world, params, noise)
     assert episodes.deterministic is not None
     grads = reinforce_gradients(policy, params, episodes, config.vf_coef) if config.algorithm == "reinforce" else None
-    return episodes, grads, episodes.deterministic
+    return episodes, grads, episodes.deterministic, None
 
 
 def _subset(
@@ -287,6 +293,8 @@ def _start(config: PanelConfig) -> tuple[PanelState, list[th.Generator]]:
     }
     if not config.stop_at_threshold:
         agents["final_return_last"] = np.full(n_total, np.nan)
+    if config.policy.discrete:
+        agents["final_entropy_trajectory"] = np.full(n_total, np.nan)
     names = ("return", "entropy", "far_fraction") + (DICE_CURVES if config.algorithm == "ppodice" else ())
     curves = {name: np.full((config.max_iterations, n_total), np.nan, dtype=np.float32) for name in names}
     dice = DiceState.start(config.policy, config.dice, config.seeds) if config.algorithm == "ppodice" else None
@@ -339,6 +347,51 @@ def _record_leaving(
         agents["final_return_last"][gone] = _final_returns(config, returns, gone)
     for key, values in last.items():
         agents[key][gone] = values[leaving].numpy()
+
+
+def trajectory_entropy(
+    policy: Policy, params: Params, episodes: Episodes, rows: th.Tensor, steps: Steps | None = None
+) -> th.Tensor:
+    """
+    The softmax's exact entropy averaged over every step of an iteration's episodes, per agent (the study's form).
+
+    :param rows: The agents (row indices of ``params`` and ``episodes``) to compute it for
+    :param steps: The linear fast path's steps (:func:`~.linear.collect_steps`), which keep the probabilities each
+        step was taken with instead of the observations
+    :return: float64 ``(len(rows),)``, in nats
+    """
+    if steps is not None:
+        n_agents = episodes.valid.shape[0]
+        per_step = th.special.entr(steps.output.to(th.float64)).sum(dim=-1)
+        total = th.zeros(n_agents, dtype=th.float64).index_add_(0, steps.agent, per_step)
+        count = th.zeros(n_agents, dtype=th.float64).index_add_(0, steps.agent, th.ones_like(per_step))
+        return (total / count)[rows]
+    values = []
+    for block in rows.split(_ENTROPY_BLOCK):  # agents x 50 episodes x 200 steps x 9 moves: bounded memory
+        observation = episodes.observation[block]
+        flat = observation.reshape(len(block), -1, observation.shape[-1])
+        valid = episodes.valid[block].reshape(len(block), -1)
+        with th.no_grad():
+            logits = policy.head({key: value[block] for key, value in params.items()}, policy.inputs(flat))
+            entropy = categorical_entropy(logits.to(th.float64))
+        values.append(th.where(valid, entropy, 0.0).sum(dim=1) / valid.sum(dim=1))
+    return th.cat(values) if values else th.zeros(0, dtype=th.float64)
+
+
+def _record_trajectory_entropy(
+    policy: Policy,
+    agents: dict[str, np.ndarray],
+    gone: np.ndarray,
+    params: Params,
+    episodes: Episodes,
+    leaving: th.Tensor,
+    steps: Steps | None,
+) -> None:
+    """The trajectory form of the leaving agents' final entropy (softmax panels; not one resumed from an older
+    checkpoint, which has not got the column)"""
+    if "final_entropy_trajectory" in agents:
+        rows = leaving.nonzero().squeeze(1)
+        agents["final_entropy_trajectory"][gone] = trajectory_entropy(policy, params, episodes, rows, steps).numpy()
 
 
 def _keep(optimizer: BatchedOptimizer, dice: DiceState | None, keep: th.Tensor) -> None:
@@ -395,7 +448,7 @@ def _train(
     frozen_ok = config.fast_forward and config.optimizer in FROZEN_EXACT and policy.discrete
     for iteration in range(done + 1, config.max_iterations + 1):
         noise = draw_noise(policy, generators, config.n_episodes, world.max_steps)
-        episodes, grads, deterministic = _iterate(config, world, params, noise)
+        episodes, grads, deterministic, steps = _iterate(config, world, params, noise)
         lengths = episodes.lengths.sum(dim=1)
         agent_steps += int(lengths.sum())
         returns = episodes.returns
@@ -423,6 +476,7 @@ def _train(
         if leaving.any():
             last = {"final_return": mean_return, "final_entropy": entropy, "final_far_fraction": far_fraction}
             gone = ids[leaving].numpy()
+            _record_trajectory_entropy(policy, agents, gone, params, episodes, leaving, steps)
             _record_leaving(config, agents, gone, success[leaving], iteration, last, leaving, curves["return"])
         stay = ~leaving
         if not stay.all():
