@@ -3,6 +3,7 @@ Where the batched step-size engine spends its time: cProfile of one short panel 
 run to the 200-step limit). Quoted in docs/stepsize_study.md.
 
     python benchmarks/profile_batched.py softmax mlp
+    python benchmarks/profile_batched.py softmax linear --algorithm ppo --agents 100 --iterations 2
 """
 
 import argparse
@@ -12,7 +13,7 @@ import pstats
 import numpy as np
 import torch as th
 
-from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
+from sb3_ppodice.stepsize.batched.engine import ALGORITHMS, PPO_FAMILY, PanelConfig, agent_seeds, train_panel
 from sb3_ppodice.stepsize.batched.policies import APPROXIMATORS, POLICIES, Policy
 
 
@@ -22,17 +23,24 @@ def main() -> None:
     parser.add_argument("approximator", choices=APPROXIMATORS)
     parser.add_argument("--agents", type=int, default=200)
     parser.add_argument("--iterations", type=int, default=8)
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default="reinforce")
     args = parser.parse_args()
+    if args.agents < 1 or args.iterations < 1:
+        parser.error(f"--agents={args.agents}, --iterations={args.iterations}: both must be >= 1")
     th.set_num_threads(1)
     steps = tuple(float(x) for x in np.geomspace(1e-6, 1e-3, args.agents))
+    policy = Policy(args.policy, args.approximator, baseline=args.algorithm in PPO_FAMILY)
     config = PanelConfig(
-        Policy(args.policy, args.approximator), "adam", steps, agent_seeds(0, args.agents), max_iterations=args.iterations
+        policy, "adam", steps, agent_seeds(0, args.agents), max_iterations=args.iterations, algorithm=args.algorithm
     )
     profile = cProfile.Profile()
     profile.enable()
     result = train_panel(config)
     profile.disable()
-    print(f"{result.agent_steps:,} agent-steps")
+    seconds = pstats.Stats(profile).total_tt  # type: ignore[attr-defined]
+    print(
+        f"{args.algorithm}, {result.agent_steps:,} agent-steps in {seconds:.1f} s ({result.agent_steps / seconds:,.0f} per s)"
+    )
     pstats.Stats(profile).sort_stats("tottime").print_stats(18)
 
 
