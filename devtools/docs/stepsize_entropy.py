@@ -62,7 +62,7 @@ def load() -> pd.DataFrame:
         if agents.empty:
             continue
         mine = agents[agents["algorithm"] == algorithm]
-        scale = mine["panel"].map(panel_max_entropy)
+        scale = np.array([panel_max_entropy(panel) for panel in mine["panel"]], dtype=np.float64)  # not .map: str dtype
         trajectory = mine["final_entropy_trajectory"] if "final_entropy_trajectory" in mine else np.nan
         frames.append(mine.assign(entry=label, entropy=mine["final_entropy"] / scale, trajectory=trajectory / scale))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
@@ -82,7 +82,7 @@ def decade_table(agents: pd.DataFrame, approximator: str) -> list[str]:
     cap = int(part["iterations"].max())
     lines = [f"{title}, {n} agents per entry, the same step sizes and seeds, every agent run to {cap} iterations."]
     if left:
-        lines[0] += f" Not run yet: {', '.join(left)}."
+        lines[0] += f" Not run yet: {'; '.join(left)}."
     lines += [
         "",
         "Final entropy / log 9, median per decade: at the start state, then (after the slash) averaged along the last"

@@ -236,7 +236,7 @@ def test_figure5_medians_per_decade_by_hand(tmp_path: Path) -> None:
     lines = module.decade_table(agents, "linear")
     assert lines[0] == (
         "Softmax, tile coding, Adam, 4 agents per entry, the same step sizes and seeds, every agent run to 100 iterations."
-        " Not run yet: PPO, ent_coef 0.01, PPO, ent_coef 0.1."
+        " Not run yet: PPO, ent_coef 0.01; PPO, ent_coef 0.1."
     )
     assert "| [1e-3, 1e-2) | 0.50 / 0.25 | 0.70 / n/a [1] |" in lines
     assert "| [1e-1, 1e0) | 0.00 / 0.00 | 0.30 / n/a |" in lines
