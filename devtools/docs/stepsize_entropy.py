@@ -103,7 +103,27 @@ def decade_table(agents: pd.DataFrame, approximator: str) -> list[str]:
             diverged = int(mine["diverged"].sum())
             cells.append(text + (f" [{diverged}]" if diverged else ""))
         lines.append(f"| [1e{decade}, 1e{decade + 1}) | " + " | ".join(cells) + " |")
-    return [*lines, ""]
+    return [*lines, "", *_got_worse(part, done), ""]
+
+
+def _got_worse(part: pd.DataFrame, done: list[str]) -> list[str]:
+    """Per entry: the agents that reached the threshold and ended below it (the study's "and got worse")."""
+    if "final_return_last" not in part:
+        return []
+    threshold = float(_spec(SPECS[0])["threshold"])
+    items = []
+    for label in done:
+        mine = part[part["entry"] == label]
+        reached = mine[mine["success"]]
+        worse = reached[reached["final_return_last"] < threshold]
+        text = f"{label} {len(worse)} of {len(reached)}"
+        if len(worse):
+            text += f" (step sizes from {worse['step_size'].min():.2g} up to {worse['step_size'].max():.2g})"
+        items.append(text)
+    return [
+        f"Reached the threshold ({threshold:g}) at some iteration and ended below it (the mean return of the last"
+        f" episodes, the study's final return): {'; '.join(items)}."
+    ]
 
 
 def draw_figure(agents: pd.DataFrame | None = None, path: Path | None = None) -> Path:

@@ -229,7 +229,7 @@ def test_figure5_medians_per_decade_by_hand(tmp_path: Path) -> None:
     agents = pd.DataFrame(
         [
             {"entry": e, "step_size": x, "entropy": h, "diverged": d, "success": ok, "agent": i % 4, "iterations": 100}
-            | {"trajectory": h / 2 if e == "REINFORCE" else float("nan")}
+            | {"trajectory": h / 2 if e == "REINFORCE" else float("nan"), "final_return_last": 4.0 if i == 1 else 9.0}
             for i, (e, x, h, d, ok) in enumerate(rows)
         ]
     ).assign(approximator="linear")
@@ -241,6 +241,10 @@ def test_figure5_medians_per_decade_by_hand(tmp_path: Path) -> None:
     assert "| [1e-3, 1e-2) | 0.50 / 0.25 | 0.70 / n/a [1] |" in lines
     assert "| [1e-1, 1e0) | 0.00 / 0.00 | 0.30 / n/a |" in lines
     assert "| [1e-2, 1e-1) | n/a / n/a | n/a / n/a |" in lines
+    assert lines[-2] == (
+        "Reached the threshold (5) at some iteration and ended below it (the mean return of the last episodes, the"
+        " study's final return): REINFORCE 1 of 3 (step sizes from 0.005 up to 0.005); PPO, ent_coef 0 0 of 2."
+    )
     assert module.decade_table(agents, "mlp")[0].endswith(": not run yet.")
     path = module.draw_figure(agents, tmp_path / "figure5.png")
     assert path.stat().st_size > 10_000
