@@ -120,9 +120,12 @@ def comparison_lines(comparisons: pd.DataFrame, env_id: str) -> str:
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     rows = comparisons[comparisons["env_id"] == env_id] if len(comparisons) else comparisons
     for _, c in rows.iterrows():
+        # one seed on a side: the bootstrap would resample the other side only, an interval of nothing we want
+        both = c["n_a"] > 1 and c["n_b"] > 1
+        interval = f" [{num(c['difference_low'])}, {num(c['difference_high'])}]" if both else " (one seed: no interval)"
         lines.append(
             f"| {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])} | {num(c['difference'])}"
-            f" [{num(c['difference_low'])}, {num(c['difference_high'])}] | {c['probability_of_improvement']:.2f}"
+            f"{interval} | {c['probability_of_improvement']:.2f}"
             f" | {c['mann_whitney_u']:.1f} | {c['mann_whitney_p']:.3f} ({c['mann_whitney_p_holm']:.3f})"
             f" | {c['smallest_possible_p']:.3f} | {num(c['cohens_d'], 2)} |"
         )

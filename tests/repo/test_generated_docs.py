@@ -248,3 +248,19 @@ def test_figure5_medians_per_decade_by_hand(tmp_path: Path) -> None:
     assert module.decade_table(agents, "mlp")[0].endswith(": not run yet.")
     path = module.draw_figure(agents, tmp_path / "figure5.png")
     assert path.stat().st_size > 10_000
+
+
+def test_one_seed_gives_no_interval() -> None:
+    """A comparison with one seed on a side prints no bootstrap interval (it would resample the other side only)."""
+    import pandas as pd
+
+    module = load_script("results")
+    row = {
+        "env_id": "Hopper-v5", "algo": "ppodice_02_chain", "difference": 294.0, "difference_low": 138.0,
+        "difference_high": 501.0, "probability_of_improvement": 1.0, "mann_whitney_u": 5.0, "mann_whitney_p": 0.333,
+        "mann_whitney_p_holm": 0.333, "smallest_possible_p": 0.333, "cohens_d": float("nan"),
+    }  # fmt: skip
+    one = module.comparison_lines(pd.DataFrame([{**row, "n_a": 1, "n_b": 5}]), "Hopper-v5")
+    two = module.comparison_lines(pd.DataFrame([{**row, "n_a": 2, "n_b": 5}]), "Hopper-v5")
+    assert "| 1 vs 5 | 294 (one seed: no interval) | 1.00 |" in one and "138" not in one
+    assert "| 2 vs 5 | 294 [138, 501] | 1.00 |" in two
