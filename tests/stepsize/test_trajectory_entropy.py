@@ -11,7 +11,8 @@ import pytest
 import torch as th
 from stepsize_helpers import tiny_config
 
-from sb3_ppodice.stepsize.batched.engine import init_agents, train_panel, trajectory_entropy
+from sb3_ppodice.stepsize.batched.engine import init_agents, train_panel
+from sb3_ppodice.stepsize.batched.entropy import trajectory_entropy
 from sb3_ppodice.stepsize.batched.linear import collect_steps
 from sb3_ppodice.stepsize.batched.policies import Policy
 from sb3_ppodice.stepsize.batched.rollout import collect, draw_noise

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch as th
 
-from sb3_ppodice.common.distributions import categorical_entropy
 from sb3_ppodice.stepsize.batched.checkpoint import PanelState
 from sb3_ppodice.stepsize.batched.dice import DiceLog, DiceRegularizer, DiceSettings, DiceState
+from sb3_ppodice.stepsize.batched.entropy import record_trajectory_entropy
 from sb3_ppodice.stepsize.batched.linear import Steps, collect_steps, linear_gradients
 from sb3_ppodice.stepsize.batched.optim import RMSPROP_EPS, STUDY_RMSPROP_BETA, BatchedOptimizer
 from sb3_ppodice.stepsize.batched.policies import Params, Policy
@@ -40,12 +40,9 @@ __all__ = [
     "lower_bound",
     "start_state",
     "train_panel",
-    "trajectory_entropy",
 ]
 
 ALGORITHMS = ("reinforce", "ppo", "ppodice")
-#: Agents per block of :func:`trajectory_entropy`
-_ENTROPY_BLOCK = 32
 #: The algorithms that update with :func:`~.ppo.ppo_update` after the check (and need a value function)
 PPO_FAMILY = ("ppo", "ppodice")
 #: PPODICE's curves, per iteration and agent: the numbers of the update that followed the iteration's check
@@ -349,51 +346,6 @@ def _record_leaving(
         agents[key][gone] = values[leaving].numpy()
 
 
-def trajectory_entropy(
-    policy: Policy, params: Params, episodes: Episodes, rows: th.Tensor, steps: Steps | None = None
-) -> th.Tensor:
-    """
-    The softmax's exact entropy averaged over every step of an iteration's episodes, per agent (the study's form).
-
-    :param rows: The agents (row indices of ``params`` and ``episodes``) to compute it for
-    :param steps: The linear fast path's steps (:func:`~.linear.collect_steps`), which keep the probabilities each
-        step was taken with instead of the observations
-    :return: float64 ``(len(rows),)``, in nats
-    """
-    if steps is not None:
-        n_agents = episodes.valid.shape[0]
-        per_step = th.special.entr(steps.output.to(th.float64)).sum(dim=-1)
-        total = th.zeros(n_agents, dtype=th.float64).index_add_(0, steps.agent, per_step)
-        count = th.zeros(n_agents, dtype=th.float64).index_add_(0, steps.agent, th.ones_like(per_step))
-        return (total / count)[rows]
-    values = []
-    for block in rows.split(_ENTROPY_BLOCK):  # agents x 50 episodes x 200 steps x 9 moves: bounded memory
-        observation = episodes.observation[block]
-        flat = observation.reshape(len(block), -1, observation.shape[-1])
-        valid = episodes.valid[block].reshape(len(block), -1)
-        with th.no_grad():
-            logits = policy.head({key: value[block] for key, value in params.items()}, policy.inputs(flat))
-            entropy = categorical_entropy(logits.to(th.float64))
-        values.append(th.where(valid, entropy, 0.0).sum(dim=1) / valid.sum(dim=1))
-    return th.cat(values) if values else th.zeros(0, dtype=th.float64)
-
-
-def _record_trajectory_entropy(
-    policy: Policy,
-    agents: dict[str, np.ndarray],
-    gone: np.ndarray,
-    params: Params,
-    episodes: Episodes,
-    leaving: th.Tensor,
-    steps: Steps | None,
-) -> None:
-    """The trajectory form of the leaving agents' final entropy (softmax panels; not one resumed from an older
-    checkpoint, which has not got the column)"""
-    if "final_entropy_trajectory" in agents:
-        rows = leaving.nonzero().squeeze(1)
-        agents["final_entropy_trajectory"][gone] = trajectory_entropy(policy, params, episodes, rows, steps).numpy()
-
-
 def _keep(optimizer: BatchedOptimizer, dice: DiceState | None, keep: th.Tensor) -> None:
     """Keep the optimiser state (and the discriminators) of the agents ``keep`` (a mask) only"""
     rows = keep.nonzero().squeeze(1)
@@ -476,7 +428,7 @@ def _train(
         if leaving.any():
             last = {"final_return": mean_return, "final_entropy": entropy, "final_far_fraction": far_fraction}
             gone = ids[leaving].numpy()
-            _record_trajectory_entropy(policy, agents, gone, params, episodes, leaving, steps)
+            record_trajectory_entropy(policy, agents, gone, params, episodes, leaving, steps)
             _record_leaving(config, agents, gone, success[leaving], iteration, last, leaving, curves["return"])
         stay = ~leaving
         if not stay.all():
