@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["median_band", "num", "rate", "sig"]
+__all__ = ["difference_cell", "median_band", "num", "rate", "sig"]
 
 
 def _missing(x: float | None) -> bool:
@@ -30,3 +30,13 @@ def num(x: float | None, digits: int = 0) -> str:
 def median_band(values: Any, digits: int = 3) -> str:
     """``median (10th-90th percentile)`` of a pandas Series, each to ``digits`` decimals."""
     return f"{values.median():.{digits}f} ({values.quantile(0.1):.{digits}f}-{values.quantile(0.9):.{digits}f})"
+
+
+def difference_cell(row: Any) -> str:
+    """
+    ``difference [low, high]`` of a comparison row (``analysis.comparison_table``), or ``difference (one seed: no
+    interval)`` when a side has one seed: the bootstrap would then resample the other side alone.
+    """
+    if row["n_a"] > 1 and row["n_b"] > 1:
+        return f"{num(row['difference'])} [{num(row['difference_low'])}, {num(row['difference_high'])}]"
+    return f"{num(row['difference'])} (one seed: no interval)"

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from devtools.docs.blocks import check_or_write
-from devtools.docs.formats import num, sig
+from devtools.docs.formats import difference_cell, num, sig
 from devtools.docs.results import CONSTANT_D, HEALTH_AFTER
 from sb3_ppodice.experiments import analysis, plots, stats
 from sb3_ppodice.experiments.collect import Tables, collect
@@ -173,11 +173,9 @@ def comparison_lines(table: pd.DataFrame) -> str:
     )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for _, c in table.iterrows():
-        both = c["n_a"] > 1 and c["n_b"] > 1
-        interval = f" [{num(c['difference_low'])}, {num(c['difference_high'])}]" if both else " (one seed: no interval)"
         lines.append(
             f"| {lr_label(c['learning_rate'])} | {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])}"
-            f" | {num(c['difference'])}{interval} | {c['probability_of_improvement']:.2f}"
+            f" | {difference_cell(c)} | {c['probability_of_improvement']:.2f}"
             f" | {c['mann_whitney_p']:.3f} ({c['mann_whitney_p_holm']:.3f}) | {c['smallest_possible_p']:.3f} |"
         )
     return "\n".join(lines) if len(lines) > 2 else "(no comparison yet: PPO and a PPODICE entry both need finished seeds)"

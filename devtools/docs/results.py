@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from devtools.docs.blocks import check_or_write
-from devtools.docs.formats import num
+from devtools.docs.formats import difference_cell, num
 from sb3_ppodice.experiments import analysis, plots
 from sb3_ppodice.experiments.collect import Tables, collect
 from sb3_ppodice.experiments.evaluate import SOLVED_THRESHOLDS
@@ -120,12 +120,9 @@ def comparison_lines(comparisons: pd.DataFrame, env_id: str) -> str:
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     rows = comparisons[comparisons["env_id"] == env_id] if len(comparisons) else comparisons
     for _, c in rows.iterrows():
-        # one seed on a side: the bootstrap would resample the other side only, an interval of nothing we want
-        both = c["n_a"] > 1 and c["n_b"] > 1
-        interval = f" [{num(c['difference_low'])}, {num(c['difference_high'])}]" if both else " (one seed: no interval)"
         lines.append(
-            f"| {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])} | {num(c['difference'])}"
-            f"{interval} | {c['probability_of_improvement']:.2f}"
+            f"| {LABELS.get(c['algo'], c['algo'])} | {int(c['n_a'])} vs {int(c['n_b'])} | {difference_cell(c)}"
+            f" | {c['probability_of_improvement']:.2f}"
             f" | {c['mann_whitney_u']:.1f} | {c['mann_whitney_p']:.3f} ({c['mann_whitney_p_holm']:.3f})"
             f" | {c['smallest_possible_p']:.3f} | {num(c['cohens_d'], 2)} |"
         )

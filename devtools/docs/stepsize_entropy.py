@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import math
 import sys
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 
 from devtools.docs.blocks import check_or_write
 from sb3_ppodice.stepsize.batched.report import panel_max_entropy
+from sb3_ppodice.stepsize.batched.spec import BatchedSpec, load_batched_spec
 from sb3_ppodice.stepsize.batched.store import load_panels
 
 REPO = Path(__file__).resolve().parents[2]
@@ -37,16 +38,17 @@ APPROXIMATORS = {"linear": "softmax, tile coding", "mlp": "softmax, 2 x 32 ReLU 
 COLUMNS = ("entropy", "trajectory")
 
 
-def _spec(name: str) -> dict:
-    """:return: The ``study`` mapping of a shipped spec"""
-    return yaml.safe_load((REPO / "sb3_ppodice" / "sweeps" / f"{name}.yml").read_text())["study"]
+@cache
+def _spec(name: str) -> BatchedSpec:
+    """:return: A shipped spec, loaded (and its defaults filled in) as ``sweep run`` loads it"""
+    return load_batched_spec(REPO / "sb3_ppodice" / "sweeps" / f"{name}.yml")
 
 
 def entries() -> list[tuple[str, str, str]]:
     """:return: ``(label, spec, algorithm)`` per entry, in the figure's order: REINFORCE, then PPO by coefficient"""
-    found = [("REINFORCE", SPECS[0], "reinforce")] if "reinforce" in _spec(SPECS[0])["algorithms"] else []
+    found = [("REINFORCE", SPECS[0], "reinforce")] if "reinforce" in _spec(SPECS[0]).algorithms else []
     for name in SPECS:
-        found.append((f"PPO, ent_coef {float(_spec(name).get('ent_coef', 0.0)):g}", name, "ppo"))
+        found.append((f"PPO, ent_coef {_spec(name).ent_coef:g}", name, "ppo"))
     return found
 
 
@@ -110,7 +112,7 @@ def _got_worse(part: pd.DataFrame, done: list[str]) -> list[str]:
     """Per entry: the agents that reached the threshold and ended below it (the study's "and got worse")."""
     if "final_return_last" not in part:
         return []
-    threshold = float(_spec(SPECS[0])["threshold"])
+    threshold = _spec(SPECS[0]).threshold
     items = []
     for label in done:
         mine = part[part["entry"] == label]
@@ -164,9 +166,9 @@ def draw_figure(agents: pd.DataFrame | None = None, path: Path | None = None) ->
                     ax.plot(10.0 ** (median.index + 0.5), median.to_numpy(), color="black", ls=style, lw=1, label=what)
             ax.set_xscale("log")
             ax.set_ylim(-0.03, 1.03)
-    handles = [h for ax in axes.flat for h in [ax.get_legend_handles_labels()] if h[0]]
-    if handles:
-        fig.legend(*handles[0], loc="lower center", ncol=4, fontsize=7, frameon=False, markerscale=3)
+    legend = next((found for found in (ax.get_legend_handles_labels() for ax in axes.flat) if found[0]), None)
+    if legend is not None:
+        fig.legend(*legend, loc="lower center", ncol=4, fontsize=7, frameon=False, markerscale=3)
     fig.supxlabel("step size (Adam)", fontsize=8, y=0.07)
     fig.supylabel("final entropy / log 9 (dots: start state)", fontsize=8)
     fig.tight_layout(rect=(0, 0.1, 1, 1))
