@@ -52,6 +52,11 @@ def _write(tmp_path: Path, spec: dict, name: str = "spec.yml") -> Path:
         ({"algorithms": ["ppodice"], "dice": {"dice_lambda": "adaptive"}}, "study.dice.dice_lambda", "adaptive"),
         ({"algorithms": ["ppodice"], "dice": {"target_divergence": 0}}, "study.dice.target_divergence", "0"),
         ({"algorithms": ["ppodice"], "dice": {"n_disc_step": 2}}, "study.dice.n_disc_step", "did you mean 'n_disc_steps'"),
+        (
+            {"algorithms": ["ppodice"], "dice": {"divergence_estimator": "chained"}},
+            "study.dice.divergence_estimator",
+            "'chained'",
+        ),
     ],
 )
 def test_bad_spec_exits_2_before_writing_anything(tmp_path, capsys, change, key, fragment):
@@ -201,3 +206,25 @@ def test_ppodice_panels_run_report_and_hash_their_settings(tmp_path):
     ppo_agents = agents[agents["panel"] == "ppo-softmax-mlp-adam"].reset_index(drop=True)
     for column in ("success", "iterations", "final_return", "final_entropy"):
         assert np.array_equal(zero_agents[column].to_numpy(), ppo_agents[column].to_numpy(), equal_nan=True), column
+
+
+def test_chain_rule_panels_run_and_hash_the_estimator_only_when_it_is_the_chain_rule(tmp_path):
+    """``dice.divergence_estimator: chain`` runs PPODICE's chain rule on the engine (its estimate reaches the curves);
+    it enters the PPODICE panel's hash, while the joint estimate, written out or left to its default, keeps the hash
+    the panel had before the key existed."""
+    spec = json.loads(json.dumps(SPEC))
+    spec["study"].update(algorithms=["ppodice"], approximators=["mlp"], max_iterations=2)
+    spec["study"]["dice"] = {"divergence_estimator": "chain"}
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(_write(tmp_path, spec)), "--out", str(out), "--workers", "1", "--no-report"]) == 0
+    curves = load_panels(out)[1]
+    first = curves[curves["iteration"] == 1]  # the update after the first iteration (the last one has none)
+    assert np.isfinite(first["divergence"]).all() and np.isfinite(first["divergence_heldout"]).all()
+    assert (first["divergence"] > 0).any()
+    chain = load_batched_spec(_write(tmp_path, spec, "chain.yml"))
+    spec["study"]["dice"] = {"divergence_estimator": "joint"}
+    joint = load_batched_spec(_write(tmp_path, spec, "joint.yml"))
+    spec["study"]["dice"] = {}
+    default = load_batched_spec(_write(tmp_path, spec, "default.yml"))
+    (panel,) = default.panels
+    assert joint.panel_hash(panel) == default.panel_hash(panel) != chain.panel_hash(panel)

@@ -1,6 +1,6 @@
-"""PPODICE on the batched step-size engine: one agent's update against ``sb3_ppodice.PPODICE.train`` on the same
-episodes, a fixed lambda of 0 against the engine's PPO bit for bit, the agents' independence bit for bit, and the
-divergence estimate against its definition."""
+"""PPODICE on the batched step-size engine, with the joint estimate and the chain rule: one agent's update against
+``sb3_ppodice.PPODICE.train`` on the same episodes, a fixed lambda of 0 against the engine's PPO bit for bit, the
+agents' independence bit for bit, and the divergence estimate against its definition."""
 
 import math
 
@@ -10,8 +10,8 @@ import torch as th
 from stepsize_helpers import study_model
 
 from sb3_ppodice import PPODICE
+from sb3_ppodice.stepsize.batched.chain import ChainRegularizer, regularizer_for
 from sb3_ppodice.stepsize.batched.dice import (
-    DiceRegularizer,
     DiceSettings,
     DiceState,
     next_observations,
@@ -100,6 +100,22 @@ def _episodes(policy: Policy, params, n_episodes: int, seed: int) -> Episodes:
         (Policy("softmax", "mlp", baseline=True), (32, 32), "sgd", 0.05, {"dice_lambda": 2.0, "n_disc_steps": 3}),
         (Policy("softmax", "linear", baseline=True), (16,), "rmsprop", 0.003, {"dice_lambda": 5.0}),
         (Policy("softmax", "linear", baseline=True), (16,), "adam", 0.003, {"dice_lambda": 0.5, "n_disc_steps": 3}),
+        (Policy("softmax", "linear", baseline=True), (), "adam", 0.003, {"divergence_estimator": "chain"}),
+        (Policy("softmax", "mlp", baseline=True), (32, 32), "sgd", 0.05, {"divergence_estimator": "chain"}),
+        (
+            Policy("softmax", "linear", baseline=True),
+            (16,),
+            "adam",
+            0.003,
+            {"divergence_estimator": "chain", "dice_lambda": 2.0, "n_disc_steps": 3},
+        ),
+        (
+            Policy("softmax", "linear", baseline=True),
+            (16,),
+            "adam",
+            0.003,
+            {"divergence_estimator": "chain", "dice_lambda": 5.0},
+        ),
     ],
     ids=str,
 )
@@ -109,7 +125,9 @@ def test_one_iteration_equals_ppodice_train(policy, hidden, optimizer, learning_
 
     Adam and RMSprop on the 2 x 32 ReLU policy amplify rounding differences (a unit's kink crossed on one side and
     not the other) past any useful tolerance over 90 steps, so that network is checked under SGD, where the two
-    updates agree to 1e-8; Adam and RMSprop are checked on the linear policy."""
+    updates agree to 1e-8; Adam and RMSprop are checked on the linear policy. The discriminator's Adam does the same
+    to a 2 x 32 discriminator with K = 3 (one unit's kink crossed moves its weights by a whole step), so K = 3 runs
+    on one hidden layer of 16."""
     n_episodes = 4
     probe = _ppodice(policy, optimizer, learning_rate, 64, hidden, **dice)
     params = _policy_params(probe, policy)
@@ -132,7 +150,8 @@ def test_one_iteration_equals_ppodice_train(policy, hidden, optimizer, learning_
 
     optim = BatchedOptimizer(optimizer, th.tensor([learning_rate], dtype=th.float64), params)
     plain = {key: value.clone() for key, value in params.items()}
-    regularizer = DiceRegularizer(policy, state, settings, n_epochs=10, batch_size=64)
+    regularizer = regularizer_for(policy, state, settings, n_epochs=10, batch_size=64)
+    assert isinstance(regularizer, ChainRegularizer) == (settings.divergence_estimator == "chain")
     log = ppo_update(policy, params, optim, episodes, [th.Generator()], PPOSettings(), orders, regularizer)
     assert log is not None
     for key, value in _policy_params(model, policy).items():
@@ -145,6 +164,13 @@ def test_one_iteration_equals_ppodice_train(policy, hidden, optimizer, learning_
     assert float(log.divergence[0]) == pytest.approx(logged["train/divergence"], rel=1e-3, abs=1e-6)
     assert float(log.minibatch_divergence[0]) == pytest.approx(logged["train/divergence_minibatch"], rel=1e-3, abs=1e-6)
     assert float(log.lam[0]) == pytest.approx(logged["train/dice_lambda"])
+    if settings.divergence_estimator == "chain":  # the two parts of the chain rule's estimate after the update
+        assert float(log.policy_kl[0]) == pytest.approx(logged["train/policy_kl"], rel=1e-3, abs=1e-7)
+        state_part = float(log.divergence[0] - log.policy_kl[0])
+        assert state_part == pytest.approx(logged["train/divergence_state"], rel=1e-3, abs=1e-6)
+        assert float(log.policy_kl[0]) > 1e-6  # the policy moved
+    else:
+        assert math.isnan(float(log.policy_kl[0]))
     if hidden:
         assert float(log.active[0]) == pytest.approx(logged["train/disc_active_fraction"])
         assert float(log.recycled[0]) == logged["train/disc_recycled"]
@@ -165,22 +191,25 @@ def test_one_iteration_equals_ppodice_train(policy, hidden, optimizer, learning_
     assert moved > 1e-5
 
 
-def _three_agents(policy: Policy, dice_lambda: float | str, panel_seed: int = 3, n_episodes: int = 3):
+def _three_agents(
+    policy: Policy, dice_lambda: float | str, panel_seed: int = 3, n_episodes: int = 3, estimator: str = "joint"
+):
     seeds = agent_seeds(panel_seed, 3)
     params, generators = init_agents(policy, seeds)
     world = TwoGoalWorld(policy.discrete)
     noise = draw_noise(policy, generators, n_episodes, world.max_steps)
     episodes = collect(policy, world, params, noise)
-    settings = DiceSettings(dice_lambda=dice_lambda)
+    settings = DiceSettings(dice_lambda=dice_lambda, divergence_estimator=estimator)
     state = DiceState.start(policy, settings, seeds)
     optim = BatchedOptimizer("adam", th.tensor([1e-3, 3e-2, 1.0], dtype=th.float64), params)
     return params, generators, episodes, settings, state, optim
 
 
+@pytest.mark.parametrize("estimator", ["joint", "chain"])
 @pytest.mark.parametrize("approximator", ["linear", "mlp"])
-def test_fixed_zero_lambda_is_the_engines_ppo_bit_for_bit(approximator):
+def test_fixed_zero_lambda_is_the_engines_ppo_bit_for_bit(approximator, estimator):
     policy = Policy("softmax", approximator, baseline=True)
-    params, generators, episodes, settings, state, optim = _three_agents(policy, 0.0)
+    params, generators, episodes, settings, state, optim = _three_agents(policy, 0.0, estimator=estimator)
     twin = {key: value.clone() for key, value in params.items()}
     twin_optim = BatchedOptimizer("adam", optim.step_sizes.clone(), twin)
     twin_generators = [th.Generator().manual_seed(0) for _ in generators]
@@ -188,7 +217,7 @@ def test_fixed_zero_lambda_is_the_engines_ppo_bit_for_bit(approximator):
         theirs.set_state(mine.get_state())
     before = {key: value.clone() for key, value in state.disc.items()}
     log = ppo_update(
-        policy, params, optim, episodes, generators, PPOSettings(), None, DiceRegularizer(policy, state, settings, 10, 64)
+        policy, params, optim, episodes, generators, PPOSettings(), None, regularizer_for(policy, state, settings, 10, 64)
     )
     ppo_update(policy, twin, twin_optim, episodes, twin_generators, PPOSettings())
     for key in params:
@@ -197,12 +226,15 @@ def test_fixed_zero_lambda_is_the_engines_ppo_bit_for_bit(approximator):
     assert max(float((state.disc[key] - before[key]).abs().max()) for key in before) > 1e-4  # the monitor trained
 
 
-@pytest.mark.parametrize("approximator, panel_seed", [("linear", 3), ("mlp", 5)])
-def test_agents_are_independent_bit_for_bit(approximator, panel_seed):
+@pytest.mark.parametrize(
+    "approximator, panel_seed, estimator",
+    [("linear", 3, "joint"), ("mlp", 5, "joint"), ("linear", 3, "chain"), ("mlp", 5, "chain")],
+)
+def test_agents_are_independent_bit_for_bit(approximator, panel_seed, estimator):
     """Each agent updated alone lands exactly where it lands in the batch: policy, discriminator, lambda, logs. One
     agent has at most 1,024 steps and another more, so the batch's packed width (2,048) is not the lone agent's."""
     policy = Policy("softmax", approximator, baseline=True)
-    params, generators, episodes, settings, state, optim = _three_agents(policy, 4.0, panel_seed, n_episodes=7)
+    params, generators, episodes, settings, state, optim = _three_agents(policy, 4.0, panel_seed, 7, estimator)
     lengths = episodes.valid.sum(dim=(1, 2))
     assert int(lengths.min()) <= 1024 < int(lengths.max())
     states = [g.get_state() for g in generators]
@@ -222,11 +254,11 @@ def test_agents_are_independent_bit_for_bit(approximator, panel_seed):
             [gen],
             PPOSettings(),
             None,
-            DiceRegularizer(policy, one_state, settings, 10, 64),
+            regularizer_for(policy, one_state, settings, 10, 64),
         )
         alone.append((one, one_state, log))
     log = ppo_update(
-        policy, params, optim, episodes, generators, PPOSettings(), None, DiceRegularizer(policy, state, settings, 10, 64)
+        policy, params, optim, episodes, generators, PPOSettings(), None, regularizer_for(policy, state, settings, 10, 64)
     )
     assert log is not None
     for agent, (one, one_state, one_log) in enumerate(alone):
@@ -236,8 +268,10 @@ def test_agents_are_independent_bit_for_bit(approximator, panel_seed):
             assert th.equal(state.disc[key][agent], one_state.disc[key][0]), (agent, "disc", key)
         assert th.equal(state.lam[agent], one_state.lam[0])
         assert one_log is not None
-        for name in ("heldout", "divergence", "recycled", "minibatch_divergence"):
-            assert th.equal(getattr(log, name)[agent], getattr(one_log, name)[0]), (agent, name)
+        for name in ("heldout", "divergence", "recycled", "minibatch_divergence", "policy_kl"):
+            mine, theirs = getattr(log, name)[agent], getattr(one_log, name)[0]
+            th.testing.assert_close(mine, theirs, rtol=0, atol=0, equal_nan=True, msg=f"{agent} {name}")
+        assert math.isnan(float(log.policy_kl[agent])) == (estimator == "joint")
 
 
 def test_next_observations_follow_the_episode_ends():

@@ -33,89 +33,38 @@ leaves every policy update bit-identical to the engine's PPO.
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch as th
 from torch.nn import functional as F
 
-from sb3_ppodice.ppodice.settings import DISC_STEP_BUDGET, TARGET_LAMBDA_BOUNDS, TARGET_LAMBDA_INIT
+from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS, TARGET_LAMBDA_INIT
+from sb3_ppodice.stepsize.batched.dice_settings import N_MOVES, DiceLog, DiceSettings
 from sb3_ppodice.stepsize.batched.optim import BatchedOptimizer, clip_grad_norms
-from sb3_ppodice.stepsize.batched.policies import HIDDEN, Params, Policy, TileSum
+from sb3_ppodice.stepsize.batched.policies import Params, Policy, TileSum
 from sb3_ppodice.stepsize.batched.rollout import Episodes, take_steps
 from sb3_ppodice.stepsize.envs.two_goal import START
 
 __all__ = ["DiceLog", "DiceRegularizer", "DiceSettings", "DiceState", "disc_init", "next_observations"]
 
-_N_MOVES = 9
 _BLOCK = 1024  # steps per block of the whole-iteration passes (health, the estimate after the update)
 
 
-@dataclass(frozen=True)
-class DiceSettings:
-    """
-    PPODICE's parameters on the engine (defaults: PPODICE's, but ``gamma``, which the study's PPO sets to 1).
-
-    :param gamma: The divergence's discount (PPODICE's ``disc_gamma``), in ``[0, 1)``
-    :param hidden: The discriminator's hidden layers; None: ``()`` (linear) on the tile coding, ``(32, 32)`` on
-        the position
-    :param n_disc_steps: K, discriminator steps per minibatch
-    :param dice_lambda: ``"target"`` or a fixed float >= 0
-    :param target_divergence: The divergence per update that the target mode holds
-    :param step_budget: ``disc_lr_factor="auto"``'s movement budget per update, without PPODICE's fan-in rule: the
-        linear discriminator reads the tile coding, whose rows have only ``n_tilings`` of its features on, and the
-        2 x 32 one the 2 coordinates, so no unit sums more than 64 non-zero inputs
-    :param ortho_coef: Weight of the orthogonality penalty on the discriminator's weights
-    :param max_grad_norm: The discriminator's gradient-norm clip
-    :param recycle_threshold: ReDo's threshold (None: no recycling)
-    """
-
-    gamma: float = 0.99
-    hidden: tuple[int, ...] | None = None
-    n_disc_steps: int = 1
-    dice_lambda: float | str = "target"
-    target_divergence: float = 0.1
-    step_budget: float = DISC_STEP_BUDGET
-    ortho_coef: float = 1e-4
-    max_grad_norm: float = 0.5
-    recycle_threshold: float | None = 0.025
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.gamma < 1:
-            raise ValueError(f"gamma={self.gamma!r} must be in [0, 1) (the divergence weights s0 by 1 - gamma)")
-        if self.n_disc_steps < 1:
-            raise ValueError(f"n_disc_steps={self.n_disc_steps!r} must be >= 1")
-        if isinstance(self.dice_lambda, str):
-            if self.dice_lambda != "target":
-                raise ValueError(f"dice_lambda={self.dice_lambda!r} is not supported: use 'target' or a float >= 0")
-        elif not (math.isfinite(self.dice_lambda) and self.dice_lambda >= 0):
-            raise ValueError(f"dice_lambda={self.dice_lambda!r} must be 'target' or a finite float >= 0")
-        if not self.target_divergence > 0:
-            raise ValueError(f"target_divergence={self.target_divergence!r} must be > 0")
-        if self.recycle_threshold is not None and not 0 <= self.recycle_threshold < 1:
-            raise ValueError(f"recycle_threshold={self.recycle_threshold!r} must be in [0, 1) or None")
-        if self.hidden is not None and not all(int(width) > 0 for width in self.hidden):
-            raise ValueError(f"hidden={self.hidden!r} must be positive layer widths")
-
-    def layers(self, policy: Policy) -> tuple[int, ...]:
-        """:return: The hidden layers for ``policy``'s approximator"""
-        if self.hidden is not None:
-            return tuple(self.hidden)
-        return () if policy.approximator == "linear" else HIDDEN
-
-
-def _shapes(policy: Policy, hidden: tuple[int, ...]) -> list[tuple[int, int]]:
+def _shapes(policy: Policy, hidden: tuple[int, ...], n_outputs: int) -> list[tuple[int, int]]:
     n_in = policy.tiles.n_features if policy.approximator == "linear" else 2
-    sizes = [n_in, *hidden, _N_MOVES]
+    sizes = [n_in, *hidden, n_outputs]
     return list(itertools.pairwise(sizes))
 
 
-def disc_init(policy: Policy, hidden: tuple[int, ...], generator: th.Generator) -> Params:
+def disc_init(policy: Policy, hidden: tuple[int, ...], generator: th.Generator, n_outputs: int = N_MOVES) -> Params:
     """
     One agent's discriminator, initialised as PPODICE's: orthogonal weights with gain ``sqrt(2)`` (hidden) and 1
     (output), zero biases; weights stored ``(in, out)`` like the engine's policies.
+
+    :param n_outputs: One per move (the joint estimate's Q-style head) or 1 (the chain rule's ``g(s)``)
     """
-    shapes = _shapes(policy, hidden)
+    shapes = _shapes(policy, hidden, n_outputs)
     params: Params = {}
     for index, (n_in, n_out) in enumerate(shapes):
         weight = th.empty(n_out, n_in)
@@ -140,6 +89,8 @@ def _forward(policy: Policy, disc: Params, inputs: th.Tensor) -> list[th.Tensor]
             rows = (inputs + offset).reshape(-1, inputs.shape[-1])
             x = TileSum.apply(weight.reshape(n_agents * n_features, width), rows).view(*inputs.shape[:-1], width)
             x = x + bias[:, None, :]
+        elif weight.shape[-1] == 1:  # the chain rule's g(s): a batched matmul with one column depends on N
+            x = ((inputs if index == 0 else acts[-1]) * weight[:, None, :, 0]).sum(dim=-1, keepdim=True) + bias[:, None, :]
         else:
             x = th.baddbmm(bias[:, None, :], inputs if index == 0 else acts[-1], weight)
         acts.append(th.relu(x) if index < n_layers - 1 else x)
@@ -231,7 +182,7 @@ class DiceState:
         """
         hidden = settings.layers(policy)
         generators = [th.Generator().manual_seed(_dice_seed(seed)) for seed in seeds]
-        per_agent = [disc_init(policy, hidden, generator) for generator in generators]
+        per_agent = [disc_init(policy, hidden, generator, settings.n_outputs) for generator in generators]
         disc = {key: th.stack([agent[key] for agent in per_agent]) for key in per_agent[0]}
         optimizer = BatchedOptimizer("adam", th.zeros(len(seeds), dtype=th.float64), disc)
         first = TARGET_LAMBDA_INIT if isinstance(settings.dice_lambda, str) else float(settings.dice_lambda)
@@ -241,27 +192,6 @@ class DiceState:
 
 def _dice_seed(seed: int) -> int:
     return int(np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
-
-
-@dataclass
-class DiceLog:
-    """
-    One update's numbers per agent (in the agents' order when the update was called), float64 ``(N,)``.
-
-    :param heldout: The estimate on the fresh episodes before the update (true divergence 0)
-    :param active: The fraction of hidden units active on at least one step (NaN: a linear discriminator)
-    :param recycled: Units recycled
-    :param divergence: The estimate over the whole iteration after the update
-    :param lam: The lambda the update used
-    :param minibatch_divergence: Mean over the minibatches of the estimate after their discriminator steps
-    """
-
-    heldout: th.Tensor
-    active: th.Tensor
-    recycled: th.Tensor
-    divergence: th.Tensor
-    lam: th.Tensor
-    minibatch_divergence: th.Tensor = field(default_factory=lambda: th.zeros(0))
 
 
 class DiceRegularizer:
@@ -321,6 +251,7 @@ class DiceRegularizer:
         heldout, active, scores = self._health(params)
         recycled = self._recycle(scores)
         self.log = DiceLog(heldout, active, recycled, th.zeros_like(heldout), state.lam.clone())
+        self.log.policy_kl = th.full_like(heldout, math.nan)
         self._sums = th.zeros(len(lengths), dtype=th.float64)
         self._counts = th.zeros(len(lengths), dtype=th.float64)
 
@@ -338,7 +269,7 @@ class DiceRegularizer:
         restore = self._restore
         self.state.keep(restore)
         log = self.log
-        for name in ("heldout", "active", "recycled", "divergence", "lam", "minibatch_divergence"):
+        for name in DiceLog.FIELDS:
             setattr(log, name, getattr(log, name)[restore])
         return log
 
@@ -368,7 +299,7 @@ class DiceRegularizer:
         inputs_next = policy.inputs(take_steps(self.next_observation, flat, shape))
         probs = th.softmax(logits, dim=-1)
         probs_next = th.softmax(policy.head(leaf, inputs_next), dim=-1)
-        one_hot = F.one_hot(take_steps(self.taken, flat, shape), _N_MOVES).to(th.float32)
+        one_hot = F.one_hot(take_steps(self.taken, flat, shape), N_MOVES).to(th.float32)
         rep0, rep_next = probs.detach(), probs_next.detach()
         for _ in range(settings.n_disc_steps):
             self._disc_step(disc, rows, inputs, inputs_next, rep0, one_hot, rep_next, mask, count)
@@ -438,13 +369,9 @@ class DiceRegularizer:
                 part = slice(start, start + _BLOCK)
                 inputs = policy.inputs(self.observation[:, part])
                 inputs_next = policy.inputs(self.next_observation[:, part])
-                probs = th.softmax(policy.head(params, inputs), dim=-1)
-                probs_next = th.softmax(policy.head(params, inputs_next), dim=-1)
                 acts, acts_next = _forward(policy, disc, inputs), _forward(policy, disc, inputs_next)
-                out, out_next = acts[-1], acts_next[-1]
-                one_hot = F.one_hot(self.taken[:, part], _N_MOVES).to(th.float32)
-                g0[:, part], g[:, part] = (out * probs).sum(-1), (out * one_hot).sum(-1)
-                g_next[:, part] = (out_next * probs_next).sum(-1)
+                values = self._block_values(params, part, inputs, inputs_next, acts[-1], acts_next[-1], not with_hidden)
+                g0[:, part], g[:, part], g_next[:, part] = values
                 if with_hidden:  # PPODICE's health pass reads the hidden units on the (s0, s, s') rows (s0 = s)
                     keep = valid[:, part, None]
                     for layer in range(len(hidden)):
@@ -453,6 +380,27 @@ class DiceRegularizer:
                         on_next = th.where(keep, (acts_next[layer] > 0).to(th.float32), 0.0).sum(dim=1)
                         counts[layer] += 2 * on_s + on_next
         return g0, g, g_next, counts
+
+    def _block_values(
+        self,
+        params: Params,
+        part: slice,
+        inputs: th.Tensor,
+        inputs_next: th.Tensor,
+        out: th.Tensor,
+        out_next: th.Tensor,
+        after_update: bool,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        One block of :meth:`_outputs`: ``g(s, pi)``, ``g(s, a)`` and ``g(s', pi)`` from the discriminator's outputs.
+
+        :param after_update: False in the health pass before the update (``theta = theta_old``)
+        """
+        policy = self.policy
+        probs = th.softmax(policy.head(params, inputs), dim=-1)
+        probs_next = th.softmax(policy.head(params, inputs_next), dim=-1)
+        one_hot = F.one_hot(self.taken[:, part], N_MOVES).to(th.float32)
+        return (out * probs).sum(-1), (out * one_hot).sum(-1), (out_next * probs_next).sum(-1)
 
     def _health(self, params: Params) -> tuple[th.Tensor, th.Tensor, list[th.Tensor]]:
         """:return: The held-out estimate, the active fraction and each hidden layer's unit scores (ReDo's)"""

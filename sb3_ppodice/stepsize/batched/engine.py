@@ -21,7 +21,8 @@ import numpy as np
 import torch as th
 
 from sb3_ppodice.stepsize.batched.checkpoint import PanelState
-from sb3_ppodice.stepsize.batched.dice import DiceLog, DiceRegularizer, DiceSettings, DiceState
+from sb3_ppodice.stepsize.batched.chain import regularizer_for
+from sb3_ppodice.stepsize.batched.dice import DiceLog, DiceSettings, DiceState
 from sb3_ppodice.stepsize.batched.entropy import record_trajectory_entropy
 from sb3_ppodice.stepsize.batched.linear import Steps, collect_steps, linear_gradients
 from sb3_ppodice.stepsize.batched.optim import RMSPROP_EPS, STUDY_RMSPROP_BETA, BatchedOptimizer
@@ -365,7 +366,7 @@ def _ppo_family_update(
     """PPO's update of every agent, with PPODICE's regulariser when ``dice`` is given; :return: its numbers"""
     regularizer = None
     if dice is not None:
-        regularizer = DiceRegularizer(config.policy, dice, config.dice, config.ppo.n_epochs, config.ppo.batch_size)
+        regularizer = regularizer_for(config.policy, dice, config.dice, config.ppo.n_epochs, config.ppo.batch_size)
     return ppo_update(config.policy, params, optimizer, episodes, generators, config.ppo, regularizer=regularizer)
 
 

@@ -105,6 +105,11 @@ class DiceBlock(Block):
     hidden: list[Annotated[int, Field(ge=1)]] | None = Field(
         None, description="the discriminator's hidden layers (null: linear on the tiles, [32, 32] on the position)"
     )
+    divergence_estimator: Literal["joint", "chain"] = Field(
+        "joint",
+        description="'joint' (a discriminator on state-action pairs) or 'chain' (PPODICE's divergence_estimator='chain':"
+        " a state-only discriminator plus the policy's closed-form KL per state)",
+    )
 
 
 class BatchedStudy(Block):
@@ -267,6 +272,8 @@ class BatchedSpec:
             settings["ent_coef"] = ent_coef
         dice = settings.pop("dice")
         if panel.algorithm == "ppodice":  # the other panels keep the hashes they had before PPODICE existed
+            if dice["divergence_estimator"] == "joint":
+                del dice["divergence_estimator"]  # the joint panels keep the hashes they had before the chain rule
             settings["dice"] = dice
         settings.update(panel=asdict(panel), engine=ENGINE_VERSION)
         return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
@@ -333,6 +340,7 @@ def parse_batched_spec(data: Any, source: str | None = None) -> BatchedSpec:
             dice_lambda=study.dice.dice_lambda if isinstance(study.dice.dice_lambda, str) else float(study.dice.dice_lambda),
             target_divergence=float(study.dice.target_divergence),
             recycle_threshold=None if study.dice.recycle_threshold is None else float(study.dice.recycle_threshold),
+            divergence_estimator=study.dice.divergence_estimator,
         ),
     )
 
