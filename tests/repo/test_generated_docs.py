@@ -264,3 +264,27 @@ def test_one_seed_gives_no_interval() -> None:
     two = module.comparison_lines(pd.DataFrame([{**row, "n_a": 2, "n_b": 5}]), "Hopper-v5")
     assert "| 1 vs 5 | 294 (one seed: no interval) | 1.00 |" in one and "138" not in one
     assert "| 2 vs 5 | 294 [138, 501] | 1.00 |" in two
+
+
+def test_chain_rule_panels_join_the_small_table_under_their_own_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The chain rule's panels (a folder of their own, with the joint panels' names) are compared with PPO under their
+    own label: a copy of the joint estimate's committed panels there gives the joint estimate's numbers, line for line."""
+    import shutil
+
+    module = load_script("stepsize_ppo")
+    results = tmp_path / "benchmarks" / "results"
+    results.mkdir(parents=True)
+    for sweep in module.SWEEPS:
+        (results / sweep).symlink_to(REPO / "benchmarks" / "results" / sweep)
+    joint = REPO / "benchmarks" / "results" / "stepsize_ppo_small" / "panels"
+    for panel in ("ppodice-softmax-linear-adam", "ppodice-softmax-linear-sgd"):
+        shutil.copytree(joint / panel, results / module.CHAIN_SWEEP / "panels" / panel)
+    monkeypatch.setattr(module, "REPO", tmp_path)
+    block = module.generated_block()
+    joint_head, chain_head = (f"{label} against PPO on the same agents:" for label in module._PAIRED.values())
+    assert joint_head in block and chain_head in block
+    linear = block.split("Softmax on the 2 x 32 ReLU network")[0]
+    joint_lines = linear.split(joint_head)[1].split(chain_head)[0].strip().splitlines()
+    chain_lines = linear.split(chain_head)[1].strip().splitlines()
+    assert len(joint_lines) == 2 and chain_lines[:2] == joint_lines
+    assert "| PPODICE (chain rule) | Adam |" in linear and "| PPODICE (chain rule) | SGD |" in linear

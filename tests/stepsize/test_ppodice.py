@@ -294,13 +294,13 @@ def test_next_observations_follow_the_episode_ends():
 def test_divergence_estimate_by_hand():
     """The masked estimate equals the Donsker-Varadhan formula on each agent's valid rows, computed directly."""
     from sb3_ppodice.ppodice.divergences import kl_dv_estimate
-    from sb3_ppodice.stepsize.batched.dice import _estimate
+    from sb3_ppodice.stepsize.batched.dice import masked_estimate
 
     generator = th.Generator().manual_seed(0)
     g0, g, g_next = (th.randn((3, 7), generator=generator) for _ in range(3))
     count = th.tensor([7, 4, 1])
     mask = th.arange(7)[None, :] < count[:, None]
-    estimate, w = _estimate(g0, g, g_next, mask, count.to(th.float32), 0.9)
+    estimate, w = masked_estimate(g0, g, g_next, mask, count.to(th.float32), 0.9)
     for agent in range(3):
         n = int(count[agent])
         expected = kl_dv_estimate(g0[agent, :n], g[agent, :n], g_next[agent, :n], 0.9)

@@ -25,7 +25,7 @@ derivation; ``tests/stepsize/test_ppodice.py`` checks one update against ``PPODI
 
 import torch as th
 
-from sb3_ppodice.stepsize.batched.dice import _BLOCK, DiceRegularizer, DiceState, _estimate, _outputs_on_both
+from sb3_ppodice.stepsize.batched.dice import PASS_BLOCK, DiceRegularizer, DiceState, masked_estimate, outputs_on_both
 from sb3_ppodice.stepsize.batched.dice_settings import N_MOVES, DiceSettings
 from sb3_ppodice.stepsize.batched.policies import Params, Policy, log_softmax_at
 from sb3_ppodice.stepsize.batched.rollout import take_steps
@@ -68,8 +68,8 @@ class ChainRegularizer(DiceRegularizer):
         n_agents, width = taken.shape
         with th.no_grad():
             blocks = [
-                _log_softmax(policy.head(params, policy.inputs(observation[:, start : start + _BLOCK])))
-                for start in range(0, width, _BLOCK)
+                _log_softmax(policy.head(params, policy.inputs(observation[:, start : start + PASS_BLOCK])))
+                for start in range(0, width, PASS_BLOCK)
             ]
         self._old_log_probs = th.cat(blocks, dim=1) if blocks else th.zeros((n_agents, 0, N_MOVES))
         super().start(params, observation, taken, next_observation, lengths, order, learning_rates)
@@ -98,9 +98,9 @@ class ChainRegularizer(DiceRegularizer):
         for _ in range(settings.n_disc_steps):
             self._disc_step(disc, rows, inputs, inputs_next, ones, ones, weight, mask, count)
         with th.no_grad():
-            out, out_next = _outputs_on_both(policy, disc, inputs, inputs_next)
+            out, out_next = outputs_on_both(policy, disc, inputs, inputs_next)
             g, g_next = out[..., 0], out_next[..., 0]
-            estimate, softmax = _estimate(g, g, weight[..., 0] * g_next, mask, count, settings.gamma)
+            estimate, softmax = masked_estimate(g, g, weight[..., 0] * g_next, mask, count, settings.gamma)
         self._sums[rows] += (estimate + kl_mean.detach()).to(th.float64)
         self._counts[rows] += 1
         if self.fixed_zero:
@@ -135,8 +135,8 @@ class ChainRegularizer(DiceRegularizer):
         width = self.taken.shape[1]
         total = th.zeros(len(self.lengths), dtype=th.float64)
         with th.no_grad():
-            for start in range(0, width, _BLOCK):
-                part = slice(start, start + _BLOCK)
+            for start in range(0, width, PASS_BLOCK):
+                part = slice(start, start + PASS_BLOCK)
                 log_probs = _log_softmax(policy.head(params, policy.inputs(self.observation[:, part])))
                 valid = (start + th.arange(log_probs.shape[1]))[None, :] < self.lengths[:, None]
                 kl = th.where(valid, _policy_kl(log_probs, self._old_log_probs[:, part]), 0.0)

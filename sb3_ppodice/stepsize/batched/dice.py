@@ -46,9 +46,19 @@ from sb3_ppodice.stepsize.batched.policies import Params, Policy, TileSum
 from sb3_ppodice.stepsize.batched.rollout import Episodes, take_steps
 from sb3_ppodice.stepsize.envs.two_goal import START
 
-__all__ = ["DiceLog", "DiceRegularizer", "DiceSettings", "DiceState", "disc_init", "next_observations"]
+__all__ = [
+    "PASS_BLOCK",
+    "DiceLog",
+    "DiceRegularizer",
+    "DiceSettings",
+    "DiceState",
+    "disc_init",
+    "masked_estimate",
+    "next_observations",
+    "outputs_on_both",
+]
 
-_BLOCK = 1024  # steps per block of the whole-iteration passes (health, the estimate after the update)
+PASS_BLOCK = 1024  # steps per block of the whole-iteration passes (health, the estimate after the update)
 
 
 def _shapes(policy: Policy, hidden: tuple[int, ...], n_outputs: int) -> list[tuple[int, int]]:
@@ -97,14 +107,14 @@ def _forward(policy: Policy, disc: Params, inputs: th.Tensor) -> list[th.Tensor]
     return acts
 
 
-def _outputs_on_both(policy: Policy, disc: Params, inputs: th.Tensor, inputs_next: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+def outputs_on_both(policy: Policy, disc: Params, inputs: th.Tensor, inputs_next: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """``g(s, .)`` and ``g(s', .)`` from one pass over ``s`` and ``s'`` stacked along the rows (as PPODICE stacks its
     blocks): ``(N, B, 9)`` each"""
     out = _forward(policy, disc, th.cat([inputs, inputs_next], dim=1))[-1]
     return out[:, : inputs.shape[1]], out[:, inputs.shape[1] :]
 
 
-def _estimate(
+def masked_estimate(
     g0: th.Tensor, g: th.Tensor, g_next: th.Tensor, mask: th.Tensor, count: th.Tensor, gamma: float
 ) -> tuple[th.Tensor, th.Tensor]:
     """
@@ -121,14 +131,14 @@ def _estimate(
 
 def _estimate_in_blocks(g0: th.Tensor, g: th.Tensor, g_next: th.Tensor, lengths: th.Tensor, gamma: float) -> th.Tensor:
     """
-    :func:`_estimate` over each agent's first ``lengths`` columns of ``(N, W)`` arrays, reduced block by block: a
+    :func:`masked_estimate` over each agent's first ``lengths`` columns of ``(N, W)`` arrays, reduced block by block: a
     block of padding adds exactly nothing, so an agent's estimate does not depend on ``W`` (the longest agent's).
     """
     n_agents, width = g.shape
     lse = th.full((n_agents,), -math.inf)
     first = th.zeros(n_agents)
-    for start in range(0, width, _BLOCK):
-        part = slice(start, start + _BLOCK)
+    for start in range(0, width, PASS_BLOCK):
+        part = slice(start, start + PASS_BLOCK)
         mask = (start + th.arange(g[:, part].shape[1]))[None, :] < lengths[:, None]
         lse = th.logaddexp(lse, th.logsumexp(th.where(mask, g[:, part] - gamma * g_next[:, part], -math.inf), dim=1))
         first = first + th.where(mask, g0[:, part], 0.0).sum(dim=1)
@@ -304,9 +314,9 @@ class DiceRegularizer:
         for _ in range(settings.n_disc_steps):
             self._disc_step(disc, rows, inputs, inputs_next, rep0, one_hot, rep_next, mask, count)
         with th.no_grad():
-            out, out_next = _outputs_on_both(policy, disc, inputs, inputs_next)
+            out, out_next = outputs_on_both(policy, disc, inputs, inputs_next)
             g0, g, g_next = (out * rep0).sum(-1), (out * one_hot).sum(-1), (out_next * rep_next).sum(-1)
-            estimate, w = _estimate(g0, g, g_next, mask, count, settings.gamma)
+            estimate, w = masked_estimate(g0, g, g_next, mask, count, settings.gamma)
         self._sums[rows] += estimate.to(th.float64)
         self._counts[rows] += 1
         if self.fixed_zero:
@@ -332,8 +342,8 @@ class DiceRegularizer:
         """One Adam step of the discriminators of the agents ``rows`` on ``-D + ortho penalty`` (in place)."""
         settings = self.settings
         leaf = {key: value.detach().requires_grad_(True) for key, value in disc.items()}
-        out, out_next = _outputs_on_both(self.policy, leaf, inputs, inputs_next)
-        estimate, _ = _estimate(
+        out, out_next = outputs_on_both(self.policy, leaf, inputs, inputs_next)
+        estimate, _ = masked_estimate(
             (out * rep0).sum(-1), (out * one_hot).sum(-1), (out_next * rep_next).sum(-1), mask, count, settings.gamma
         )
         (-estimate).sum().backward()
@@ -365,8 +375,8 @@ class DiceRegularizer:
         counts = [th.zeros((n_agents, size)) for size in hidden]
         valid = th.arange(width)[None, :] < self.lengths[:, None]
         with th.no_grad():
-            for start in range(0, width, _BLOCK):
-                part = slice(start, start + _BLOCK)
+            for start in range(0, width, PASS_BLOCK):
+                part = slice(start, start + PASS_BLOCK)
                 inputs = policy.inputs(self.observation[:, part])
                 inputs_next = policy.inputs(self.next_observation[:, part])
                 acts, acts_next = _forward(policy, disc, inputs), _forward(policy, disc, inputs_next)
