@@ -25,9 +25,10 @@ n_minibatches * K)``, so it does not depend on the agent's step size; ``n_miniba
 ``gamma = 1``; the divergence has its own discount (PPODICE's ``disc_gamma``). Episode ends are PPODICE's: after a
 goal, ``s'`` is the start state (the process continues from a reset); after the step limit, the true next state.
 
-Every tensor an agent's numbers pass through has a shape fixed by that agent alone (as in :mod:`~.ppo`), and the
-discriminator draws nothing from the agents' own generators: agents stay independent, and a fixed ``lambda = 0``
-leaves every policy update bit-identical to the engine's PPO.
+:mod:`~.chain` builds the chain rule's estimate on the same pieces. Every tensor an agent's numbers pass through has
+a shape fixed by that agent alone (as in :mod:`~.ppo`), and the discriminator draws nothing from the agents' own
+generators: agents stay independent, and a fixed ``lambda = 0`` leaves every policy update bit-identical to the
+engine's PPO.
 """
 
 import itertools
@@ -87,7 +88,8 @@ def disc_init(policy: Policy, hidden: tuple[int, ...], generator: th.Generator, 
 def _forward(policy: Policy, disc: Params, inputs: th.Tensor) -> list[th.Tensor]:
     """
     :param inputs: What the policy reads: tile indices ``(N, B, n_tilings)`` or positions ``(N, B, 2)``
-    :return: ``[h_1, ..., h_L, out]`` with ``out`` ``(N, B, 9)`` (each ``h`` after its ReLU)
+    :return: ``[h_1, ..., h_L, out]`` with ``out`` ``(N, B, n_outputs)``: 9, or 1 for the chain rule (each ``h`` after
+        its ReLU)
     """
     n_layers = len(disc) // 2
     acts: list[th.Tensor] = []
@@ -109,7 +111,7 @@ def _forward(policy: Policy, disc: Params, inputs: th.Tensor) -> list[th.Tensor]
 
 def outputs_on_both(policy: Policy, disc: Params, inputs: th.Tensor, inputs_next: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """``g(s, .)`` and ``g(s', .)`` from one pass over ``s`` and ``s'`` stacked along the rows (as PPODICE stacks its
-    blocks): ``(N, B, 9)`` each"""
+    blocks): ``(N, B, n_outputs)`` each"""
     out = _forward(policy, disc, th.cat([inputs, inputs_next], dim=1))[-1]
     return out[:, : inputs.shape[1]], out[:, inputs.shape[1] :]
 
