@@ -13,6 +13,7 @@ from sb3_ppodice.stepsize.batched.checkpoint import (
     read_iteration,
     save_state,
 )
+from sb3_ppodice.stepsize.batched.dice_settings import DiceSettings
 from sb3_ppodice.stepsize.batched.engine import PanelConfig, agent_seeds, train_panel
 from sb3_ppodice.stepsize.batched.policies import Policy
 from sb3_ppodice.stepsize.batched.run import run_panel
@@ -21,7 +22,17 @@ from sb3_ppodice.stepsize.batched.store import checkpoint_path, load_panels, pan
 
 @pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
 def test_resumed_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path, case):
-    config = case_config(case)
+    _resumed_equals_uninterrupted(tmp_path, case_config(case))
+
+
+def test_resumed_chain_rule_panel_equals_the_uninterrupted_one_bit_for_bit(tmp_path):
+    """PPODICE with the chain rule: its state-only discriminators and lambdas resume like the joint estimate's."""
+    policy = Policy("softmax", "linear", baseline=True)
+    chain = DiceSettings(divergence_estimator="chain")
+    _resumed_equals_uninterrupted(tmp_path, tiny_config(policy, "adam", algorithm="ppodice", max_iterations=4, dice=chain))
+
+
+def _resumed_equals_uninterrupted(tmp_path, config: PanelConfig) -> None:
     optimizer = config.optimizer
     through = train_panel(config)
     path = tmp_path / "panel.npz"
