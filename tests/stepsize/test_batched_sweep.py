@@ -216,7 +216,8 @@ def test_chain_rule_panels_run_and_hash_the_estimator_only_when_it_is_the_chain_
     spec["study"].update(algorithms=["ppodice"], approximators=["mlp"], max_iterations=2)
     spec["study"]["dice"] = {"divergence_estimator": "chain"}
     out = tmp_path / "out"
-    assert main(["sweep", "run", str(_write(tmp_path, spec)), "--out", str(out), "--workers", "1", "--no-report"]) == 0
+    assert main(["sweep", "run", str(_write(tmp_path, spec)), "--out", str(out), "--workers", "1"]) == 0
+    assert "agents. PPODICE (the chain-rule estimate), 4 episodes per iteration" in (out / "report.md").read_text()
     curves = load_panels(out)[1]
     first = curves[curves["iteration"] == 1]  # the update after the first iteration (the last one has none)
     assert np.isfinite(first["divergence"]).all() and np.isfinite(first["divergence_heldout"]).all()

@@ -189,7 +189,10 @@ def build_batched_report(out_dir: str | Path) -> tuple[Path, Path]:
     doc = Document()
     doc.heading(f"Step-size study (batched): {spec.get('name', out_dir.name)}", 1)
     final_mode = "final_return_last" in agents.columns and bool(agents["final_return_last"].notna().any())
-    algorithms = " and ".join(ALGORITHM_NAMES.get(name, name) for name in spec.get("algorithms") or ["reinforce"])
+    names = [ALGORITHM_NAMES.get(name, name) for name in spec.get("algorithms") or ["reinforce"]]
+    if (spec.get("dice") or {}).get("divergence_estimator") == "chain":
+        names = [f"{name} (the chain-rule estimate)" if name == "PPODICE" else name for name in names]
+    algorithms = " and ".join(names)
     doc.text(
         f"{len(panels)} finished panels, {len(agents)} agents. {algorithms}, {spec.get('n_episodes')} episodes per"
         " iteration,"
