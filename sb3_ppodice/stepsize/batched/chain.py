@@ -27,7 +27,7 @@ import torch as th
 
 from sb3_ppodice.stepsize.batched.dice import PASS_BLOCK, DiceRegularizer, DiceState, masked_estimate, outputs_on_both
 from sb3_ppodice.stepsize.batched.dice_settings import N_MOVES, DiceSettings
-from sb3_ppodice.stepsize.batched.policies import Params, Policy, log_softmax_at
+from sb3_ppodice.stepsize.batched.policies import Params, Policy
 from sb3_ppodice.stepsize.batched.rollout import take_steps
 
 __all__ = ["ChainRegularizer", "regularizer_for"]
@@ -37,6 +37,11 @@ def _log_softmax(logits: th.Tensor) -> th.Tensor:
     """``log_softmax`` over the last axis, computed as :func:`~.policies.log_softmax_at` does"""
     top = logits.amax(dim=-1, keepdim=True).detach()
     return logits - ((logits - top).exp().sum(dim=-1, keepdim=True).log() + top)
+
+
+def _at(values: th.Tensor, index: th.Tensor) -> th.Tensor:
+    """``values[..., index]`` over the last axis, one index per row"""
+    return values.gather(-1, index.unsqueeze(-1)).squeeze(-1)
 
 
 def _policy_kl(log_probs: th.Tensor, old_log_probs: th.Tensor) -> th.Tensor:
@@ -52,6 +57,7 @@ class ChainRegularizer(DiceRegularizer):
             raise ValueError(f"ChainRegularizer needs divergence_estimator='chain', got {settings.divergence_estimator!r}")
         super().__init__(policy, state, settings, n_epochs, batch_size)
         self._old_log_probs = th.zeros(0)
+        self._kl_sums = th.zeros(0, dtype=th.float64)
 
     def start(
         self,
@@ -91,8 +97,9 @@ class ChainRegularizer(DiceRegularizer):
         inputs_next = policy.inputs(take_steps(self.next_observation, flat, shape))
         taken = take_steps(self.taken, flat, shape)
         old_log_probs = take_steps(self._old_log_probs, flat, shape)  # flat indexes the packed arrays from agent 0
-        ratio = th.exp(log_softmax_at(logits, taken) - old_log_probs.gather(-1, taken.unsqueeze(-1)).squeeze(-1))
-        kl_mean = th.where(mask, _policy_kl(_log_softmax(logits), old_log_probs), 0.0).sum(dim=1) / count
+        log_probs = _log_softmax(logits)  # one pass for the ratio and the KL (the ratio is PPO's, bit for bit)
+        ratio = th.exp(_at(log_probs, taken) - _at(old_log_probs, taken))
+        kl_mean = th.where(mask, _policy_kl(log_probs, old_log_probs), 0.0).sum(dim=1) / count
         ones = th.ones((*shape, 1))
         weight = ratio.detach()[..., None]
         for _ in range(settings.n_disc_steps):
@@ -119,29 +126,25 @@ class ChainRegularizer(DiceRegularizer):
         out_next: th.Tensor,
         after_update: bool,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """``g(s)``, ``g(s)`` and ``w * g(s')``: the ratio at the current policy after the update, 1 before it"""
+        """
+        ``g(s)``, ``g(s)`` and ``w * g(s')``: the ratio at the current policy after the update, 1 before it. After
+        the update the same pass adds the block's policy KL to :attr:`_kl_sums`, for :meth:`_whole`.
+        """
         g, g_next = out[..., 0], out_next[..., 0]
         if not after_update:
             return g, g, g_next
-        taken = self.taken[:, part]
-        old = self._old_log_probs[:, part].gather(-1, taken.unsqueeze(-1)).squeeze(-1)
-        ratio = th.exp(log_softmax_at(self.policy.head(params, inputs), taken) - old)
+        taken, old = self.taken[:, part], self._old_log_probs[:, part]
+        log_probs = _log_softmax(self.policy.head(params, inputs))
+        valid = (part.start + th.arange(taken.shape[1]))[None, :] < self.lengths[:, None]
+        self._kl_sums += th.where(valid, _policy_kl(log_probs, old), 0.0).sum(dim=1).to(th.float64)
+        ratio = th.exp(_at(log_probs, taken) - _at(old, taken))
         return g, g, ratio * g_next
 
     def _whole(self, params: Params) -> th.Tensor:
         """The state part at the updated policies' ratios plus the mean closed-form policy KL over each agent's steps"""
-        state_part = super()._whole(params)
-        policy = self.policy
-        width = self.taken.shape[1]
-        total = th.zeros(len(self.lengths), dtype=th.float64)
-        with th.no_grad():
-            for start in range(0, width, PASS_BLOCK):
-                part = slice(start, start + PASS_BLOCK)
-                log_probs = _log_softmax(policy.head(params, policy.inputs(self.observation[:, part])))
-                valid = (start + th.arange(log_probs.shape[1]))[None, :] < self.lengths[:, None]
-                kl = th.where(valid, _policy_kl(log_probs, self._old_log_probs[:, part]), 0.0)
-                total += kl.sum(dim=1).to(th.float64)
-        policy_kl = total / self.lengths.to(th.float64)
+        self._kl_sums = th.zeros(len(self.lengths), dtype=th.float64)
+        state_part = super()._whole(params)  # its pass fills _kl_sums (_block_values)
+        policy_kl = self._kl_sums / self.lengths.to(th.float64)
         assert self.log is not None
         self.log.policy_kl = policy_kl
         return state_part + policy_kl
