@@ -8,7 +8,10 @@ Each run is its own subprocess; within a pair the configurations run in turn and
     python benchmarks/atari_overhead.py --device cuda   # on a machine with a GPU
 
 Configurations: ``ppo``; ``own_cnn`` (the authors' design: the discriminator's own Nature CNN, ``disc_input=
-"observation"``) and ``policy_features`` (an MLP on the policy's detached features), both at K = 1 and at K = 5.
+"observation"``) and ``policy_features`` (an MLP on the policy's detached features), both at K = 1 and at K = 5,
+with the joint estimate; ``policy_features K=1 chain``: the chain rule (version 0.3's default for images).
+
+    python benchmarks/atari_overhead.py --pairs 5 --steps 4096 --configs ppo "policy_features K=1" "policy_features K=1 chain"
 Prints the median ratio to PPO with its min and max, and the steps per second.
 """
 
@@ -21,12 +24,14 @@ import sys
 import time
 from typing import Any
 
+JOINT = {"divergence_estimator": "joint"}
 CONFIGS: dict[str, dict[str, Any]] = {
     "ppo": {},
-    "own_cnn K=1": {"disc_input": "observation", "n_disc_steps": 1},
-    "policy_features K=1": {"disc_input": "policy_features", "n_disc_steps": 1},
-    "own_cnn K=5": {"disc_input": "observation", "n_disc_steps": 5},
-    "policy_features K=5": {"disc_input": "policy_features", "n_disc_steps": 5},
+    "own_cnn K=1": {"disc_input": "observation", "n_disc_steps": 1, **JOINT},
+    "policy_features K=1": {"disc_input": "policy_features", "n_disc_steps": 1, **JOINT},
+    "own_cnn K=5": {"disc_input": "observation", "n_disc_steps": 5, **JOINT},
+    "policy_features K=5": {"disc_input": "policy_features", "n_disc_steps": 5, **JOINT},
+    "policy_features K=1 chain": {"disc_input": "policy_features", "n_disc_steps": 1, "divergence_estimator": "chain"},
 }
 SETTINGS = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=2.5e-4, clip_range=0.1, ent_coef=0.01, vf_coef=0.25)
 

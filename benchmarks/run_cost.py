@@ -9,13 +9,15 @@ diagnostics, writing the run folder). Run it with nothing else on the machine.
     python benchmarks/run_cost.py --env Hopper-v5 --steps 50000 --pairs 5
     python benchmarks/run_cost.py --env HalfCheetah-v5 --steps 50000 --pairs 5
     python benchmarks/run_cost.py --env Hopper-v5 --steps 1000000 --pairs 5 --out benchmarks/results/run_cost
+    python benchmarks/run_cost.py --steps 1000000 --ppodice-algo ppodice_chain --out benchmarks/results/run_cost
 
 Each finished run leaves its profile in ``--out`` (``<env>_<steps>/<algo>_<spec>_<seed>.json``), and a rerun of the same
 command reads it instead of running again, so the 1M measurement (about 7 h on one core) can span several sittings:
 an interrupted run starts again from scratch, and the pairs keep their alternation.
 
 The defaults pair PPO of ``sweeps/mujoco_v5.yml`` with PPODICE of ``sweeps/mujoco_v5_02.yml`` (version 0.2's
-defaults), the two halves of the published 1M comparison. The profile (seconds per run, inclusive):
+defaults; ``--ppodice-algo ppodice_chain`` takes its chain-rule arm), the two halves of the published 1M comparison.
+The profile (seconds per run, inclusive):
 
 - ``rollout``: ``collect_rollouts`` without the evaluation and the diagnostics it calls back into;
 - ``evaluation``: ``EvalCallback``'s evaluations;
@@ -136,6 +138,9 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=5)
     parser.add_argument("--ppo-spec", default=str(REPO / "sweeps" / "mujoco_v5.yml"))
     parser.add_argument("--ppodice-spec", default=str(REPO / "sweeps" / "mujoco_v5_02.yml"))
+    parser.add_argument(
+        "--ppodice-algo", default="ppodice", help="the PPODICE entry of --ppodice-spec (ppodice_chain: the chain-rule arm)"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/bench_run_cost"))
     parser.add_argument("--one", nargs=6, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -146,10 +151,11 @@ def main() -> None:
 
     print(time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "load average before:", os.getloadavg())
     specs = {"ppo": args.ppo_spec, "ppodice": args.ppodice_spec}
+    entries = {"ppo": "ppo", "ppodice": args.ppodice_algo}
     pairs: list[dict[str, dict[str, float]]] = []
     for pair in range(args.pairs):
         order = ["ppo", "ppodice"] if pair % 2 == 0 else ["ppodice", "ppo"]
-        result = {algo: _child(args, algo, specs[algo], pair) for algo in order}
+        result = {algo: _child(args, entries[algo], specs[algo], pair) for algo in order}
         pairs.append(result)
         ratio = result["ppodice"]["total"] / result["ppo"]["total"]
         print(

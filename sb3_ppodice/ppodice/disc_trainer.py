@@ -305,6 +305,9 @@ class DiscriminatorTrainer:
         with th.no_grad():
             features = self.disc.extract(batch.obs)
             x = features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
+            # rows that all read the same input (a rollout that stays in one state, for a state-only discriminator)
+            # give the same g whatever the weights: that says nothing about the discriminator
+            varied = bool((x != x[:1]).any()) or (self.disc.q_head and bool((batch.rep != batch.rep[:1]).any()))
             active, total, dead_layers = 0, 0, 0
             scores: list[th.Tensor] = []
             for module in self.disc.net:
@@ -326,7 +329,7 @@ class DiscriminatorTrainer:
             estimate = self._batch_estimate(g, batch)
         # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
         spread = float(g.max() - g.min())
-        constant = spread <= 1e-6 * (1.0 + float(g.abs().max()))
+        constant = varied and spread <= 1e-6 * (1.0 + float(g.abs().max()))
         fraction = active / total if total else float("nan")  # a linear discriminator has no hidden units
         return DiscHealth(float(estimate), fraction, dead_layers, constant, tuple(scores))
 

@@ -202,7 +202,7 @@ class DiscHealth(NamedTuple):
     estimate: float  # D_hat on the batch
     active_fraction: float  # fraction of the MLP's hidden units active on at least one row (NaN: none, linear)
     dead_layers: int  # hidden layers with no active unit: the output no longer depends on the input
-    constant: bool  # g is the same on every row (to rounding), so D_hat is 0 and its gradient too
+    constant: bool  # g is the same on rows that differ (to rounding), so D_hat is 0 and its gradient too
     # per hidden layer, each unit's mean activation slope over the rows divided by the layer's mean (ReDo's score)
     unit_scores: tuple[th.Tensor, ...] = ()
 

@@ -60,12 +60,18 @@ def check_ppodice_data(path: Any, data: dict[str, Any] | None) -> dict[str, Any]
 def legacy_load_kwargs(data: dict[str, Any]) -> dict[str, Any]:
     """
     The settings a zip of an earlier version needs before the discriminator is built: one without ``disc_input``
-    (saved before ``"auto"`` existed) keeps the discriminator it was saved with, ``"observation"``.
+    (saved before ``"auto"`` existed) keeps the discriminator it was saved with, ``"observation"``; one without
+    ``divergence_estimator`` (saved before the chain rule existed) keeps the joint estimate it was trained with.
 
     :param data: The zip's saved attributes
     :return: Keyword arguments for SB3's ``load`` (the caller's own take precedence)
     """
-    return {} if "disc_input" in data else {"disc_input": "observation"}
+    kwargs: dict[str, Any] = {}
+    if "disc_input" not in data:
+        kwargs["disc_input"] = "observation"
+    if "divergence_estimator" not in data:
+        kwargs["divergence_estimator"] = "joint"
+    return kwargs
 
 
 def restore_legacy_settings(model: Any, data: dict[str, Any]) -> None:

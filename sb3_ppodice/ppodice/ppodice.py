@@ -37,6 +37,7 @@ from sb3_ppodice.ppodice.settings import (
     check_dice_params,
     check_spaces,
     resolve_disc_input,
+    resolve_divergence_estimator,
 )
 
 SelfPPODICE = TypeVar("SelfPPODICE", bound="PPODICE")
@@ -118,12 +119,14 @@ class PPODICE(DiceUpdate, PPO):
         noise shrinks, so that a shift of one standard deviation looks alike early and late in training
         (docs/defaults.md, "Action scale"). A tanh-squashed policy's actions are divided by its pre-squash std: still
         a bijection, but not a standardisation. Other action spaces ignore it
-    :param divergence_estimator: How the visitation divergence is estimated: ``"joint"`` (default, the paper's: one
-        discriminator ``g(s, a)``, the policy's gradient through the actions drawn for it) or ``"chain"``: the chain
+    :param divergence_estimator: How the visitation divergence is estimated: ``"joint"`` (the paper's: one
+        discriminator ``g(s, a)``, the policy's gradient through the actions drawn for it), ``"chain"``: the chain
         rule of the KL, a state-only discriminator ``g(s)`` for the state shift (its next-state term weighted by the
-        stored action's probability ratio) plus the policy's own KL per state in closed form. ``"chain"`` needs
-        ``divergence="kl"``; it logs the two parts as ``train/divergence_state`` and ``train/policy_kl``
-        (docs/algorithm.md, "The chain rule")
+        stored action's probability ratio) plus the policy's own KL per state in closed form, or ``"auto"``
+        (default): ``"chain"`` where it applies (``divergence="kl"`` and ``disc_action_scale="none"``), else
+        ``"joint"``. ``"chain"`` needs ``divergence="kl"``; it logs the two parts as ``train/divergence_state`` and
+        ``train/policy_kl`` (docs/algorithm.md, "The chain rule"; docs/defaults.md, "Version 0.3"). The model's
+        ``divergence_estimator`` holds the resolved value
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -183,7 +186,7 @@ class PPODICE(DiceUpdate, PPO):
         disc_gamma: float | None = None,
         disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE,
         disc_action_scale: str = "none",
-        divergence_estimator: str = "joint",
+        divergence_estimator: str = "auto",
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -287,7 +290,7 @@ class PPODICE(DiceUpdate, PPO):
         self.disc_action_scale = disc_action_scale
         # disc_action_scale="policy_std": this update's per-dimension divisor of the actions (not saved: set per update)
         self._disc_action_std: th.Tensor | None = None
-        self.divergence_estimator = divergence_estimator
+        self.divergence_estimator = resolve_divergence_estimator(divergence_estimator, divergence, disc_action_scale)
         # divergence_estimator="chain": the two parts of the last update's divergence, for the logs (not saved)
         self._last_state_divergence = float("nan")
         self._last_policy_kl = float("nan")
@@ -351,7 +354,8 @@ class PPODICE(DiceUpdate, PPO):
         ``disc_recycle_threshold``) trains on as it did: no recycling, and its ``disc_lr_factor="auto"`` is today's
         ``"per_sample"``. A zip without ``disc_input`` (saved before ``"auto"`` existed) keeps the discriminator it
         was saved with, ``"observation"``; one with ``"policy_features"`` but no ``disc_feature_rms`` goes on reading
-        the features unstandardised, as it was trained.
+        the features unstandardised, as it was trained. A zip without ``divergence_estimator`` (saved before
+        version 0.3's ``"auto"``, which picks the chain rule) keeps the joint estimate.
         """
         zip_file = saved_file(path) if isinstance(path, (str, Path)) else None  # file-like objects go straight to SB3
         if zip_file is not None:

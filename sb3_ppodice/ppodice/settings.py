@@ -29,10 +29,11 @@ DISC_INPUTS = ("auto", "observation", "policy_features")
 #: disc_action_scale: how the discriminator sees Box actions (``"policy_std"``: divided per dimension by the rollout
 #: policy's standard deviation, fixed within an update; the estimand is unchanged, since the map is a bijection)
 DISC_ACTION_SCALES = ("none", "policy_std")
-#: divergence_estimator: ``"joint"`` (the paper's: one discriminator g(s, a) for the state-action divergence) or
+#: divergence_estimator: ``"joint"`` (the paper's: one discriminator g(s, a) for the state-action divergence),
 #: ``"chain"`` (the chain rule of the KL: a state-only discriminator for the state shift plus the policy's own KL per
-#: state in closed form; ``docs/algorithm.md``)
-DIVERGENCE_ESTIMATORS = ("joint", "chain")
+#: state in closed form; ``docs/algorithm.md``) or ``"auto"`` (the default: ``"chain"`` wherever it applies,
+#: :func:`resolve_divergence_estimator`)
+DIVERGENCE_ESTIMATORS = ("auto", "joint", "chain")
 #: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
 #: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
 #: discriminator is about ``c * lr(1) * (its steps per update)``, the steps being ``n_epochs * n_minibatches * K``.
@@ -151,6 +152,19 @@ def resolve_disc_input(
     return auto_disc_input(has_image, disc_features_extractor_class, disc_features_extractor_kwargs)
 
 
+def resolve_divergence_estimator(divergence_estimator: str, divergence: str, disc_action_scale: str) -> str:
+    """
+    ``divergence_estimator="auto"``: ``"chain"`` where the chain rule applies (``divergence="kl"`` and a
+    discriminator that reads no actions, ``disc_action_scale="none"``), ``"joint"`` elsewhere (the other divergences
+    have no chain rule; docs/defaults.md, "Version 0.3").
+
+    :return: ``"joint"`` or ``"chain"``
+    """
+    if divergence_estimator != "auto":
+        return divergence_estimator
+    return "chain" if divergence == "kl" and disc_action_scale == "none" else "joint"
+
+
 def auto_disc_input(has_image: bool, disc_features_extractor_class: Any, disc_features_extractor_kwargs: Any) -> str:
     """``disc_input="auto"``'s rule (:func:`resolve_disc_input`) once it is known whether the observations hold an image."""
     own_extractor = disc_features_extractor_class is not None or disc_features_extractor_kwargs is not None
@@ -251,7 +265,7 @@ def check_dice_params(
     disc_gamma: Any = None,
     disc_fan_in_reference: Any = DISC_FAN_IN_REFERENCE,
     disc_action_scale: str = "none",
-    divergence_estimator: str = "joint",
+    divergence_estimator: str = "auto",
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,

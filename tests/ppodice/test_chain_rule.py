@@ -12,6 +12,7 @@ from stable_baselines3.common.envs import IdentityEnv, IdentityEnvBox, IdentityE
 
 from stable_baselines3.common.callbacks import CallbackList
 
+from model_zip_helpers import saved_before
 from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice import chain as chain_module
 from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
@@ -240,8 +241,39 @@ def test_it_is_saved_and_trains_on_after_loading(tmp_path) -> None:
     assert np.isfinite(loaded.logger.name_to_value["train/policy_kl"])
 
 
+@pytest.mark.parametrize(
+    "kwargs, expected",
+    [
+        ({}, "chain"),  # the default: divergence="kl", disc_action_scale="none"
+        ({"divergence": "chi2"}, "joint"),  # no chain rule for the chi^2
+        ({"disc_action_scale": "policy_std"}, "joint"),  # a discriminator that reads actions
+        ({"divergence_estimator": "joint"}, "joint"),  # the paper's, asked for
+    ],
+)
+def test_auto_takes_the_chain_rule_where_it_applies(kwargs: dict, expected: str) -> None:
+    model = PPODICE("MlpPolicy", "Pendulum-v1", **kwargs, **SMALL)
+    assert model.divergence_estimator == expected
+    assert model.discriminator.state_only == (expected == "chain")
+
+
+def test_a_zip_saved_before_the_chain_rule_keeps_the_joint_estimate(tmp_path) -> None:
+    model = PPODICE("MlpPolicy", "Pendulum-v1", divergence_estimator="joint", **SMALL).learn(64)
+    model.save(tmp_path / "m.zip")
+    saved_before(tmp_path / "m.zip", tmp_path / "old.zip", without=("divergence_estimator",))
+    loaded = PPODICE.load(tmp_path / "old.zip", env=model.get_env())
+    assert loaded.divergence_estimator == "joint" and not loaded.discriminator.state_only
+    for a, b in zip(model.discriminator.parameters(), loaded.discriminator.parameters(), strict=True):
+        assert th.equal(a, b)
+    loaded.learn(64)
+    # a zip saved at today's default keeps the chain rule it resolved to
+    PPODICE("MlpPolicy", "Pendulum-v1", **SMALL).save(tmp_path / "new.zip")
+    assert PPODICE.load(tmp_path / "new.zip").divergence_estimator == "chain"
+
+
 def test_bad_combinations_are_refused_by_name() -> None:
-    with pytest.raises(ValueError, match=r"divergence_estimator='both' is not supported: use one of \('joint', 'chain'\)"):
+    with pytest.raises(
+        ValueError, match=r"divergence_estimator='both' is not supported: use one of \('auto', 'joint', 'chain'\)"
+    ):
         PPODICE("MlpPolicy", "Pendulum-v1", divergence_estimator="both")
     with pytest.raises(ValueError, match=r"divergence_estimator='chain' needs divergence='kl', got divergence='chi2'"):
         PPODICE("MlpPolicy", "Pendulum-v1", divergence_estimator="chain", divergence="chi2")

@@ -80,16 +80,26 @@ def test_fan_in_scale_is_one_up_to_the_reference_and_its_ratio_beyond() -> None:
 
 
 @pytest.mark.parametrize(
-    "env_id, net_arch, fan_in",
+    "env_id, net_arch, estimator, fan_in",
     [
-        ("CartPole-v1", None, 64),  # Discrete: the Q-style head reads the 4 observations; the hidden layers read 64
-        ("Hopper-v5", None, 64),  # 11 observations + 3 actions
-        ("Pendulum-v1", [256, 256], 256),  # a wider hidden layer than the reference
-        ("Pendulum-v1", [], 4),  # linear: 3 observations + 1 action
+        ("CartPole-v1", None, "joint", 64),  # Discrete: the Q-style head reads the 4 observations; hidden layers read 64
+        ("Hopper-v5", None, "joint", 64),  # 11 observations + 3 actions
+        ("Pendulum-v1", [256, 256], "joint", 256),  # a wider hidden layer than the reference
+        ("Pendulum-v1", [], "joint", 4),  # linear: 3 observations + 1 action
+        ("Pendulum-v1", [], "auto", 3),  # the chain rule's state discriminator: 3 observations, no action
     ],
 )
-def test_the_fan_in_of_mlp_discriminators(env_id: str, net_arch: list[int] | None, fan_in: int) -> None:
-    model = PPODICE("MlpPolicy", env_id, n_steps=64, batch_size=64, n_epochs=1, disc_net_arch=net_arch, device="cpu")
+def test_the_fan_in_of_mlp_discriminators(env_id: str, net_arch: list[int] | None, estimator: str, fan_in: int) -> None:
+    model = PPODICE(
+        "MlpPolicy",
+        env_id,
+        n_steps=64,
+        batch_size=64,
+        n_epochs=1,
+        disc_net_arch=net_arch,
+        divergence_estimator=estimator,
+        device="cpu",
+    )
     assert model.disc_fan_in == fan_in
     budget = model.disc_lr_factor_value * model.lr_schedule(1.0) * model.disc_steps_per_update
     assert budget == pytest.approx(DISC_STEP_BUDGET * min(1.0, 64 / fan_in), rel=1e-9)

@@ -45,6 +45,19 @@ def test_active_fraction_by_hand() -> None:
     assert abs(health.estimate) < 1e-6
 
 
+def test_rows_that_all_read_the_same_input_do_not_make_it_constant() -> None:
+    """A rollout that stays in one state gives a state-only discriminator one input: the same g is no symptom."""
+    trainer = _trainer()
+    same = DiscBatch(th.ones(15, 3), th.ones(15, 2), 5, 5)
+    health = trainer.health(same)
+    assert not health.constant and not health.dead
+    with th.no_grad():  # the same weights as test_active_fraction_by_hand's: constant on inputs that differ
+        first, second, _ = trainer.disc.linears
+        first.weight.zero_()
+        second.weight.zero_()
+    assert trainer.health(_batch()).constant and not trainer.health(same).constant
+
+
 def test_one_dead_layer_is_reported() -> None:
     trainer = _trainer()
     with th.no_grad():
@@ -100,19 +113,24 @@ def test_healthy_discriminator_does_not_warn(tmp_path) -> None:
     assert all(np.isfinite(heldout)) and all(0 < a <= 1 for a in active)
 
 
-def test_heldout_is_measured_before_the_update() -> None:
+@pytest.mark.parametrize("estimator", ["joint", "chain"])
+def test_heldout_is_measured_before_the_update(estimator: str) -> None:
     """At theta = theta_old with a fresh discriminator (no step yet) it equals health() on the same rollout."""
-    model = PPODICE("MlpPolicy", "CartPole-v1", **SMALL)
+    # no recycling, which would change the discriminator between the check and the first step
+    model = PPODICE("MlpPolicy", "CartPole-v1", divergence_estimator=estimator, disc_recycle_threshold=None, **SMALL)
     seen: list[float] = []
     original = model.disc_trainer.train_steps
 
     def spy(batch, n_steps):
         if not seen:
             seen.append(model.logger.name_to_value["train/divergence_heldout"])
-            seen.append(float(model.disc_trainer.health(model._rollout_batch()).estimate))
+            again = model._chain_rollout_batch() if estimator == "chain" else model._rollout_batch()
+            seen.append(float(model.disc_trainer.health(again).estimate))
         return original(batch, n_steps)
 
     model.disc_trainer.train_steps = spy  # type: ignore[method-assign]
     model.learn(64)
-    # the same discriminator (no step yet) on the same rollout: equal up to the resampled a0 and a'
-    assert seen[0] == pytest.approx(seen[1], abs=0.05)
+    if estimator == "joint":  # the same discriminator (no step yet) on the same rollout, up to the resampled a0 and a'
+        assert seen[0] == pytest.approx(seen[1], abs=0.05)
+    else:  # the chain rule's state batch draws nothing: the same number
+        assert seen[0] == pytest.approx(seen[1], rel=1e-6, abs=1e-9)

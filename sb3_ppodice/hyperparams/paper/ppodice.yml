@@ -52,6 +52,7 @@ default: &paper-mujoco
   disc_max_grad_norm: 0.5
   disc_recycle_threshold: null  # no recycling of dormant units (neither the paper nor the authors)
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
+  divergence_estimator: joint  # the paper's: one discriminator on state-action pairs
 
 # source: paper Atari table and the authors' Atari script (Kostrikov's PPO Atari settings), SB3 terms
 atari:
@@ -86,6 +87,7 @@ atari:
   disc_max_grad_norm: 0.5
   disc_recycle_threshold: null  # no recycling of dormant units (neither the paper nor the authors)
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
+  divergence_estimator: joint  # the paper's: one discriminator on state-action pairs
   disc_input: observation  # the authors' design: the discriminator's own Nature CNN (our default reads the policy's features)
 
 # source: the authors' MuJoCo script (the paper ran the v2 version of this task), on v5
