@@ -11,6 +11,7 @@ import yaml
 from stable_baselines3.common.logger import Logger
 
 from sb3_ppodice.stepsize.batched.checkpoint import PanelState, save_state
+from sb3_ppodice.stepsize.batched.dice_settings import DiceSettings
 from sb3_ppodice.stepsize.batched.engine import PanelConfig, PanelResult, agent_seeds
 from sb3_ppodice.stepsize.batched.optim import OPTIMIZERS, torch_kwargs
 from sb3_ppodice.stepsize.batched.policies import Policy
@@ -77,14 +78,26 @@ CASES = [
     (Policy("squashed_gaussian", "mlp"), "adam", "reinforce"),  # autograd, normal noise, Adam's moments
     (Policy("softmax", "linear", baseline=True), "adam", "ppo"),  # minibatch shuffles, per-agent step counts
     (Policy("softmax", "mlp", baseline=True), "adam", "ppodice"),  # discriminators, their Adam, lambdas, recycling
+    (Policy("softmax", "linear", baseline=True), "sgd", "ppodice_chain"),  # the chain rule: tile state discriminator
 ]
-CASE_IDS = ["softmax-linear-sgd", "gaussian-mlp-adam", "ppo-softmax-linear-adam", "ppodice-softmax-mlp-adam"]
+CASE_IDS = [
+    "softmax-linear-sgd",
+    "gaussian-mlp-adam",
+    "ppo-softmax-linear-adam",
+    "ppodice-softmax-mlp-adam",
+    "ppodice-chain-softmax-linear-sgd",
+]
 
 
 def case_config(case: tuple[Policy, str, str]) -> PanelConfig:
-    """:return: The tiny panel of a case (PPO and PPODICE at 4 iterations, they are slower)"""
+    """:return: The tiny panel of a case (PPO and PPODICE at 4 iterations, they are slower; ``ppodice_chain``: PPODICE
+    with the chain rule)"""
     policy, optimizer, algorithm = case
-    return tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=8 if algorithm == "reinforce" else 4)
+    iterations = 8 if algorithm == "reinforce" else 4
+    if algorithm == "ppodice_chain":
+        dice = DiceSettings(divergence_estimator="chain")
+        return tiny_config(policy, optimizer, algorithm="ppodice", dice=dice, max_iterations=iterations)
+    return tiny_config(policy, optimizer, algorithm=algorithm, max_iterations=iterations)
 
 
 def study_model(model_class: type, policy: Policy, optimizer: str, learning_rate: float, n_steps: int, **kwargs: Any) -> Any:

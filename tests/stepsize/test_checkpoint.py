@@ -44,7 +44,7 @@ def _resumed_equals_uninterrupted(tmp_path, config: PanelConfig) -> None:
     assert state.iteration == stop_at and len(training) > 0
     assert np.isnan(state.curves["return"][stop_at:, training]).all()
     assert not np.isnan(state.curves["return"][:stop_at]).any()
-    if optimizer == "sgd":  # the case is the one named: by the checkpoint some agents had been fast-forwarded
+    if optimizer == "sgd" and config.algorithm == "reinforce":  # the named case: some agents fast-forwarded by then
         assert (state.agents["frozen_at"] > 0).any()
     resumed = train_panel(config, resume=state, checkpoint=saving_at(tmp_path / "again.npz", stop_at + 1))
     assert_same(through, resumed)

@@ -56,7 +56,7 @@ def test_a_panel_in_shards_equals_the_whole_panel_bit_for_bit(tmp_path, case):
     path = tmp_path / "panel.npz"
     train_panel(config, checkpoint=saving_at(path, 2))
     state = load_state(path, HASH)
-    if optimizer == "sgd":
+    if optimizer == "sgd" and config.algorithm == "reinforce":  # the case named: some agents left by then
         assert (state.agents["frozen_at"] > 0).any() and len(state.ids) < 6
     merged = _train_shards(config, state, 2)
     assert_same(whole, merged)
