@@ -6,6 +6,11 @@ Atari settings (8 envs x 128 steps, 4 epochs, minibatch 256, lr 2.5e-4, clip 0.1
     python benchmarks/atari_health.py --steps 50000 --out benchmarks/results/atari_health/policy_features.csv
     python benchmarks/atari_health.py --steps 50000 --disc-input observation \\
         --out benchmarks/results/atari_health/own_cnn.csv
+    python benchmarks/atari_health.py --steps 50000 --divergence-estimator joint \\
+        --out benchmarks/results/atari_health/policy_features_joint.csv
+
+Since version 0.3 the default (``"auto"``) takes the chain rule; ``policy_features.csv`` was written by version 0.2,
+whose default was the joint estimate.
 
 Writes one row per update (the health keys, the divergence, lambda, PPO's approx_kl and entropy) and prints the
 summary the image default's targets read: the median active fraction over the last 10 updates, the share of updates whose
@@ -40,6 +45,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env", default="BreakoutNoFrameskip-v4")
     parser.add_argument("--disc-input", default="auto", choices=["auto", "observation", "policy_features"])
     parser.add_argument("--disc-lr-factor", default="auto", help="PPODICE's disc_lr_factor: auto (default) or a number")
+    parser.add_argument(
+        "--divergence-estimator", default="auto", choices=["auto", "joint", "chain"], help="PPODICE's (default: auto)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="the CSV file to write (one row per update)")
     args = parser.parse_args(argv)
@@ -71,7 +79,14 @@ def main(argv: list[str] | None = None) -> None:
     env = VecFrameStack(make_atari_env(args.env, n_envs=8, seed=args.seed), n_stack=4)
     factor = args.disc_lr_factor if args.disc_lr_factor in ("auto", "per_sample") else float(args.disc_lr_factor)
     model = PPODICE(
-        "CnnPolicy", env, seed=args.seed, device="cpu", disc_input=args.disc_input, disc_lr_factor=factor, **SETTINGS
+        "CnnPolicy",
+        env,
+        seed=args.seed,
+        device="cpu",
+        disc_input=args.disc_input,
+        disc_lr_factor=factor,
+        divergence_estimator=args.divergence_estimator,
+        **SETTINGS,
     )
     start = time.perf_counter()
     model.learn(args.steps, callback=Rows())
@@ -81,7 +96,8 @@ def main(argv: list[str] | None = None) -> None:
     frame.to_csv(args.out, index=False)
     held = frame["train/divergence_heldout"]
     print(f"{args.env}, {args.steps} steps, disc_input={args.disc_input} (resolved: {model.disc_input}), seed {args.seed}, "
-          f"disc_lr_factor={args.disc_lr_factor} (c = {model.disc_lr_factor_value:.4g})")  # fmt: skip
+          f"disc_lr_factor={args.disc_lr_factor} (c = {model.disc_lr_factor_value:.4g}), "
+          f"divergence_estimator={args.divergence_estimator} (resolved: {model.divergence_estimator})")  # fmt: skip
     print(f"rows: {args.out}")
     print(f"load average at the end: {os.getloadavg()}; {args.steps / seconds:.1f} steps/s; {len(frame)} updates")
     print(f"active fraction: median over the last 10 updates {frame['train/disc_active_fraction'].tail(10).median():.2f}, "
