@@ -306,8 +306,10 @@ class DiscriminatorTrainer:
             features = self.disc.extract(batch.obs)
             x = features if self.disc.q_head else th.cat([features, batch.rep], dim=1)
             # rows that all read the same input (a rollout that stays in one state, for a state-only discriminator)
-            # give the same g whatever the weights: that says nothing about the discriminator
-            varied = bool((x != x[:1]).any()) or (self.disc.q_head and bool((batch.rep != batch.rep[:1]).any()))
+            # give the same g whatever the weights: that says nothing about the discriminator. Read on the raw rows,
+            # so that a features extractor that maps different rows to one point still counts as constant
+            observations = batch.obs.values() if isinstance(batch.obs, dict) else [batch.obs]
+            varied = any(bool((rows != rows[:1]).any()) for rows in (*observations, batch.rep))
             active, total, dead_layers = 0, 0, 0
             scores: list[th.Tensor] = []
             for module in self.disc.net:

@@ -308,6 +308,9 @@ class PPODICE(DiceUpdate, PPO):
             self.rollout_buffer_class = DiceDictRolloutBuffer if is_dict else DiceRolloutBuffer
         self.rollout_buffer_kwargs = {"initial_states_capacity": self.initial_states_capacity, **self.rollout_buffer_kwargs}
         super()._setup_model()
+        self.divergence_estimator = resolve_divergence_estimator(  # an "auto" set after __init__
+            self.divergence_estimator, self.divergence, self.disc_action_scale
+        )
         self.disc_input = resolve_disc_input(
             self.disc_input, self.observation_space, self.disc_features_extractor_class, self.disc_features_extractor_kwargs
         )
@@ -355,13 +358,16 @@ class PPODICE(DiceUpdate, PPO):
         ``"per_sample"``. A zip without ``disc_input`` (saved before ``"auto"`` existed) keeps the discriminator it
         was saved with, ``"observation"``; one with ``"policy_features"`` but no ``disc_feature_rms`` goes on reading
         the features unstandardised, as it was trained. A zip without ``divergence_estimator`` (saved before
-        version 0.3's ``"auto"``, which picks the chain rule) keeps the joint estimate.
+        version 0.3's ``"auto"``, which picks the chain rule) keeps the joint estimate; ``divergence_estimator="auto"``
+        passed to ``load`` (as rl-zoo3 passes an entry's keys when it trains on) keeps the zip's estimate.
         """
         zip_file = saved_file(path) if isinstance(path, (str, Path)) else None  # file-like objects go straight to SB3
         if zip_file is not None:
             check_model_zip(zip_file)  # a damaged member is named
         data, _, _ = load_from_zip_file(path, device=device, custom_objects=custom_objects)
         data = check_ppodice_data(path, data)
+        if kwargs.get("divergence_estimator") == "auto":  # as a zoo entry passes it: the estimate the zip was trained with
+            kwargs = {key: value for key, value in kwargs.items() if key != "divergence_estimator"}
         kwargs = {**legacy_load_kwargs(data), **kwargs}  # applied before _setup_model builds the discriminator
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         restore_legacy_settings(model, data)

@@ -1,4 +1,6 @@
 # Version note: version 0.1's screening; its "auto" is today's disc_lr_factor="per_sample" (see docs/defaults.md).
+# Its entries leave the keys that later versions added (recycling, lambda target, the estimator) to the zoo file, so
+# a rerun today plans runs of other ids than the committed ones: the committed folders are the record.
 # Version 0.1's defaults by evidence (1 of 2): PPODICE candidates vs PPO on CartPole-v1 with the zoo's settings.
 # 6 algorithms x 5 seeds x 100k steps. Results: benchmarks/results/defaults_cartpole, read in docs/defaults.md.
 #   sb3-ppodice sweep run sweeps/defaults_cartpole.yml --out benchmarks/results/defaults_cartpole --workers 2

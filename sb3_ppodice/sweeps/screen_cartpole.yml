@@ -28,6 +28,7 @@ algorithms:
       dice_lambda: target
       target_divergence: 0.1
       disc_recycle_threshold: 0.025
+      divergence_estimator: joint  # version 0.2's estimate (the zoo file's "auto" is the chain rule since 0.3)
   ppodice_adaptive:
     class: sb3_ppodice.PPODICE
     hyperparams_file: ../hyperparams/ppodice.yml

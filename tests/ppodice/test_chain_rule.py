@@ -268,6 +268,11 @@ def test_a_zip_saved_before_the_chain_rule_keeps_the_joint_estimate(tmp_path) ->
     # a zip saved at today's default keeps the chain rule it resolved to
     PPODICE("MlpPolicy", "Pendulum-v1", **SMALL).save(tmp_path / "new.zip")
     assert PPODICE.load(tmp_path / "new.zip").divergence_estimator == "chain"
+    # "auto" passed to load (rl-zoo3 passes the entry's keys when it trains on) keeps what each zip was trained with
+    for name, estimator in (("m.zip", "joint"), ("old.zip", "joint"), ("new.zip", "chain")):
+        again = PPODICE.load(tmp_path / name, env=model.get_env(), divergence_estimator="auto")
+        assert again.divergence_estimator == estimator and again.discriminator.state_only == (estimator == "chain")
+        again.learn(64)
 
 
 def test_bad_combinations_are_refused_by_name() -> None:

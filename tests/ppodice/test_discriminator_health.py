@@ -56,6 +56,21 @@ def test_rows_that_all_read_the_same_input_do_not_make_it_constant() -> None:
         first.weight.zero_()
         second.weight.zero_()
     assert trainer.health(_batch()).constant and not trainer.health(same).constant
+    # a state-only discriminator on one state, and a Q-style head (Discrete actions) on one state with other actions
+    th.manual_seed(0)
+    state_only = Discriminator(OBS, spaces.Box(-1, 1, (2,)), [4, 4], state_only=True)
+    one_state = DiscBatch(th.ones(15, 3), th.zeros(15, 0), 5, 5)
+    assert not DiscriminatorTrainer(state_only, 1e-3, "kl", 0.9, 0.0, 0.5).health(one_state).dead
+    q_head = Discriminator(OBS, spaces.Discrete(3), [4, 4])
+    actions = th.nn.functional.one_hot(th.arange(15) % 3, 3).float()
+    q_trainer = DiscriminatorTrainer(q_head, 1e-3, "kl", 0.9, 0.0, 0.5)
+    assert not q_trainer.health(DiscBatch(th.ones(15, 3), actions, 5, 5)).constant  # the actions differ: it tells them apart
+    with th.no_grad():
+        for layer in q_head.linears[:-1]:
+            layer.weight.zero_()
+        q_head.linears[-1].weight.zero_()  # the same value for every action: constant although the actions differ
+        q_head.linears[-1].bias.fill_(0.5)
+    assert q_trainer.health(DiscBatch(th.ones(15, 3), actions, 5, 5)).constant
 
 
 def test_one_dead_layer_is_reported() -> None:

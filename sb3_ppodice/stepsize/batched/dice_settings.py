@@ -8,8 +8,12 @@ from typing import ClassVar
 
 import torch as th
 
-from sb3_ppodice.ppodice.settings import DISC_STEP_BUDGET, DIVERGENCE_ESTIMATORS
+from sb3_ppodice.ppodice.settings import DISC_STEP_BUDGET
 from sb3_ppodice.stepsize.batched.policies import HIDDEN, Policy
+
+#: The engine's estimators (PPODICE's ``"auto"`` is not one: the engine's panels name theirs, ``"joint"`` by default,
+#: which keeps the committed panels' hashes)
+ENGINE_ESTIMATORS = ("joint", "chain")
 
 __all__ = ["N_MOVES", "DiceLog", "DiceSettings"]
 
@@ -34,9 +38,9 @@ class DiceSettings:
     :param ortho_coef: Weight of the orthogonality penalty on the discriminator's weights
     :param max_grad_norm: The discriminator's gradient-norm clip
     :param recycle_threshold: ReDo's threshold (None: no recycling)
-    :param divergence_estimator: ``"joint"`` (a discriminator ``g(s, a)`` on state-action pairs, PPODICE's default)
-        or ``"chain"`` (PPODICE's ``divergence_estimator="chain"``: a state-only discriminator for the state shift plus
-        the policy's own KL per state in closed form, :mod:`~.chain`)
+    :param divergence_estimator: ``"joint"`` (a discriminator ``g(s, a)`` on state-action pairs; the engine's default,
+        PPODICE's before version 0.3) or ``"chain"`` (PPODICE's ``divergence_estimator="chain"``: a state-only
+        discriminator for the state shift plus the policy's own KL per state in closed form, :mod:`~.chain`)
     """
 
     gamma: float = 0.99
@@ -64,8 +68,8 @@ class DiceSettings:
             raise ValueError(f"target_divergence={self.target_divergence!r} must be > 0")
         if self.recycle_threshold is not None and not 0 <= self.recycle_threshold < 1:
             raise ValueError(f"recycle_threshold={self.recycle_threshold!r} must be in [0, 1) or None")
-        if self.divergence_estimator not in DIVERGENCE_ESTIMATORS:
-            raise ValueError(f"divergence_estimator={self.divergence_estimator!r} is not one of {list(DIVERGENCE_ESTIMATORS)}")
+        if self.divergence_estimator not in ENGINE_ESTIMATORS:
+            raise ValueError(f"divergence_estimator={self.divergence_estimator!r} is not one of {list(ENGINE_ESTIMATORS)}")
         if self.hidden is not None and not all(int(width) > 0 for width in self.hidden):
             raise ValueError(f"hidden={self.hidden!r} must be positive layer widths")
 
