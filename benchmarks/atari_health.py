@@ -6,11 +6,11 @@ Atari settings (8 envs x 128 steps, 4 epochs, minibatch 256, lr 2.5e-4, clip 0.1
     python benchmarks/atari_health.py --steps 50000 --out benchmarks/results/atari_health/policy_features.csv
     python benchmarks/atari_health.py --steps 50000 --disc-input observation \\
         --out benchmarks/results/atari_health/own_cnn.csv
-    python benchmarks/atari_health.py --steps 50000 --divergence-estimator joint \\
-        --out benchmarks/results/atari_health/policy_features_joint.csv
+    python benchmarks/atari_health.py --steps 50000 --divergence-estimator chain \\
+        --out benchmarks/results/atari_health/policy_features_chain.csv
 
-Since version 0.3 the default (``"auto"``) takes the chain rule; ``policy_features.csv`` was written by version 0.2,
-whose default was the joint estimate.
+The default estimator is the joint one; ``--divergence-estimator chain`` (or ``auto``) runs the chain rule
+(``policy_features_chain.csv``).
 
 Writes one row per update (the health keys, the divergence, lambda, PPO's approx_kl and entropy) and prints the
 summary the image default's targets read: the median active fraction over the last 10 updates, the share of updates whose

@@ -9,7 +9,7 @@ Each run is its own subprocess; within a pair the configurations run in turn and
 
 Configurations: ``ppo``; ``own_cnn`` (the authors' design: the discriminator's own Nature CNN, ``disc_input=
 "observation"``) and ``policy_features`` (an MLP on the policy's detached features), both at K = 1 and at K = 5,
-with the joint estimate; ``policy_features K=1 chain``: the chain rule (version 0.3's default for images).
+with the joint estimate; ``policy_features K=1 chain``: the chain rule.
 
     python benchmarks/atari_overhead.py --pairs 5 --steps 4096 --configs ppo "policy_features K=1" "policy_features K=1 chain"
 Prints the median ratio to PPO with its min and max, and the steps per second.

@@ -49,7 +49,7 @@ LABELS = {
     "ppo": "PPO",
     "ppodice_02": "PPODICE, 0.2 defaults (target 0.1)",
     "ppodice_target002": "PPODICE, target 0.02",
-    "ppodice_chain": "PPODICE, 0.3 defaults (chain rule, target 0.1)",
+    "ppodice_chain": "PPODICE, chain rule (target 0.1)",
 }
 N_SEEDS = 5
 #: A run collapses when its final evaluation is below this share of its best evaluation during training

@@ -50,7 +50,7 @@ LABELS = {
     "ppodice_02": "PPODICE, version 0.2's defaults",
     "ppodice_authors": "PPODICE, authors' code as run",
     # last, so that adding it leaves the others' colours in the figures as they were
-    "ppodice_02_chain": "PPODICE, version 0.3's defaults (0.2's with the chain rule)",
+    "ppodice_02_chain": "PPODICE, version 0.2's defaults with the chain-rule estimate",
 }
 #: The 1M runs at version 0.2's defaults (``sweeps/mujoco_v5_02.yml``: PPODICE only, the same envs, seeds and recipe;
 #: its PPO is this page's), shown as ``ppodice_02``, and its chain-rule arm (added later), shown as ``ppodice_02_chain``.
@@ -205,7 +205,7 @@ def _with_02(tables: Tables) -> Tables:
 def later_counts(runs: pd.DataFrame) -> str:
     """:return: ``"10 of 10 at version 0.2's defaults"``, and the chain arm's count where it is planned"""
     counts = []
-    for algo, what in zip(LATER, ("at version 0.2's defaults", "at version 0.3's (the chain rule)"), strict=True):
+    for algo, what in zip(LATER, ("at version 0.2's defaults", "with the chain-rule estimate"), strict=True):
         mine = runs[runs["algo"] == algo]
         if len(mine):
             counts.append(f"{int((mine['status'] == 'ok').sum())} of {len(mine)} {what}")

@@ -186,10 +186,11 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
     return {"policy": "MlpPolicy"}, f"builtin [{algo}: default]"
 
 
-#: Constructor keywords whose default changed what a run does (version 0.3: PPODICE's estimator, "joint" before it
-#: existed as a key, "auto" since), and the default an entry that leaves them out gets written into it: its run id then
-#: names what runs, and differs from the id such an entry had when the default meant something else
-MOVED_DEFAULTS: dict[str, str] = {"divergence_estimator": "auto"}
+#: Constructor keywords added after runs were committed, and the default an entry that leaves them out gets written
+#: into it, so that its run id names what runs (PPODICE's estimator, "joint", is then left out of the hash again,
+#: :func:`~sb3_ppodice.experiments.spec.config_hash`: the runs from before the key keep their ids). Should a default
+#: move, an entry without the key gets the new value written in, and with it an id of its own
+MOVED_DEFAULTS: dict[str, str] = {"divergence_estimator": "joint"}
 
 
 def pin_moved_defaults(class_name: str, hyperparams: Mapping[str, Any]) -> dict[str, Any]:

@@ -40,7 +40,7 @@ default: &dice-paper
   disc_weight_decay: 0.0
   disc_recycle_threshold: 0.025  # ReDo: recycle units whose activity is <= 2.5 % of their layer's mean
   initial_states: rollout  # each rollout state serves as an initial state, as the authors ran
-  divergence_estimator: auto  # the chain rule (a state discriminator + the policy's KL in closed form) with kl, else joint
+  divergence_estimator: joint  # one discriminator on state-action pairs ("chain": the KL's chain rule, docs/defaults.md)
 
 # source: paper Atari table and the authors' Atari script (PPO part in SB3 terms), as paper/ppodice.yml `atari`
 # (the same PPO keys, a test checks it) + our PPO-DICE defaults

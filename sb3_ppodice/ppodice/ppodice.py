@@ -119,14 +119,14 @@ class PPODICE(DiceUpdate, PPO):
         noise shrinks, so that a shift of one standard deviation looks alike early and late in training
         (docs/defaults.md, "Action scale"). A tanh-squashed policy's actions are divided by its pre-squash std: still
         a bijection, but not a standardisation. Other action spaces ignore it
-    :param divergence_estimator: How the visitation divergence is estimated: ``"joint"`` (the paper's: one
+    :param divergence_estimator: How the visitation divergence is estimated: ``"joint"`` (default, the paper's: one
         discriminator ``g(s, a)``, the policy's gradient through the actions drawn for it), ``"chain"``: the chain
         rule of the KL, a state-only discriminator ``g(s)`` for the state shift (its next-state term weighted by the
-        stored action's probability ratio) plus the policy's own KL per state in closed form, or ``"auto"``
-        (default): ``"chain"`` where it applies (``divergence="kl"`` and ``disc_action_scale="none"``), else
-        ``"joint"``. ``"chain"`` needs ``divergence="kl"``; it logs the two parts as ``train/divergence_state`` and
-        ``train/policy_kl`` (docs/algorithm.md, "The chain rule"; docs/defaults.md, "Version 0.3"). The model's
-        ``divergence_estimator`` holds the resolved value
+        stored action's probability ratio) plus the policy's own KL per state in closed form, or ``"auto"``:
+        ``"chain"`` where it applies (``divergence="kl"`` and ``disc_action_scale="none"``), else ``"joint"``.
+        ``"chain"`` needs ``divergence="kl"``; it logs the two parts as ``train/divergence_state`` and
+        ``train/policy_kl`` (docs/algorithm.md, "The chain rule"; docs/defaults.md, "The chain rule at 1M"). The
+        model's ``divergence_estimator`` holds the resolved value
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -186,7 +186,7 @@ class PPODICE(DiceUpdate, PPO):
         disc_gamma: float | None = None,
         disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE,
         disc_action_scale: str = "none",
-        divergence_estimator: str = "auto",
+        divergence_estimator: str = "joint",
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -357,9 +357,9 @@ class PPODICE(DiceUpdate, PPO):
         ``disc_recycle_threshold``) trains on as it did: no recycling, and its ``disc_lr_factor="auto"`` is today's
         ``"per_sample"``. A zip without ``disc_input`` (saved before ``"auto"`` existed) keeps the discriminator it
         was saved with, ``"observation"``; one with ``"policy_features"`` but no ``disc_feature_rms`` goes on reading
-        the features unstandardised, as it was trained. A zip without ``divergence_estimator`` (saved before
-        version 0.3's ``"auto"``, which picks the chain rule) keeps the joint estimate; ``divergence_estimator="auto"``
-        passed to ``load`` (as rl-zoo3 passes an entry's keys when it trains on) keeps the zip's estimate.
+        the features unstandardised, as it was trained. A zip without ``divergence_estimator`` (saved before the
+        chain rule existed) keeps the joint estimate; ``divergence_estimator="auto"`` passed to ``load`` (as rl-zoo3
+        passes an entry's keys when it trains on) keeps the zip's estimate.
         """
         zip_file = saved_file(path) if isinstance(path, (str, Path)) else None  # file-like objects go straight to SB3
         if zip_file is not None:

@@ -31,8 +31,8 @@ DISC_INPUTS = ("auto", "observation", "policy_features")
 DISC_ACTION_SCALES = ("none", "policy_std")
 #: divergence_estimator: ``"joint"`` (the paper's: one discriminator g(s, a) for the state-action divergence),
 #: ``"chain"`` (the chain rule of the KL: a state-only discriminator for the state shift plus the policy's own KL per
-#: state in closed form; ``docs/algorithm.md``) or ``"auto"`` (the default: ``"chain"`` wherever it applies,
-#: :func:`resolve_divergence_estimator`)
+#: state in closed form; ``docs/algorithm.md``) or ``"auto"`` (``"chain"`` wherever it applies,
+#: :func:`resolve_divergence_estimator`); the default is ``"joint"``
 DIVERGENCE_ESTIMATORS = ("auto", "joint", "chain")
 #: ``disc_lr_factor="auto"``: the discriminator's movement budget per update. Adam moves each weight by about its
 #: learning rate at every step, whatever the gradient's scale or the batch size, so what one update moves the
@@ -156,7 +156,7 @@ def resolve_divergence_estimator(divergence_estimator: str, divergence: str, dis
     """
     ``divergence_estimator="auto"``: ``"chain"`` where the chain rule applies (``divergence="kl"`` and a
     discriminator that reads no actions, ``disc_action_scale="none"``), ``"joint"`` elsewhere (the other divergences
-    have no chain rule; docs/defaults.md, "Version 0.3").
+    have no chain rule; docs/defaults.md, "The chain rule at 1M").
 
     :return: ``"joint"`` or ``"chain"``
     """
@@ -265,7 +265,7 @@ def check_dice_params(
     disc_gamma: Any = None,
     disc_fan_in_reference: Any = DISC_FAN_IN_REFERENCE,
     disc_action_scale: str = "none",
-    divergence_estimator: str = "auto",
+    divergence_estimator: str = "joint",
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,

@@ -3,8 +3,8 @@
 # defaults and authors' runs of the same seeds (benchmarks/results/mujoco_v5; devtools/docs/results.py reads both
 # folders). The defaults: dice_lambda target (0.1), K 1, disc_lr_factor auto (0.15 Adam movement per update),
 # recycling of dormant discriminator units (0.025); they are pinned here, so the runs mean the same if defaults move.
-# ppodice_chain (added 2026-12-24) is the same with divergence_estimator: chain, version 0.3's default (docs/defaults.md,
-# "Version 0.3"); adding it reran nothing.
+# ppodice_chain (added 2026-12-24) is the same with divergence_estimator: chain, the candidate estimator, not made
+# the default (docs/defaults.md, "The chain rule at 1M"); adding it reran nothing.
 #   sb3-ppodice sweep run sweeps/mujoco_v5_02.yml --out benchmarks/results/mujoco_v5_02 --workers 1 --order seed
 name: mujoco_v5_02
 description: PPODICE 0.2 defaults on MuJoCo v5, paper recipe, 5 seeds, 1M steps

@@ -241,7 +241,7 @@ def test_default_ppodice_paper_entries_are_the_papers(env: str) -> None:
         assert default[env][key] == expected, key
     assert paper[env]["n_disc_steps"] == 5 and paper[env]["disc_lr_factor"] == 10.0
     assert paper[env]["disc_activation_fn"] == "torch.nn.ReLU"
-    assert paper[env]["divergence_estimator"] == "joint" and default[env]["divergence_estimator"] == "auto"
+    assert paper[env]["divergence_estimator"] == "joint" == default[env]["divergence_estimator"]
 
 
 @pytest.mark.parametrize(

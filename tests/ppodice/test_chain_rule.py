@@ -244,10 +244,10 @@ def test_it_is_saved_and_trains_on_after_loading(tmp_path) -> None:
 @pytest.mark.parametrize(
     "kwargs, expected",
     [
-        ({}, "chain"),  # the default: divergence="kl", disc_action_scale="none"
-        ({"divergence": "chi2"}, "joint"),  # no chain rule for the chi^2
-        ({"disc_action_scale": "policy_std"}, "joint"),  # a discriminator that reads actions
-        ({"divergence_estimator": "joint"}, "joint"),  # the paper's, asked for
+        ({}, "joint"),  # the default, the paper's
+        ({"divergence_estimator": "auto"}, "chain"),  # divergence="kl", disc_action_scale="none"
+        ({"divergence_estimator": "auto", "divergence": "chi2"}, "joint"),  # no chain rule for the chi^2
+        ({"divergence_estimator": "auto", "disc_action_scale": "policy_std"}, "joint"),  # a discriminator reading actions
     ],
 )
 def test_auto_takes_the_chain_rule_where_it_applies(kwargs: dict, expected: str) -> None:
@@ -265,8 +265,8 @@ def test_a_zip_saved_before_the_chain_rule_keeps_the_joint_estimate(tmp_path) ->
     for a, b in zip(model.discriminator.parameters(), loaded.discriminator.parameters(), strict=True):
         assert th.equal(a, b)
     loaded.learn(64)
-    # a zip saved at today's default keeps the chain rule it resolved to
-    PPODICE("MlpPolicy", "Pendulum-v1", **SMALL).save(tmp_path / "new.zip")
+    # a zip saved with "auto" keeps the chain rule it resolved to
+    PPODICE("MlpPolicy", "Pendulum-v1", divergence_estimator="auto", **SMALL).save(tmp_path / "new.zip")
     assert PPODICE.load(tmp_path / "new.zip").divergence_estimator == "chain"
     # "auto" passed to load (rl-zoo3 passes the entry's keys when it trains on) keeps what each zip was trained with
     for name, estimator in (("m.zip", "joint"), ("old.zip", "joint"), ("new.zip", "chain")):

@@ -1,5 +1,5 @@
-"""The committed runs of the shipped sweeps whose meaning has not changed keep their ids: a default that moves
-(version 0.3's ``divergence_estimator="auto"``) must not orphan them, so their sweeps resume and skip what is done."""
+"""The committed runs of the shipped sweeps whose meaning has not changed keep their ids: a key added later
+(``divergence_estimator``) must not orphan them, so their sweeps resume and skip what is done."""
 
 import json
 from pathlib import Path
@@ -10,10 +10,10 @@ from sb3_ppodice.experiments import expand, load_spec
 
 REPO = Path(__file__).resolve().parents[2]
 
-#: Sweeps whose every PPODICE entry pins what it runs (the paper's hyperparameter file, which names the joint estimate
-#: since version 0.3, or keys of their own). An entry that leaves a moved default to the zoo file changes meaning
-#: with it, and so its id, on purpose (sweeps/defaults_cartpole.yml, the zoo file's atari_check entry).
-PINNED = ["mujoco_v5_02", "hopper_lr", "screen_hopper", "screen_action_scale", "screen_cartpole"]
+#: Sweeps whose every PPODICE entry pins what it runs (the paper's or the zoo's hyperparameter file, which name the
+#: joint estimate, or keys of their own); sweeps/defaults_cartpole.yml left later keys to the zoo file, whose defaults
+#: moved with version 0.2, so its committed ids are history.
+PINNED = ["mujoco_v5_02", "hopper_lr", "screen_hopper", "screen_action_scale", "screen_cartpole", "atari_check"]
 
 
 @pytest.mark.parametrize("sweep", PINNED)
@@ -35,19 +35,22 @@ def test_the_paper_file_names_the_joint_estimate_and_its_hash_leaves_it_out() ->
     assert by_algo["ppodice"].config_hash == "a383df1277"  # as committed before the key existed
 
 
-def test_an_entry_without_the_estimator_is_planned_with_auto_and_an_id_of_its_own() -> None:
-    """Before version 0.3 an entry without the key ran the joint estimate; planned today it runs "auto", so its id must
-    differ from the one it had then, which an entry that names "joint" keeps."""
+def test_an_entry_without_the_estimator_is_planned_with_the_default_and_the_id_of_old() -> None:
+    """An entry without the key is planned with the default written in ("joint", integration.MOVED_DEFAULTS), and has
+    the id it had before the key existed, as one that names "joint"; one that names "chain" has an id of its own."""
     from sb3_ppodice.experiments.plan import parse_spec
     from sb3_ppodice.experiments.spec import config_hash
 
-    entry = {"class": "sb3_ppodice.PPODICE", "hyperparams": {"n_steps": 64, "batch_size": 64}}
-    joint = {"class": "sb3_ppodice.PPODICE", "hyperparams": {"n_steps": 64, "batch_size": 64, "divergence_estimator": "joint"}}
-    spec = {"name": "t", "n_timesteps": 128, "envs": ["CartPole-v1"], "seeds": [0], "algorithms": {"a": entry, "b": joint}}
+    small = {"n_steps": 64, "batch_size": 64}
+    entries = {
+        "a": {"class": "sb3_ppodice.PPODICE", "hyperparams": small},
+        "b": {"class": "sb3_ppodice.PPODICE", "hyperparams": {**small, "divergence_estimator": "chain"}},
+    }
+    spec = {"name": "t", "n_timesteps": 128, "envs": ["CartPole-v1"], "seeds": [0], "algorithms": entries}
     by_algo = {run.algo: run for run in expand(parse_spec(spec))}
-    assert by_algo["a"].hyperparams["divergence_estimator"] == "auto"
-    # the same entry as planned before the key existed, under b's name
-    before = {**by_algo["a"].to_dict(), "algo": "b", "hyperparams_source": by_algo["b"].hyperparams_source}
+    assert by_algo["a"].hyperparams["divergence_estimator"] == "joint"
+    before = by_algo["a"].to_dict()  # as planned before the key existed
     before["hyperparams"] = {k: v for k, v in before["hyperparams"].items() if k != "divergence_estimator"}
-    assert config_hash(before) == by_algo["b"].config_hash  # "joint" named: the id of old
-    assert by_algo["a"].config_hash != by_algo["b"].config_hash
+    assert config_hash(before) == by_algo["a"].config_hash
+    chain = {**by_algo["b"].to_dict(), "algo": "a", "hyperparams_source": by_algo["a"].hyperparams_source}
+    assert config_hash(chain) != by_algo["a"].config_hash

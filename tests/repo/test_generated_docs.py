@@ -204,7 +204,7 @@ def test_a_later_entry_is_a_family_of_its_own() -> None:
     )
     mine, theirs = (after[after["algo"] == algo].set_index("env_id") for algo in (module.ALGO_02_CHAIN, module.ALGO_02))
     assert len(mine) == 2 and (mine["mann_whitney_p_holm"] == theirs["mann_whitney_p_holm"]).all()  # the same values
-    assert module.later_counts(both) == "10 of 10 at version 0.2's defaults, 10 of 10 at version 0.3's (the chain rule)"
+    assert module.later_counts(both) == "10 of 10 at version 0.2's defaults, 10 of 10 with the chain-rule estimate"
     assert module.later_counts(runs) == "10 of 10 at version 0.2's defaults"
 
 

@@ -11,8 +11,7 @@ import torch as th
 from sb3_ppodice.ppodice.settings import DISC_STEP_BUDGET
 from sb3_ppodice.stepsize.batched.policies import HIDDEN, Policy
 
-#: The engine's estimators (PPODICE's ``"auto"`` is not one: the engine's panels name theirs, ``"joint"`` by default,
-#: which keeps the committed panels' hashes)
+#: The engine's estimators (PPODICE's ``"auto"`` is not one: the engine's panels name theirs, ``"joint"`` by default)
 ENGINE_ESTIMATORS = ("joint", "chain")
 
 __all__ = ["N_MOVES", "DiceLog", "DiceSettings"]
@@ -38,8 +37,8 @@ class DiceSettings:
     :param ortho_coef: Weight of the orthogonality penalty on the discriminator's weights
     :param max_grad_norm: The discriminator's gradient-norm clip
     :param recycle_threshold: ReDo's threshold (None: no recycling)
-    :param divergence_estimator: ``"joint"`` (a discriminator ``g(s, a)`` on state-action pairs; the engine's default,
-        PPODICE's before version 0.3) or ``"chain"`` (PPODICE's ``divergence_estimator="chain"``: a state-only
+    :param divergence_estimator: ``"joint"`` (a discriminator ``g(s, a)`` on state-action pairs; the engine's default
+        and PPODICE's) or ``"chain"`` (PPODICE's ``divergence_estimator="chain"``: a state-only
         discriminator for the state shift plus the policy's own KL per state in closed form, :mod:`~.chain`)
     """
 
