@@ -29,7 +29,6 @@ __all__ = [
     "load_entry",
     "missing_env_dependency",
     "package_version",
-    "pin_moved_defaults",
     "registered_envs",
     "validate_hyperparams",
 ]
@@ -184,24 +183,6 @@ def load_entry(algo: str, class_name: str, env_id: str, path: str | None) -> tup
     if path is not None:
         raise ValueError(f"hyperparams_file {path!r} is not a file")
     return {"policy": "MlpPolicy"}, f"builtin [{algo}: default]"
-
-
-#: Constructor keywords added after runs were committed, and the default an entry that leaves them out gets written
-#: into it, so that its run id names what runs (PPODICE's estimator, "joint", is then left out of the hash again,
-#: :func:`~sb3_ppodice.experiments.spec.config_hash`: the runs from before the key keep their ids). Should a default
-#: move, an entry without the key gets the new value written in, and with it an id of its own
-MOVED_DEFAULTS: dict[str, str] = {"divergence_estimator": "joint"}
-
-
-def pin_moved_defaults(class_name: str, hyperparams: Mapping[str, Any]) -> dict[str, Any]:
-    """
-    :param class_name: The algorithm's class
-    :param hyperparams: A merged entry
-    :return: A copy with each of :data:`MOVED_DEFAULTS` that the class takes and the entry leaves out set to its default
-    """
-    parameters = inspect.signature(algorithm_class(class_name)).parameters
-    missing = {key: value for key, value in MOVED_DEFAULTS.items() if key in parameters and key not in hyperparams}
-    return {**hyperparams, **missing}
 
 
 def validate_hyperparams(algo: str, class_name: str, hyperparams: Mapping[str, Any], env_id: str) -> dict[str, Any]:

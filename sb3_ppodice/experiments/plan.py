@@ -281,7 +281,6 @@ def configuration_runs(
     class_name = sweep.algorithms[algo]["class"]
     try:
         hyperparams = integration.validate_hyperparams(algo, class_name, hyperparams, env_id)
-        hyperparams = integration.pin_moved_defaults(class_name, hyperparams)
         integration.check_values(class_name, env_id, hyperparams)
     except ValueError as error:
         where = f"grid point {dict(point) or 'defaults'}" if sweep.kind == "sweep" else str(dict(point))

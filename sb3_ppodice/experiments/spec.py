@@ -314,8 +314,8 @@ def config_hash(run: Mapping[str, Any]) -> str:
         payload.pop("stopping", None)  # plain sweeps: the same ids as before the field existed
     hyperparams = payload.get("hyperparams")
     if isinstance(hyperparams, Mapping) and hyperparams.get("divergence_estimator") == "joint":
-        # PPODICE's estimate before the key existed: a run that names it (or leaves it to the default, which the
-        # planner writes in: integration.MOVED_DEFAULTS) keeps the id it had then
+        # PPODICE's default estimate, which runs from before the key existed ran: naming it keeps their id (should
+        # the default move, entries that leave the key out change meaning under the same id: name it there first)
         payload["hyperparams"] = {key: value for key, value in hyperparams.items() if key != "divergence_estimator"}
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
     for now, before in HASHED_AS.items():  # classes that moved keep the ids their runs had

@@ -290,7 +290,7 @@ class PPODICE(DiceUpdate, PPO):
         self.disc_action_scale = disc_action_scale
         # disc_action_scale="policy_std": this update's per-dimension divisor of the actions (not saved: set per update)
         self._disc_action_std: th.Tensor | None = None
-        self.divergence_estimator = resolve_divergence_estimator(divergence_estimator, divergence, disc_action_scale)
+        self.divergence_estimator = divergence_estimator  # "auto" is resolved by _setup_model
         # divergence_estimator="chain": the two parts of the last update's divergence, for the logs (not saved)
         self._last_state_divergence = float("nan")
         self._last_policy_kl = float("nan")
@@ -308,7 +308,7 @@ class PPODICE(DiceUpdate, PPO):
             self.rollout_buffer_class = DiceDictRolloutBuffer if is_dict else DiceRolloutBuffer
         self.rollout_buffer_kwargs = {"initial_states_capacity": self.initial_states_capacity, **self.rollout_buffer_kwargs}
         super()._setup_model()
-        self.divergence_estimator = resolve_divergence_estimator(  # an "auto" set after __init__
+        self.divergence_estimator = resolve_divergence_estimator(
             self.divergence_estimator, self.divergence, self.disc_action_scale
         )
         self.disc_input = resolve_disc_input(

@@ -37,7 +37,6 @@ def test_estimate_is_zero_when_the_policy_does_not_move(divergence):
         batch_size=64,
         n_epochs=4,
         divergence=divergence,
-        divergence_estimator="joint",  # the joint discriminator g(s, a) is read below
         seed=0,
     )
     before = [p.detach().clone() for p in model.policy.parameters()]

@@ -12,17 +12,7 @@ from sb3_ppodice.ppodice.regularizer import pathwise_surrogate, sample_represent
 @pytest.mark.parametrize("env_id, use_sde", [("Pendulum-v1", False), ("Pendulum-v1", True), ("CartPole-v1", False)])
 @pytest.mark.parametrize("divergence", ["kl", "chi2"])
 def test_surrogate_gradient_is_the_divergence_gradient(env_id, divergence, use_sde):
-    model = PPODICE(
-        "MlpPolicy",
-        env_id,
-        n_steps=64,
-        batch_size=64,
-        n_epochs=1,
-        divergence=divergence,
-        divergence_estimator="joint",  # the joint estimate's surrogate (tests/ppodice/test_chain_rule.py: the chain rule's)
-        use_sde=use_sde,
-        seed=0,
-    )
+    model = PPODICE("MlpPolicy", env_id, n_steps=64, batch_size=64, n_epochs=1, divergence=divergence, use_sde=use_sde, seed=0)
     model.learn(64)
     data = next(model.rollout_buffer.get(64))
     n = data.observations.shape[0]

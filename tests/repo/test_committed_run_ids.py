@@ -35,15 +35,14 @@ def test_the_paper_file_names_the_joint_estimate_and_its_hash_leaves_it_out() ->
     assert by_algo["ppodice"].config_hash == "a383df1277"  # as committed before the key existed
 
 
-def test_an_entry_without_the_estimator_is_planned_with_the_default_and_the_id_of_old() -> None:
-    """An entry without the key is planned with the default written in ("joint", integration.MOVED_DEFAULTS), and has
-    the id it had before the key existed, as one that names "joint"; one that names "chain" has an id of its own."""
+def test_naming_the_joint_estimate_keeps_the_id_of_old() -> None:
+    """An entry that names "joint" has the id it had before the key existed; one that names "chain" an id of its own."""
     from sb3_ppodice.experiments.plan import parse_spec
     from sb3_ppodice.experiments.spec import config_hash
 
     small = {"n_steps": 64, "batch_size": 64}
     entries = {
-        "a": {"class": "sb3_ppodice.PPODICE", "hyperparams": small},
+        "a": {"class": "sb3_ppodice.PPODICE", "hyperparams": {**small, "divergence_estimator": "joint"}},
         "b": {"class": "sb3_ppodice.PPODICE", "hyperparams": {**small, "divergence_estimator": "chain"}},
     }
     spec = {"name": "t", "n_timesteps": 128, "envs": ["CartPole-v1"], "seeds": [0], "algorithms": entries}

@@ -29,7 +29,6 @@ def _ppodice(policy: Policy, optimizer: str, learning_rate: float, n_steps: int,
     # The engine's budget has no fan-in rule: its linear discriminator reads a tile coding with n_tilings of its features
     # on, which the rule (it counts a layer's inputs) would take for a dense input of full width; see DiceSettings.
     arch, rule = list(hidden), {"disc_fan_in_reference": None}
-    dice = {"divergence_estimator": "joint", **dice}  # the engine's default estimate (PPODICE's is "auto")
     return study_model(PPODICE, policy, optimizer, learning_rate, n_steps, disc_gamma=0.99, disc_net_arch=arch, **rule, **dice)
 
 
