@@ -84,8 +84,8 @@ def _split_chain_term(model: Any, policy_params: list[th.Tensor], pending: dict[
 
     def chain_surrogate(batch: Any, ratio: th.Tensor, kl: th.Tensor) -> tuple[float, th.Tensor]:
         divergence, surrogate = original_surrogate(batch, ratio, kl)
-        est = model.disc_trainer.estimate(batch, need_rep_grad=False)
-        parts = {"kl_norm": kl.mean(), "state_norm": (est.d_next_weight.detach() * ratio).sum()}
+        # the state part's gradient is the surrogate's less the closed-form KL's (as benchmarks/chain_ablation.py)
+        parts = {"kl_norm": kl.mean(), "state_norm": surrogate - kl.mean()}
         for key, part in parts.items():
             grads = th.autograd.grad(part, policy_params, retain_graph=True, allow_unused=True)
             pending[key] = th.cat(
