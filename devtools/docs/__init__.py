@@ -16,5 +16,6 @@ MODULES = (
     "stepsize",
     "stepsize_ppo",
     "stepsize_entropy",
+    "cliff",
     "spec_keys",
 )

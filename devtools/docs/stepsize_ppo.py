@@ -69,16 +69,27 @@ def _as_chain(table: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
+def paired_success(pairs: pd.DataFrame) -> tuple[int, int, float, float]:
+    """
+    :param pairs: PPO's and PPODICE's agents merged on agent and seed (columns ``success_ppo``, ``success_dice``)
+    :return: ``(PPO alone succeeds, PPODICE alone succeeds, PPODICE minus PPO in success rate, the half-width of its
+        paired Wald 95 % interval, from the discordant pairs)``
+    """
+    n = len(pairs)
+    ppo_only = int((pairs["success_ppo"] & ~pairs["success_dice"]).sum())
+    dice_only = int((~pairs["success_ppo"] & pairs["success_dice"]).sum())
+    difference = (dice_only - ppo_only) / n
+    half_width = 1.96 * math.sqrt(max(ppo_only + dice_only - n * difference**2, 0.0)) / n
+    return ppo_only, dice_only, difference, half_width
+
+
 def _paired_lines(part: pd.DataFrame, curves: pd.DataFrame, optimizer: str, algorithm: str = "ppodice") -> list[str]:
     """PPO and PPODICE agent by agent (same step size and seed), and the regulariser near the cliff (1e-2 to 1)."""
     ppo = part[(part["algorithm"] == "ppo") & (part["optimizer"] == optimizer)]
     dice = part[(part["algorithm"] == algorithm) & (part["optimizer"] == optimizer)]
     pairs = ppo.merge(dice, on=["agent", "seed"], suffixes=("_ppo", "_dice"))  # step sizes agree to rounding
     n = len(pairs)
-    ppo_only = int((pairs["success_ppo"] & ~pairs["success_dice"]).sum())
-    dice_only = int((~pairs["success_ppo"] & pairs["success_dice"]).sum())
-    difference = (dice_only - ppo_only) / n
-    half_width = 1.96 * math.sqrt(ppo_only + dice_only - n * difference**2) / n  # paired (Wald), on the discordant pairs
+    ppo_only, dice_only, difference, half_width = paired_success(pairs)
     panel = dice["panel"].iloc[0]
     near = dice.loc[(dice["step_size"] >= 1e-2) & (dice["step_size"] < 1), "agent"]
     curve = curves[(curves["panel"] == panel) & curves["agent"].isin(near)]

@@ -18,6 +18,7 @@ SCRIPTS = {
     "spec_keys": [],
     "stepsize_ppo": ["stepsize_batched_small", "stepsize_ppo_small", "stepsize_small_mlp"],
     "stepsize_entropy": ["stepsize_ppo_entropy"],
+    "cliff": ["cliff_ppodice"],
 }
 
 
@@ -288,3 +289,37 @@ def test_chain_rule_panels_join_the_small_table_under_their_own_name(tmp_path: P
     chain_lines = linear.split(chain_head)[1].strip().splitlines()
     assert len(joint_lines) == 2 and chain_lines[:2] == joint_lines
     assert "| PPODICE (chain rule) | Adam |" in linear and "| PPODICE (chain rule) | SGD |" in linear
+
+
+def test_cliff_reads_entropy_and_the_regulariser_near_the_cliff_by_hand() -> None:
+    """The entropy above the cliff and the near-cliff table, on agents and curves written by hand."""
+    import math
+
+    import pandas as pd
+
+    module = load_script("cliff")
+    log9 = math.log(9)
+    ppo = pd.DataFrame(
+        {
+            "agent": [0, 1, 2, 3],
+            "step_size": [0.1, 1.0, 10.0, 100.0],
+            "final_entropy": [log9, 0.5 * log9, 0.0, 0.2 * log9],
+            "panel": "ppo-softmax-linear-sgd",
+        }
+    )
+    assert module.entropy_above_cliff(ppo, 10.0) == pytest.approx(0.1)  # agents 2 and 3: median of 0 and 0.2
+    assert math.isnan(module.entropy_above_cliff(ppo, math.nan)) and math.isnan(module.entropy_above_cliff(ppo, 1e3))
+    dice = ppo.assign(panel="ppodice-softmax-linear-sgd")
+    rows = []
+    # within half a decade of a cliff at 3, [0.95, 9.5), lies agent 1 alone
+    for panel in ("ppo-softmax-linear-sgd", "ppodice-softmax-linear-sgd"):
+        for agent, entropy in ((0, 0.9), (1, 0.6), (2, 0.3), (3, 0.1)):
+            rows.append((agent, 1, entropy * log9, panel, 0.5 * agent, 0.01 if agent else 0.1))
+            rows.append((agent, 2, entropy * log9, panel, math.nan, math.nan))  # the last iteration: no update after it
+    curves = pd.DataFrame(rows, columns=["agent", "iteration", "entropy", "panel", "divergence", "dice_lambda"])
+    lines = module.near_cliff_table(ppo, dice, curves, 3.0)
+    assert "the 1 agents with step sizes in [0.95, 9.5)" in lines[0]
+    assert lines[4] == "| 1 | 1 | 0.60 | 1 | 0.60 | 0.5 | 1.00 |"
+    assert lines[5] == "| 2 | 1 | 0.60 | 1 | 0.60 | - | - |"  # NaN lambdas are not counted as off the floor
+    lines = module.near_cliff_table(ppo, dice, curves, 10.0)  # [3.2, 32): agent 2 alone
+    assert lines[4] == "| 1 | 1 | 0.30 | 1 | 0.30 | 1 | 1.00 |"
