@@ -10,7 +10,7 @@ and over the iterations of the agents near PPO's cliff (within half a decade of 
 PPODICE's divergence estimate and lambda. The figure draws, per panel pair, success (a running window of agents) and
 the final entropy against step size, PPO and PPODICE on the same axes. Panels not yet run are named, not drawn.
 
-    python -m devtools.docs.cliff            # rewrite the block and docs/figures/stepsize_cliff.png
+    python -m devtools.docs.cliff            # rewrite the block and, once a panel has finished, its figure
     python -m devtools.docs.cliff --check    # exit 1 if the committed block differs from a regeneration
 """
 
@@ -23,6 +23,7 @@ from pathlib import Path
 import pandas as pd
 
 from devtools.docs.blocks import check_or_write
+from devtools.docs.plots import not_run_yet, save_with_legend
 from devtools.docs.formats import rate, sig
 from devtools.docs.stepsize_ppo import LAMBDA_FLOOR, paired_success
 from sb3_ppodice.stepsize.batched.report import optimum_table, panel_max_entropy, window_size
@@ -215,23 +216,13 @@ def draw_figure(agents: pd.DataFrame, path: Path | None = None) -> Path:
             if drawn:
                 ax.set_xscale("log")
             else:
-                ax.text(0.5, 0.5, "not run yet", ha="center", va="center", fontsize=8, color="0.4", transform=ax.transAxes)
-                ax.set_xticks([])
-                ax.set_yticks([])
+                not_run_yet(ax)
         if drawn:
             top.set_ylim(-0.03, 1.03)
             bottom.set_ylim(-0.03, 1.03)
     axes[0][0].set_ylabel("success (running window)", fontsize=7)
     axes[1][0].set_ylabel("final entropy / log 9", fontsize=7)
-    legend = next((found for found in (ax.get_legend_handles_labels() for ax in axes.flat) if found[0]), None)
-    if legend is not None:
-        fig.legend(*legend, loc="lower center", ncol=2, fontsize=7, frameon=False, markerscale=3)
-    fig.supxlabel("step size", fontsize=8, y=0.06)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_with_legend(fig, axes, path, "step size", ncol=2, bottom=0.08)
 
 
 def generated_block() -> str:

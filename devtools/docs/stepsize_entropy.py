@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from devtools.docs.blocks import check_or_write
+from devtools.docs.plots import not_run_yet, save_with_legend
 from sb3_ppodice.stepsize.batched.report import panel_max_entropy
 from sb3_ppodice.stepsize.batched.spec import BatchedSpec, load_batched_spec
 from sb3_ppodice.stepsize.batched.store import load_panels
@@ -147,9 +148,7 @@ def draw_figure(agents: pd.DataFrame | None = None, path: Path | None = None) ->
             ax.set_title(f"{label}\n{name}", fontsize=7)
             ax.tick_params(labelsize=6)
             if mine.empty:
-                ax.text(0.5, 0.5, "not run yet", ha="center", va="center", fontsize=8, color="0.4", transform=ax.transAxes)
-                ax.set_xticks([])
-                ax.set_yticks([])
+                not_run_yet(ax)
                 continue
             for mask, color, what in (
                 (mine["success"] & ~mine["diverged"], "tab:blue", "reached the threshold"),
@@ -166,16 +165,8 @@ def draw_figure(agents: pd.DataFrame | None = None, path: Path | None = None) ->
                     ax.plot(10.0 ** (median.index + 0.5), median.to_numpy(), color="black", ls=style, lw=1, label=what)
             ax.set_xscale("log")
             ax.set_ylim(-0.03, 1.03)
-    legend = next((found for found in (ax.get_legend_handles_labels() for ax in axes.flat) if found[0]), None)
-    if legend is not None:
-        fig.legend(*legend, loc="lower center", ncol=4, fontsize=7, frameon=False, markerscale=3)
-    fig.supxlabel("step size (Adam)", fontsize=8, y=0.07)
     fig.supylabel("final entropy / log 9 (dots: start state)", fontsize=8)
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_with_legend(fig, axes, path, "step size (Adam)", ncol=4, bottom=0.1)
 
 
 def generated_block() -> str:
