@@ -3,12 +3,12 @@ Rebuild the "The cliff with and without the regulariser" block of ``docs/stepsiz
 committed panels of ``sweeps/cliff_ppodice.yml``: PPO and PPODICE (version 0.2's defaults) on softmax x tile coding /
 2 x 32 ReLU network x SGD / Adam, the same 275 step sizes and seeds for both, 200 iterations.
 
-Per approximator, once PPO's two panels have finished: the optimum and the cliff of each finished panel, with the
-entropy above the cliff; success per decade of step size. Per optimiser whose PPO and PPODICE panels have both
-finished: the two agent by agent (the paired difference in success), the iterations both need below PPO's optimum,
-and over the iterations of the agents near PPO's cliff (within half a decade of it) the entropy of both and
-PPODICE's divergence estimate and lambda. The figure draws, per panel pair, success (a running window of agents) and
-the final entropy against step size, PPO and PPODICE on the same axes. Panels not yet run are named, not drawn.
+Per approximator: the optimum and the cliff of each finished panel, with the entropy above the cliff; success per
+decade of step size. Per optimiser whose PPO and PPODICE panels have both finished: the two agent by agent (the
+paired difference in success), the iterations both need below PPO's optimum, and over the iterations of the agents
+near PPO's cliff (within half a decade of it) the entropy of both and PPODICE's divergence estimate and lambda. The
+figure draws, per panel pair, success (a running window of agents) and the final entropy against step size, PPO and
+PPODICE on the same axes. Panels not yet run are named, not drawn.
 
     python -m devtools.docs.cliff            # rewrite the block and, once a panel has finished, its figure
     python -m devtools.docs.cliff --check    # exit 1 if the committed block differs from a regeneration
@@ -164,9 +164,8 @@ def _approximator_lines(agents: pd.DataFrame, curves: pd.DataFrame, approximator
     title = APPROXIMATORS[approximator]
     part = agents[agents["approximator"] == approximator] if len(agents) else agents
     finished = [(a, o) for a in ALGORITHMS for o in OPTIMIZERS if not _panel(part, a, approximator, o).empty]
-    if not {("ppo", o) for o in OPTIMIZERS} <= set(finished):
-        names = ", ".join(f"{a}-softmax-{approximator}-{o}" for a in ALGORITHMS for o in OPTIMIZERS if (a, o) not in finished)
-        return [f"{title}: not finished yet ({names} to run).", ""]
+    if not finished:
+        return [f"{title}: no panel finished yet.", ""]
     n = int(part.groupby("panel")["agent"].count().min())
     left = [f"{ALGORITHMS[a]} {OPTIMIZERS[o]}" for a in ALGORITHMS for o in OPTIMIZERS if (a, o) not in finished]
     lines = [
