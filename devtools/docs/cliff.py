@@ -43,13 +43,24 @@ N_PANELS = len(ALGORITHMS) * len(APPROXIMATORS) * len(OPTIMIZERS)
 READ_AT = (1, 2, 5, 10, 20, 50, 100, 200)
 
 
-def load(folder: Path | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """:return: ``(agents, curves)`` of the finished panels (empty frames before the first)"""
+def load(folder: Path | None = None) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """:return: ``(agents, curves, panels)`` of the finished panels (empty frames before the first)"""
     folder = FOLDER if folder is None else folder
     if not (folder / "panels").is_dir():
-        return pd.DataFrame(), pd.DataFrame()
-    agents, curves, _ = load_panels(folder)
-    return agents, curves
+        return pd.DataFrame(), pd.DataFrame(), pd.DataFrame()
+    return load_panels(folder)
+
+
+def wall_time_line(panels: pd.DataFrame) -> str:
+    """:return: Each finished panel's wall time and agent-steps, in the dry run's order of panels"""
+    items = [
+        f"{row.panel} {row.wall_s / 60:.0f} min ({row.agent_steps / 1e6:.0f} M agent-steps)"
+        for row in panels.sort_values("panel").itertuples()
+    ]
+    return (
+        "Wall time per finished panel, over every segment of it (other runs shared the 2 cores: not a cost"
+        f" measurement): {'; '.join(items)}."
+    )
 
 
 def _panel(agents: pd.DataFrame, algorithm: str, approximator: str, optimizer: str) -> pd.DataFrame:
@@ -226,18 +237,19 @@ def draw_figure(agents: pd.DataFrame, path: Path | None = None) -> Path:
 
 def generated_block() -> str:
     """:return: The block, markers included"""
-    agents, curves = load()
+    agents, curves, panels = load()
     done = int(agents["panel"].nunique()) if len(agents) else 0
     lines = [BEGIN, "", f"{done} of {N_PANELS} panels finished (`benchmarks/results/{SWEEP}`).", ""]
     for approximator in APPROXIMATORS:
         lines += _approximator_lines(agents, curves, approximator)
     if done:
+        lines += [wall_time_line(panels), ""]
         lines += [f"![Success and final entropy against step size, PPO and PPODICE on the same axes](figures/{FIGURE})", ""]
     return "\n".join([*lines, END])
 
 
 def _draw() -> None:
-    agents, _ = load()
+    agents, _, _ = load()
     if len(agents):
         draw_figure(agents)
 
