@@ -25,7 +25,7 @@ import pandas as pd
 from devtools.docs.blocks import check_or_write
 from devtools.docs.plots import not_run_yet, save_with_legend
 from devtools.docs.formats import rate, sig
-from devtools.docs.stepsize_ppo import LAMBDA_FLOOR, paired_success
+from devtools.docs.stepsize_ppo import LAMBDA_FLOOR, paired_success, success_per_decade
 from sb3_ppodice.stepsize.batched.report import optimum_table, panel_max_entropy, window_size
 from sb3_ppodice.stepsize.batched.store import load_panels
 
@@ -43,16 +43,15 @@ N_PANELS = len(ALGORITHMS) * len(APPROXIMATORS) * len(OPTIMIZERS)
 READ_AT = (1, 2, 5, 10, 20, 50, 100, 200)
 
 
-def load(folder: Path | None = None) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """:return: ``(agents, curves, panels)`` of the finished panels (empty frames before the first)"""
-    folder = FOLDER if folder is None else folder
-    if not (folder / "panels").is_dir():
+def load() -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """:return: ``(agents, curves, panels)`` of the finished panels of :data:`FOLDER` (empty frames before the first)"""
+    if not (FOLDER / "panels").is_dir():
         return pd.DataFrame(), pd.DataFrame(), pd.DataFrame()
-    return load_panels(folder)
+    return load_panels(FOLDER)
 
 
 def wall_time_line(panels: pd.DataFrame) -> str:
-    """:return: Each finished panel's wall time and agent-steps, in the dry run's order of panels"""
+    """:return: Each finished panel's wall time and agent-steps, by panel name"""
     items = [
         f"{row.panel} {row.wall_s / 60:.0f} min ({row.agent_steps / 1e6:.0f} M agent-steps)"
         for row in panels.sort_values("panel").itertuples()
@@ -80,7 +79,7 @@ def entropy_above_cliff(panel: pd.DataFrame, cliff: float) -> float:
     return float((above["final_entropy"] / panel_max_entropy(str(above["panel"].iloc[0]))).median())
 
 
-def _optimum_lines(part: pd.DataFrame, finished: list[tuple[str, str]]) -> list[str]:
+def _optimum_lines(part: pd.DataFrame, approximator: str, finished: list[tuple[str, str]]) -> list[str]:
     table = optimum_table(part).set_index("panel")
     lines = [
         "| algorithm | optimiser | success | optimum | median iterations there | success at / just below / just above "
@@ -88,7 +87,7 @@ def _optimum_lines(part: pd.DataFrame, finished: list[tuple[str, str]]) -> list[
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for algorithm, optimizer in finished:
-        panel = part[(part["algorithm"] == algorithm) & (part["optimizer"] == optimizer)]
+        panel = _panel(part, algorithm, approximator, optimizer)
         row = table.loc[panel["panel"].iloc[0]]
         lines.append(
             f"| {ALGORITHMS[algorithm]} | {OPTIMIZERS[optimizer]} | {row.success_rate:.2f} | {sig(row.optimal_step_size)} | "
@@ -96,20 +95,6 @@ def _optimum_lines(part: pd.DataFrame, finished: list[tuple[str, str]]) -> list[
             f"{rate(row.success_above)} | {sig(row.cliff_step_size)} | {rate(row.success_past_cliff)} | "
             f"{rate(entropy_above_cliff(panel, row.cliff_step_size))} |"
         )
-    return lines
-
-
-def _decade_lines(part: pd.DataFrame, finished: list[tuple[str, str]]) -> list[str]:
-    lines = [
-        "| step sizes | " + " | ".join(f"{ALGORITHMS[a]} {OPTIMIZERS[o]}" for a, o in finished) + " |",
-        "|---|" + "---|" * len(finished),
-    ]
-    low = math.floor(math.log10(part["step_size"].min()))
-    high = math.ceil(math.log10(part["step_size"].max()))
-    for decade in range(low, high):
-        cut = part[(part["step_size"] >= 10.0**decade) & (part["step_size"] < 10.0 ** (decade + 1))]
-        cells = [cut.loc[(cut["algorithm"] == a) & (cut["optimizer"] == o), "success"].mean() for a, o in finished]
-        lines.append(f"| [1e{decade}, 1e{decade + 1}) | " + " | ".join(rate(cell) for cell in cells) + " |")
     return lines
 
 
@@ -183,11 +168,11 @@ def _approximator_lines(agents: pd.DataFrame, curves: pd.DataFrame, approximator
         f"{title}, {n} agents per panel (windows of {window_size(n)} agents), the same step sizes and seeds for both"
         f" algorithms{'; still to run: ' + ', '.join(left) if left else ''}:",
         "",
-        *_optimum_lines(part, finished),
+        *_optimum_lines(part, approximator, finished),
         "",
         "Success rate per decade of step size:",
         "",
-        *_decade_lines(part, finished),
+        *success_per_decade(part, finished, [f"{ALGORITHMS[a]} {OPTIMIZERS[o]}" for a, o in finished]),
         "",
     ]
     for optimizer in OPTIMIZERS:

@@ -69,6 +69,22 @@ def _as_chain(table: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
+def success_per_decade(part: pd.DataFrame, columns: list[tuple[str, str]], headers: list[str]) -> list[str]:
+    """
+    :param columns: ``(algorithm, optimizer)`` per column, in order
+    :param headers: Each column's header
+    :return: The table's lines: the success rate per decade of step size (a dash where a decade has no agent)
+    """
+    lines = ["| step sizes | " + " | ".join(headers) + " |", "|---|" + "---|" * len(columns)]
+    low = math.floor(math.log10(part["step_size"].min()))
+    high = math.ceil(math.log10(part["step_size"].max()))
+    for decade in range(low, high):
+        cut = part[(part["step_size"] >= 10.0**decade) & (part["step_size"] < 10.0 ** (decade + 1))]
+        cells = [cut.loc[(cut["algorithm"] == a) & (cut["optimizer"] == o), "success"].mean() for a, o in columns]
+        lines.append(f"| [1e{decade}, 1e{decade + 1}) | " + " | ".join(rate(cell) for cell in cells) + " |")
+    return lines
+
+
 def paired_success(pairs: pd.DataFrame) -> tuple[int, int, float, float]:
     """
     :param pairs: PPO's and PPODICE's agents merged on agent and seed (columns ``success_ppo``, ``success_dice``)
@@ -134,14 +150,7 @@ def _approximator_lines(agents: pd.DataFrame, curves: pd.DataFrame, approximator
             f"{rate(row.success_above)} | {sig(row.cliff_step_size)} | {sig(row.success_past_cliff)} |"
         )
     lines += ["", "Success rate per decade of step size:", ""]
-    lines.append("| step sizes | " + " | ".join(f"{_ALGORITHMS[a]} {_OPTIMIZERS[o]}" for a, o in columns) + " |")
-    lines.append("|---|" + "---|" * len(columns))
-    low = math.floor(math.log10(part["step_size"].min()))
-    high = math.ceil(math.log10(part["step_size"].max()))
-    for decade in range(low, high):
-        cut = part[(part["step_size"] >= 10.0**decade) & (part["step_size"] < 10.0 ** (decade + 1))]
-        cells = [cut.loc[(cut["algorithm"] == a) & (cut["optimizer"] == o), "success"].mean() for a, o in columns]
-        lines.append(f"| [1e{decade}, 1e{decade + 1}) | " + " | ".join(f"{cell:.2f}" for cell in cells) + " |")
+    lines += success_per_decade(part, columns, [f"{_ALGORITHMS[a]} {_OPTIMIZERS[o]}" for a, o in columns])
     for algorithm, label in _PAIRED.items():
         paired = [o for o in _OPTIMIZERS if ("ppo", o) in finished and (algorithm, o) in finished]
         if paired:
