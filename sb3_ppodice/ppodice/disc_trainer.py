@@ -17,7 +17,7 @@ from torch import nn
 
 from sb3_ppodice.common.adam import adam_update_, bias_corrections
 from sb3_ppodice.ppodice.discriminator import DiscBatch, DiscEstimate, DiscHealth, Discriminator
-from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads
+from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads, residual_ess
 
 #: A unit counts as active on a row when the derivative of its activation there is above this
 ACTIVE_THRESHOLD = 1e-4
@@ -99,6 +99,8 @@ class DiscriminatorTrainer:
     :param use_fast_path: Use the hand-written pass when the discriminator supports it
     :param optimizer_kwargs: Extra Adam arguments (default: the authors' ``eps=1e-5``)
     :param weight_decay: Decoupled weight decay (as ``torch.optim.AdamW``; the optimizer stays an ``Adam``)
+    :param output_penalty: ``alpha`` of the penalty ``alpha * mean(g^2)`` on the outputs of the step's batch (all
+        three blocks), added to ``-D`` in the steps only: the estimate and the policy's term are ``D``'s
     """
 
     def __init__(
@@ -112,8 +114,10 @@ class DiscriminatorTrainer:
         use_fast_path: bool = True,
         optimizer_kwargs: dict | None = None,
         weight_decay: float = 0.0,
+        output_penalty: float = 0.0,
     ) -> None:
         self.disc = discriminator
+        self.output_penalty = output_penalty
         self.divergence = divergence
         self.gamma = gamma
         self.ortho_coef = ortho_coef
@@ -171,12 +175,16 @@ class DiscriminatorTrainer:
         grads = divergence_with_grads(self.divergence, g0, g_s, next_weight * g_next, self.gamma)
         return grads.estimate, th.cat([grads.d_g0, grads.d_g, grads.d_g_next * next_weight]), grads.d_g_next * g_next
 
-    def _batch_estimate(self, g: th.Tensor, batch: DiscBatch) -> th.Tensor:
-        """``D_hat`` from the stacked outputs, with autograd (the s' block weighted when the batch says so)."""
+    def _blocks(self, g: th.Tensor, batch: DiscBatch) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """The stacked outputs split into ``g0``, ``g`` and ``g_next``, the s' block weighted when the batch says so."""
         g0, g_s, g_next = self._split(g, batch.n0, batch.n)
         if batch.next_weight is not None:
             g_next = batch.next_weight * g_next
-        return divergence_estimate(self.divergence, g0, g_s, g_next, self.gamma)
+        return g0, g_s, g_next
+
+    def _batch_estimate(self, g: th.Tensor, batch: DiscBatch) -> th.Tensor:
+        """``D_hat`` from the stacked outputs, with autograd (the s' block weighted when the batch says so)."""
+        return divergence_estimate(self.divergence, *self._blocks(g, batch), self.gamma)
 
     # ----- the hand-written pass -----------------------------------------------------------------
     def _fast_inputs(self, batch: DiscBatch) -> th.Tensor:
@@ -232,6 +240,8 @@ class DiscriminatorTrainer:
             g = self._fast_outputs(acts, rep)
             estimate, d_g, _ = self._output_grads(g, batch.n0, batch.n, batch.next_weight)
             d_loss_dg = -d_g  # we minimise -D
+            if self.output_penalty > 0:  # + alpha * mean(g^2)
+                d_loss_dg = d_loss_dg + (2.0 * self.output_penalty / g.numel()) * g
             d_out = d_loss_dg[:, None] * rep if self.disc.q_head else d_loss_dg[:, None]
             self._fast_backward(acts, d_out, into_grads=True)
             if self.ortho_coef > 0:
@@ -253,6 +263,8 @@ class DiscriminatorTrainer:
         g = self.disc(batch.obs, batch.rep)
         loss = -self._batch_estimate(g, batch)
         total = loss + self.ortho_coef * self.disc.orthogonality_penalty() if self.ortho_coef > 0 else loss
+        if self.output_penalty > 0:
+            total = total + self.output_penalty * g.pow(2).mean()
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         th.nn.utils.clip_grad_norm_(self.params, self.max_grad_norm)
@@ -329,11 +341,12 @@ class DiscriminatorTrainer:
                 x = h.detach()
             g = (x * batch.rep).sum(dim=1) if self.disc.q_head else x.squeeze(1)
             estimate = self._batch_estimate(g, batch)
+            ess = residual_ess(self.divergence, *self._blocks(g, batch)[1:], self.gamma)
         # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
         spread = float(g.max() - g.min())
         constant = varied and spread <= 1e-6 * (1.0 + float(g.abs().max()))
         fraction = active / total if total else float("nan")  # a linear discriminator has no hidden units
-        return DiscHealth(float(estimate), fraction, dead_layers, constant, tuple(scores))
+        return DiscHealth(float(estimate), fraction, dead_layers, constant, tuple(scores), ess)
 
     def recycle_(self, unit_scores: Sequence[th.Tensor], threshold: float, generator: th.Generator) -> int:
         """

@@ -89,6 +89,11 @@ class PPODICE(DiceUpdate, PPO):
     :param disc_ortho_coef: Weight of the orthogonality penalty ``sum ||W W^T o (1 - I)||_F^2`` on its weights
     :param disc_max_grad_norm: Gradient-norm clip for the discriminator
     :param disc_weight_decay: Decoupled weight decay on the discriminator's weights (as ``torch.optim.AdamW``)
+    :param disc_output_penalty: ``alpha`` of a penalty ``alpha * mean(g^2)`` on the discriminator's outputs in its
+        steps (not in the estimate). The DV objective barely sees a level shared by the states of one stretch of
+        trajectory, so on rare states (the reset state after a termination, once episodes are long) the output
+        drifts until a few transitions rule the estimate; the penalty holds those directions near 0
+        (docs/defaults.md, "Calibration: the estimate on rare states"). 0 (the default): no penalty
     :param initial_states: ``"rollout"`` (each rollout state serves as an initial state, as the authors ran)
         or ``"episode_starts"`` (a FIFO of episode-start observations kept across rollouts)
     :param disc_features_extractor_class: The discriminator's own features extractor (default: flatten,
@@ -187,6 +192,7 @@ class PPODICE(DiceUpdate, PPO):
         disc_fan_in_reference: int | None = DISC_FAN_IN_REFERENCE,
         disc_action_scale: str = "none",
         divergence_estimator: str = "joint",
+        disc_output_penalty: float = 0.0,
         _init_setup_model: bool = True,
     ):
         # PPODICE: our checks come first and raise ValueError (SB3's are asserts, gone under python -O).
@@ -214,6 +220,7 @@ class PPODICE(DiceUpdate, PPO):
             disc_fan_in_reference=disc_fan_in_reference,
             disc_action_scale=disc_action_scale,
             divergence_estimator=divergence_estimator,
+            disc_output_penalty=disc_output_penalty,
         )
         # PPO's numbers that SB3 lets through (or only asserts) but the updates cannot use
         for name, value in (
@@ -273,6 +280,7 @@ class PPODICE(DiceUpdate, PPO):
         self.disc_ortho_coef = float(disc_ortho_coef)
         self.disc_max_grad_norm = float(disc_max_grad_norm)
         self.disc_weight_decay = float(disc_weight_decay)
+        self.disc_output_penalty = float(disc_output_penalty)
         self.initial_states = initial_states
         self.disc_features_extractor_class = disc_features_extractor_class
         self.disc_features_extractor_kwargs = disc_features_extractor_kwargs

@@ -22,6 +22,9 @@ LAMBDA_MODES = ("adaptive", "target")
 #: ``dice_lambda="target"``: lambda of the first update, and the range it is kept in
 TARGET_LAMBDA_INIT = 0.1
 TARGET_LAMBDA_BOUNDS = (0.01, 100.0)
+#: the health check warns once when the held-out estimate rests on fewer than this share of the rollout's
+#: transitions (``train/divergence_ess``, :func:`~sb3_ppodice.ppodice.divergences.residual_ess`)
+ESS_WARNING = 0.1
 DISC_LR_SCHEDULES = ("follow", "constant")
 INITIAL_STATES = ("rollout", "episode_starts")
 DISC_LR_FACTOR_MODES = ("auto", "per_sample")
@@ -266,6 +269,7 @@ def check_dice_params(
     disc_fan_in_reference: Any = DISC_FAN_IN_REFERENCE,
     disc_action_scale: str = "none",
     divergence_estimator: str = "joint",
+    disc_output_penalty: Any = 0.0,
 ) -> None:
     """
     Every check of the parameters PPODICE adds to PPO's, and of ``gamma``: a ``ValueError`` that names the parameter,
@@ -289,6 +293,7 @@ def check_dice_params(
     check_number("disc_ortho_coef", disc_ortho_coef, NON_NEGATIVE)
     check_number("disc_max_grad_norm", disc_max_grad_norm, POSITIVE)
     check_number("disc_weight_decay", disc_weight_decay, NON_NEGATIVE)
+    check_number("disc_output_penalty", disc_output_penalty, NON_NEGATIVE)
     _check_choice("initial_states", initial_states, INITIAL_STATES)
     check_number("initial_states_capacity", initial_states_capacity, Range(1, integer=True))
     _check_module_class("disc_activation_fn", disc_activation_fn)

@@ -25,7 +25,13 @@ from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator, action_representation
 from sb3_ppodice.ppodice.divergences import adaptive_lambda, swap_coefficients, target_lambda_update
 from sb3_ppodice.ppodice.regularizer import PolicySample, pathwise_surrogate, score_function_surrogate, uses_score_function
-from sb3_ppodice.ppodice.settings import TARGET_LAMBDA_BOUNDS, auto_disc_lr_factor, fan_in_scale, per_sample_disc_lr_factor
+from sb3_ppodice.ppodice.settings import (
+    ESS_WARNING,
+    TARGET_LAMBDA_BOUNDS,
+    auto_disc_lr_factor,
+    fan_in_scale,
+    per_sample_disc_lr_factor,
+)
 
 
 @dataclass
@@ -57,6 +63,7 @@ class DiceUpdate(ChainRule):
     disc_ortho_coef: float
     disc_max_grad_norm: float
     disc_weight_decay: float
+    disc_output_penalty: float
     disc_features_extractor_class: type[nn.Module] | None
     disc_features_extractor_kwargs: dict[str, Any] | None
     discriminator: Discriminator
@@ -65,6 +72,7 @@ class DiceUpdate(ChainRule):
     _health_generator: th.Generator
     _recycle_generator: th.Generator
     _warned_dead_discriminator: bool
+    _warned_uncalibrated: bool
 
     def _setup_regularizer(self) -> None:
         """The regulariser's random streams, the discriminator and its trainer (the last step of ``_setup_model``)."""
@@ -101,9 +109,11 @@ class DiceUpdate(ChainRule):
             ortho_coef=self.disc_ortho_coef,
             max_grad_norm=self.disc_max_grad_norm,
             weight_decay=self.disc_weight_decay,
+            output_penalty=self.disc_output_penalty,
         )
         self.disc_optimizer = self.disc_trainer.optimizer
         self._warned_dead_discriminator = False
+        self._warned_uncalibrated = False
 
     def _disc_learning_rate(self) -> float:
         """
@@ -174,6 +184,7 @@ class DiceUpdate(ChainRule):
         health = self.disc_trainer.health(batch)
         self.logger.record("train/divergence_heldout", health.estimate)
         self.logger.record("train/disc_active_fraction", health.active_fraction)
+        self.logger.record("train/divergence_ess", health.ess)
         if self.disc_recycle_threshold is not None:
             recycled = self.disc_trainer.recycle_(health.unit_scores, self.disc_recycle_threshold, self._recycle_generator)
             self.logger.record("train/disc_recycled", recycled)
@@ -185,6 +196,18 @@ class DiceUpdate(ChainRule):
                 "divergence estimate is constant and the regulariser no longer acts. Watch train/disc_active_fraction "
                 "and train/divergence_heldout; a smaller disc_lr_factor or n_disc_steps, or another disc_activation_fn, "
                 "may keep it alive.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        if health.ess < ESS_WARNING and not self._warned_uncalibrated:
+            self._warned_uncalibrated = True
+            warnings.warn(
+                f"PPODICE: at timestep {self.num_timesteps} the held-out divergence estimate ({health.estimate:.3g}, "
+                f"true value 0) rests on {health.ess:.2%} of the rollout's transitions (train/divergence_ess, "
+                f"below {ESS_WARNING:.0%}): the discriminator's output on a few rare states has drifted from the rest, "
+                "so the estimate, and lambda where it follows the estimate, say little about the policy. On episodic "
+                "tasks with long episodes these are usually the reset states after a termination (docs/defaults.md, "
+                '"Calibration: the estimate on rare states").',
                 RuntimeWarning,
                 stacklevel=2,
             )

@@ -147,3 +147,19 @@ def test_weight_decay_equals_adamw(use_fast_path):
             adamw.step()
     for a, b in zip(disc.parameters(), reference.parameters()):
         th.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("action_space", [spaces.Box(-1, 1, (3,)), spaces.Discrete(4)])
+def test_output_penalty_fast_equals_autograd_and_is_the_stated_loss(action_space):
+    """
+    disc_output_penalty: the hand-written step equals autograd's on ``-D + alpha * mean(g^2)`` (written there as
+    ``g.pow(2).mean()``), differs from the step without it, and the logged loss stays ``-D``.
+    """
+    fast, slow = _pair(action_space, output_penalty=0.3)
+    plain, _ = _pair(action_space)
+    batch = _batch(action_space)
+    loss_fast, loss_slow, loss_plain = fast.train_steps(batch, 1), slow.train_steps(batch, 1), plain.train_steps(batch, 1)
+    assert loss_fast == pytest.approx(loss_slow, rel=1e-9) and loss_fast == pytest.approx(loss_plain, rel=1e-9)
+    for p_fast, p_slow in zip(fast.disc.parameters(), slow.disc.parameters()):
+        th.testing.assert_close(p_fast, p_slow, rtol=1e-9, atol=1e-10)
+    assert any(not th.equal(a, b) for a, b in zip(fast.disc.parameters(), plain.disc.parameters()))

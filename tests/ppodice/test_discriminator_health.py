@@ -13,6 +13,7 @@ from torch import nn
 from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator
+from sb3_ppodice.ppodice.divergences import residual_ess
 
 OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
 SMALL = dict(n_steps=64, batch_size=64, n_epochs=1, seed=0)
@@ -119,6 +120,9 @@ def test_healthy_discriminator_does_not_warn(tmp_path) -> None:
     model.set_logger(configure(str(tmp_path), ["csv"]))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
+        # not the calibration warning: this tiny setting's second held-out estimate is -2.9 and rests on 9 % of the
+        # 64 rows, which that warning rightly reports (test_an_estimate_ruled_by_one_transition_warns_once)
+        warnings.filterwarnings("ignore", message=".*rests on", category=RuntimeWarning)
         model.learn(3 * 64)
     with open(tmp_path / "progress.csv") as f:
         rows = list(csv.DictReader(f))
@@ -149,3 +153,54 @@ def test_heldout_is_measured_before_the_update(estimator: str) -> None:
         assert seen[0] == pytest.approx(seen[1], abs=0.05)
     else:  # the chain rule's state batch draws nothing: the same number
         assert seen[0] == pytest.approx(seen[1], rel=1e-6, abs=1e-9)
+
+
+def test_residual_ess_by_hand() -> None:
+    """Kish's effective sample size of the weights in dD/dg, as a share of the rows, recomputed by hand."""
+    g = th.tensor([0.0, 1.0, 2.0, 0.5])
+    g_next = th.tensor([0.5, 0.0, 1.0, 1.0])
+    gamma = 0.9
+    r = [0.0 - 0.45, 1.0, 2.0 - 0.9, 0.5 - 0.9]
+    w = [float(np.exp(x)) for x in r]
+    assert residual_ess("kl", g, g_next, gamma) == pytest.approx(sum(w) ** 2 / sum(x * x for x in w) / 4, rel=1e-6)
+    c = [abs(1 + x / 2) for x in r]
+    assert residual_ess("chi2", g, g_next, gamma) == pytest.approx(sum(c) ** 2 / sum(x * x for x in c) / 4, rel=1e-6)
+    # every residual the same: every row counts, whatever the value; one residual far above the rest: it rules
+    assert residual_ess("kl", th.full((8,), 3.0), th.full((8,), -1.0), gamma) == pytest.approx(1.0)
+    spike = th.zeros(8)
+    spike[5] = 40.0
+    assert residual_ess("kl", spike, th.zeros(8), gamma) == pytest.approx(1 / 8, rel=1e-6)
+    with pytest.raises(ValueError, match="'js'"):
+        residual_ess("js", g, g_next, gamma)
+
+
+def test_health_reports_the_ess_of_the_batch_it_reads() -> None:
+    trainer = _trainer()
+    batch = _batch(50)
+    g = trainer.outputs(batch.obs, batch.rep)
+    expected = residual_ess("kl", g[50:100], g[100:], 0.9)
+    assert trainer.health(batch).ess == pytest.approx(expected, rel=1e-6)
+    assert 1 / 50 <= expected <= 1.0
+
+
+def test_an_estimate_ruled_by_one_transition_warns_once() -> None:
+    """
+    The failure seen at 1M steps on Hopper-v5 (docs/defaults.md, "Calibration: the estimate on rare states"): the
+    output on one state has drifted far below the rest, and the rows whose s' is that state rule the log-mean-exp.
+    Built here by hand: a discriminator whose output is -40 on one observation, met as s' in the rollout.
+    """
+    model = PPODICE("MlpPolicy", "CartPole-v1", disc_recycle_threshold=None, **SMALL)
+    original = model.disc_trainer.health
+
+    def drifted(batch: DiscBatch):
+        health = original(batch)
+        g = model.disc_trainer.outputs(batch.obs, batch.rep)
+        g_s, g_next = g[batch.n0 : batch.n0 + batch.n], g[batch.n0 + batch.n :].clone()
+        g_next[3] = -40.0
+        return health._replace(ess=residual_ess("kl", g_s, g_next, model.gamma))
+
+    model.disc_trainer.health = drifted  # type: ignore[method-assign]
+    with pytest.warns(RuntimeWarning, match="rests on") as record:
+        model.learn(3 * 64)
+    assert sum("rests on" in str(w.message) for w in record) == 1
+    assert model.logger.name_to_value["train/divergence_ess"] < 1.5 / 64

@@ -30,6 +30,8 @@ class _Subclass(DiceRolloutBuffer):
         ({"disc_lr_factor": 0}, "disc_lr_factor"),
         ({"disc_lr_factor": "fast"}, "disc_lr_factor"),
         ({"disc_weight_decay": -1.0}, "disc_weight_decay"),
+        ({"disc_output_penalty": -0.1}, "disc_output_penalty"),
+        ({"disc_output_penalty": "big"}, "disc_output_penalty"),
         ({"disc_lr_schedule": "linear"}, "disc_lr_schedule.*follow"),
         ({"initial_states": "reset"}, "initial_states.*episode_starts"),
         ({"disc_net_arch": [64, -1]}, "disc_net_arch"),
