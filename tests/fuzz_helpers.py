@@ -16,6 +16,7 @@ BAD: dict[str, list[object]] = {
     "disc_ortho_coef": [-1e-4, NAN, INF, True, "1e-4", None],
     "disc_max_grad_norm": [0.0, -0.5, NAN, INF, True, None, "0.5"],
     "disc_weight_decay": [-0.1, NAN, INF, True, None, "0"],
+    "disc_output_penalty": [-0.01, NAN, INF, True, None, "0"],
     "initial_states": ["reset", "", None, 0],
     "disc_features_extractor_class": ["NatureCNN", th.nn.ReLU(), 3],
     "disc_features_extractor_kwargs": ["features_dim=512", [("features_dim", 512)], 3],
