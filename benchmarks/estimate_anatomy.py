@@ -11,7 +11,7 @@ Two commands, on finished run folders of the harness (they need ``model.zip`` an
 
 * ``survey``: the run's final policy collects one fresh rollout (its ``VecNormalize`` statistics frozen), and the
   run's final discriminator reads it, as the health check does before an update (``theta = theta_old``, so the
-  true divergence is 0). It reports the estimate, its effective sample size (``residual_ess``), the share of the
+  true divergence is 0). It reports the estimate, its effective sample size (``effective_share``), the share of the
   log-mean-exp carried by the termination rows (whose ``s'`` is the reset state) and the discriminator's output at
   the reset states against its median on the rollout.
 * ``testbed``: the run's final policy held fixed between rollouts (restored before each one), a *fresh*
@@ -42,7 +42,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_ppodice import PPODICE
 from sb3_ppodice.experiments import integration
 from sb3_ppodice.ppodice.discriminator import DiscBatch
-from sb3_ppodice.ppodice.divergences import logmeanexp, residual_ess
+from sb3_ppodice.ppodice.divergences import effective_share, logmeanexp
 
 
 class _Hold(BaseCallback):
@@ -109,7 +109,7 @@ def anatomy(model: PPODICE, batch: DiscBatch, episode_starts: np.ndarray, trunca
     return {
         "estimate": float((1.0 - gamma) * g0.mean() - logmeanexp(residual)),
         "estimate_without_terminations": float((1.0 - gamma) * g0.mean() - logmeanexp(residual[keep])),
-        "ess": residual_ess("kl", g_s, g_next, gamma),
+        "ess": effective_share(weights),
         "largest_weight": float(weights.max()),
         "terminations": float(len(ends)),
         "termination_weight": float(weights[ends].sum()) if ends else 0.0,

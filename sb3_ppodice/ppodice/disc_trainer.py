@@ -17,7 +17,7 @@ from torch import nn
 
 from sb3_ppodice.common.adam import adam_update_, bias_corrections
 from sb3_ppodice.ppodice.discriminator import DiscBatch, DiscEstimate, DiscHealth, Discriminator
-from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads, residual_ess
+from sb3_ppodice.ppodice.divergences import divergence_estimate, divergence_with_grads, effective_share
 
 #: A unit counts as active on a row when the derivative of its activation there is above this
 ACTIVE_THRESHOLD = 1e-4
@@ -340,8 +340,8 @@ class DiscriminatorTrainer:
                 scores.append(mean_slope / mean_slope.mean().clamp_min(1e-12))
                 x = h.detach()
             g = (x * batch.rep).sum(dim=1) if self.disc.q_head else x.squeeze(1)
-            estimate = self._batch_estimate(g, batch)
-            ess = residual_ess(self.divergence, *self._blocks(g, batch)[1:], self.gamma)
+            grads = divergence_with_grads(self.divergence, *self._blocks(g, batch), self.gamma)
+            estimate, ess = grads.estimate, effective_share(grads.d_g)
         # constant up to rounding: identical rows can differ in the last bit through the matmul's blocking
         spread = float(g.max() - g.min())
         constant = varied and spread <= 1e-6 * (1.0 + float(g.abs().max()))

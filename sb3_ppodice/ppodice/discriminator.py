@@ -205,7 +205,7 @@ class DiscHealth(NamedTuple):
     constant: bool  # g is the same on rows that differ (to rounding), so D_hat is 0 and its gradient too
     # per hidden layer, each unit's mean activation slope over the rows divided by the layer's mean (ReDo's score)
     unit_scores: tuple[th.Tensor, ...] = ()
-    # the effective share of the stored transitions that carry the estimate (divergences.residual_ess)
+    # the effective share of the stored transitions that carry the estimate (divergences.effective_share)
     ess: float = float("nan")
 
     @property

@@ -105,34 +105,26 @@ def divergence_with_grads(kind: str, g0: th.Tensor, g: th.Tensor, g_next: th.Ten
     return DivergenceGrads(estimate, d_g0, -w, gamma * w)
 
 
-def residual_ess(kind: str, g: th.Tensor, g_next: th.Tensor, gamma: float) -> float:
+def effective_share(weights: th.Tensor) -> float:
     """
-    How many stored transitions carry the estimate: the Kish effective sample size ``(sum w)^2 / sum w^2`` of the
-    rows' weights in its gradient, ``|dD/dg_i|`` (KL: ``softmax(r)``; chi2: ``|1 + r_i / 2| / n``), as a fraction of
-    the ``n`` rows. It is 1 when every row counts the same and ``1 / n`` when one row carries it all.
+    How many stored transitions carry the estimate: Kish's effective sample size ``(sum |w|)^2 / sum w^2`` of the
+    rows' weights in its gradient, as a fraction of the ``n`` rows. Pass ``DivergenceGrads.d_g`` of
+    :func:`divergence_with_grads` (KL: ``-softmax(r)``; chi2: ``-(1 + r / 2) / n``). It is 1 when every row counts the
+    same and ``1 / n`` when one row carries it all.
 
     A KL estimate whose fraction is small is a log-mean-exp ruled by a few residuals: typically the discriminator's
     output on a rare state (the reset state after a termination, on a run whose episodes have grown long) has drifted
     far from the rest, and the estimate says more about that drift than about the policy (docs/defaults.md,
     "Calibration: the estimate on rare states").
 
-    :param kind: ``"kl"`` or ``"chi2"``
-    :param g: Discriminator outputs on the stored ``(s, a)``, shape ``(n,)``
-    :param g_next: Discriminator outputs on ``(s', a')`` (already weighted, for the chain rule), shape ``(n,)``
-    :param gamma: Discount factor
-    :return: A fraction in ``[1 / n, 1]``
+    :param weights: The rows' weights, shape ``(n,)``
+    :return: A fraction in ``[1 / n, 1]``; NaN when every weight is 0 (chi2 with every residual at -2)
     """
-    r = g - gamma * g_next
-    if kind == "kl":
-        w = th.softmax(r, dim=0)
-    elif kind == "chi2":
-        w = (1.0 + 0.5 * r).abs()
-    else:
-        raise ValueError(f"Unknown divergence {kind!r}, expected one of {DIVERGENCES}")
+    w = weights.abs()
     total = float(w.sum())
-    if total <= 0.0:  # chi2 with every residual at -2: no row moves the estimate
+    if total <= 0.0:
         return float("nan")
-    return total * total / float((w * w).sum()) / r.numel()
+    return total * total / float((w * w).sum()) / w.numel()
 
 
 def adaptive_lambda(advantages: th.Tensor, quantile: float = 0.9) -> th.Tensor:

@@ -23,7 +23,7 @@ LAMBDA_MODES = ("adaptive", "target")
 TARGET_LAMBDA_INIT = 0.1
 TARGET_LAMBDA_BOUNDS = (0.01, 100.0)
 #: the health check warns once when the held-out estimate rests on fewer than this share of the rollout's
-#: transitions (``train/divergence_ess``, :func:`~sb3_ppodice.ppodice.divergences.residual_ess`)
+#: transitions (``train/divergence_ess``, :func:`~sb3_ppodice.ppodice.divergences.effective_share`)
 ESS_WARNING = 0.1
 DISC_LR_SCHEDULES = ("follow", "constant")
 INITIAL_STATES = ("rollout", "episode_starts")

@@ -13,7 +13,7 @@ from torch import nn
 from sb3_ppodice import PPODICE
 from sb3_ppodice.ppodice.disc_trainer import DiscriminatorTrainer
 from sb3_ppodice.ppodice.discriminator import DiscBatch, Discriminator
-from sb3_ppodice.ppodice.divergences import residual_ess
+from sb3_ppodice.ppodice.divergences import divergence_with_grads, effective_share
 
 OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
 SMALL = dict(n_steps=64, batch_size=64, n_epochs=1, seed=0)
@@ -155,30 +155,33 @@ def test_heldout_is_measured_before_the_update(estimator: str) -> None:
         assert seen[0] == pytest.approx(seen[1], rel=1e-6, abs=1e-9)
 
 
-def test_residual_ess_by_hand() -> None:
+def _ess(kind: str, g: th.Tensor, g_next: th.Tensor, gamma: float) -> float:
+    return effective_share(divergence_with_grads(kind, th.zeros(1), g, g_next, gamma).d_g)
+
+
+def test_effective_share_by_hand() -> None:
     """Kish's effective sample size of the weights in dD/dg, as a share of the rows, recomputed by hand."""
     g = th.tensor([0.0, 1.0, 2.0, 0.5])
     g_next = th.tensor([0.5, 0.0, 1.0, 1.0])
     gamma = 0.9
     r = [0.0 - 0.45, 1.0, 2.0 - 0.9, 0.5 - 0.9]
     w = [float(np.exp(x)) for x in r]
-    assert residual_ess("kl", g, g_next, gamma) == pytest.approx(sum(w) ** 2 / sum(x * x for x in w) / 4, rel=1e-6)
+    assert _ess("kl", g, g_next, gamma) == pytest.approx(sum(w) ** 2 / sum(x * x for x in w) / 4, rel=1e-6)
     c = [abs(1 + x / 2) for x in r]
-    assert residual_ess("chi2", g, g_next, gamma) == pytest.approx(sum(c) ** 2 / sum(x * x for x in c) / 4, rel=1e-6)
+    assert _ess("chi2", g, g_next, gamma) == pytest.approx(sum(c) ** 2 / sum(x * x for x in c) / 4, rel=1e-6)
     # every residual the same: every row counts, whatever the value; one residual far above the rest: it rules
-    assert residual_ess("kl", th.full((8,), 3.0), th.full((8,), -1.0), gamma) == pytest.approx(1.0)
+    assert _ess("kl", th.full((8,), 3.0), th.full((8,), -1.0), gamma) == pytest.approx(1.0)
     spike = th.zeros(8)
     spike[5] = 40.0
-    assert residual_ess("kl", spike, th.zeros(8), gamma) == pytest.approx(1 / 8, rel=1e-6)
-    with pytest.raises(ValueError, match="'js'"):
-        residual_ess("js", g, g_next, gamma)
+    assert _ess("kl", spike, th.zeros(8), gamma) == pytest.approx(1 / 8, rel=1e-6)
+    assert np.isnan(effective_share(th.zeros(4)))  # chi2 with every residual at -2: no row moves the estimate
 
 
 def test_health_reports_the_ess_of_the_batch_it_reads() -> None:
     trainer = _trainer()
     batch = _batch(50)
     g = trainer.outputs(batch.obs, batch.rep)
-    expected = residual_ess("kl", g[50:100], g[100:], 0.9)
+    expected = _ess("kl", g[50:100], g[100:], 0.9)
     assert trainer.health(batch).ess == pytest.approx(expected, rel=1e-6)
     assert 1 / 50 <= expected <= 1.0
 
@@ -197,7 +200,7 @@ def test_an_estimate_ruled_by_one_transition_warns_once() -> None:
         g = model.disc_trainer.outputs(batch.obs, batch.rep)
         g_s, g_next = g[batch.n0 : batch.n0 + batch.n], g[batch.n0 + batch.n :].clone()
         g_next[3] = -40.0
-        return health._replace(ess=residual_ess("kl", g_s, g_next, model.gamma))
+        return health._replace(ess=_ess("kl", g_s, g_next, model.gamma))
 
     model.disc_trainer.health = drifted  # type: ignore[method-assign]
     with pytest.warns(RuntimeWarning, match="rests on") as record:
